@@ -1,0 +1,261 @@
+"""Load ``inpipe.dbc`` and encode/decode frames with cantools, adding AUTOSAR E2E P01."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
+from typing import cast
+
+import can
+import cantools
+import cantools.database
+from e2e import p01
+
+from inpipe.errors import ConfigError, FrameError
+
+DBC_PATH = Path(__file__).with_name("inpipe.dbc")
+CRC_SIGNAL = "CRC"
+COUNTER_SIGNAL = "AliveCounter"
+#: Profile 1 alive counter runs 0..14; 15 is invalid.
+COUNTER_MODULO = 15
+#: Bits of an 11-bit-ID classic frame that are subject to stuffing, without the data field.
+_STUFFED_HEADER_BITS = 34
+#: Bits not subject to stuffing: CRC delimiter, ACK slot+delimiter, EOF, intermission.
+_UNSTUFFED_TRAILER_BITS = 13
+
+Value = float | int
+
+
+def frame_bits_worst_case(length: int) -> int:
+    """Worst-case bits on the wire of a classic 11-bit frame with ``length`` data bytes.
+
+    Stuffing can add one bit per four after the first (Davis et al., 2007):
+    ``34 + 8n + 13 + floor((34 + 8n - 1) / 4)``, interframe space included.
+    """
+    stuffed = _STUFFED_HEADER_BITS + 8 * length
+    return stuffed + _UNSTUFFED_TRAILER_BITS + (stuffed - 1) // 4
+
+
+@dataclass(frozen=True)
+class MessageInfo:
+    """What the DBC says about one message, in plain Python types."""
+
+    name: str
+    frame_id: int
+    length: int
+    cycle_time_s: float | None
+    senders: tuple[str, ...]
+    receivers: tuple[str, ...]
+    e2e_data_id: int | None
+    sim_only: bool
+    signals: tuple[str, ...]
+
+    @property
+    def protected(self) -> bool:
+        return self.e2e_data_id is not None
+
+
+@dataclass(frozen=True)
+class Decoded:
+    """A received frame in physical values; ``counter`` is None for unprotected frames."""
+
+    name: str
+    signals: Mapping[str, Value]
+    counter: int | None
+
+
+@dataclass
+class E2EState:
+    """Sender side of E2E Profile 1: the last alive counter sent, per message name."""
+
+    counters: dict[str, int] = field(default_factory=dict)
+
+    def next_counter(self, name: str) -> int:
+        value = (self.counters.get(name, COUNTER_MODULO - 1) + 1) % COUNTER_MODULO
+        self.counters[name] = value
+        return value
+
+
+def _attr(obj: object, name: str) -> object | None:
+    attributes = getattr(getattr(obj, "dbc", None), "attributes", None) or {}
+    attribute = attributes.get(name)
+    return None if attribute is None else attribute.value
+
+
+class Codec:
+    """Encode and decode the project's frames; the only place that knows byte layouts."""
+
+    def __init__(self, path: Path | str = DBC_PATH) -> None:
+        path = Path(path)
+        try:
+            db = cantools.database.load_file(str(path), strict=True)
+        except FileNotFoundError as err:
+            raise ConfigError(f"{path}: DBC file not found") from err
+        except (OSError, UnicodeDecodeError) as err:
+            raise ConfigError(f"{path}: cannot read DBC file: {err}") from err
+        except Exception as err:  # cantools raises its own parse errors of several kinds
+            first_line = str(err).splitlines()[0] if str(err) else type(err).__name__
+            raise ConfigError(f"{path}: invalid DBC: {first_line}") from err
+        if not isinstance(db, cantools.database.can.Database):
+            raise ConfigError(f"{path}: not a CAN database")
+        self.db: cantools.database.can.Database = db
+        self.path = path
+        self._by_name = {m.name: m for m in self.db.messages}
+        self._by_id = {m.frame_id: m for m in self.db.messages}
+        self._info = {m.name: self._make_info(m) for m in self.db.messages}
+        self._wrap = {
+            m.name: {
+                s.name: 1 << s.length for s in m.signals if _attr(s, "Wrapping") == 1
+            }
+            for m in self.db.messages
+        }
+        self._limits = {
+            m.name: {
+                s.name: (s.minimum, s.maximum)
+                for s in m.signals
+                if s.minimum is not None and s.maximum is not None
+            }
+            for m in self.db.messages
+        }
+
+    @staticmethod
+    def _make_info(message: cantools.database.Message) -> MessageInfo:
+        cycle = message.cycle_time
+        data_id = _attr(message, "E2E_DataID")
+        names = tuple(s.name for s in message.signals)
+        protected = isinstance(data_id, int) and data_id > 0
+        if protected and (CRC_SIGNAL not in names or COUNTER_SIGNAL not in names):
+            raise ConfigError(f"{message.name}: E2E_DataID set but no CRC/AliveCounter signals")
+        return MessageInfo(
+            name=message.name,
+            frame_id=message.frame_id,
+            length=message.length,
+            cycle_time_s=None if not cycle else cycle / 1000.0,
+            senders=tuple(message.senders),
+            receivers=tuple(sorted({r for s in message.signals for r in s.receivers})),
+            e2e_data_id=int(data_id) if protected and isinstance(data_id, int) else None,
+            sim_only=_attr(message, "SimOnly") == 1,
+            signals=names,
+        )
+
+    # -- what the DBC says -------------------------------------------------------------
+    @property
+    def messages(self) -> list[MessageInfo]:
+        return list(self._info.values())
+
+    def info(self, name: str) -> MessageInfo:
+        try:
+            return self._info[name]
+        except KeyError:
+            raise ValueError(f"no message {name!r} in {self.path.name}") from None
+
+    def name_of(self, frame_id: int) -> str | None:
+        message = self._by_id.get(frame_id)
+        return None if message is None else str(message.name)
+
+    def wrap_modulus(self, name: str, signal: str) -> int:
+        """Modulus of a wrapping counter signal (attribute ``Wrapping``)."""
+        try:
+            return self._wrap[name][signal]
+        except KeyError:
+            raise ValueError(f"{name}.{signal} is not a wrapping signal") from None
+
+    def choices(self, name: str, signal: str) -> dict[int, str]:
+        sig = self._by_name[name].get_signal_by_name(signal)
+        return {int(k): str(v) for k, v in (sig.choices or {}).items()}
+
+    # -- encoding ----------------------------------------------------------------------
+    def encode(self, name: str, signals: Mapping[str, Value], counter: int | None = None) -> bytes:
+        """Pure builder: physical values to payload bytes, with E2E protection if the DBC
+        asks for it. Values beyond a signal's physical range saturate at the range (a real
+        sensor or driver saturates too); wrapping counters are reduced modulo their width.
+        """
+        message = self._by_name.get(name)
+        if message is None:
+            raise ValueError(f"no message {name!r} in {self.path.name}")
+        info = self._info[name]
+        values: dict[str, Value] = {}
+        limits = self._limits[name]
+        wrap = self._wrap[name]
+        for key, value in signals.items():
+            if key in wrap:
+                values[key] = int(value) % wrap[key]
+            elif key in limits:
+                lo, hi = limits[key]
+                values[key] = min(max(value, lo), hi)
+            else:
+                values[key] = value
+        if info.e2e_data_id is not None:
+            if counter is None:
+                raise ValueError(f"{name} is E2E protected: a counter is required")
+            values[CRC_SIGNAL] = 0
+            values[COUNTER_SIGNAL] = counter
+        try:
+            data = bytearray(message.encode(values, scaling=True, strict=False))
+        except (KeyError, ValueError, cantools.database.EncodeError) as err:
+            raise ValueError(f"cannot encode {name}: {err}") from err
+        if info.e2e_data_id is not None:
+            p01.e2e_p01_protect(data, info.e2e_data_id, increment_counter=False)
+        return bytes(data)
+
+    def message(
+        self,
+        name: str,
+        signals: Mapping[str, Value],
+        e2e: E2EState | None = None,
+        timestamp: float = 0.0,
+    ) -> can.Message:
+        """Build a ``can.Message`` (protected messages take their counter from ``e2e``)."""
+        info = self._info[name]
+        counter = None
+        if info.e2e_data_id is not None:
+            if e2e is None:
+                raise ValueError(f"{name} is E2E protected: an E2EState is required")
+            counter = e2e.next_counter(name)
+        return can.Message(
+            timestamp=timestamp,
+            arbitration_id=info.frame_id,
+            is_extended_id=False,
+            data=self.encode(name, signals, counter),
+        )
+
+    # -- decoding ----------------------------------------------------------------------
+    def decode(self, msg: can.Message) -> Decoded:
+        """Decode a received frame; raises :class:`FrameError` for anything not ours or
+        not intact (unknown/extended ID, remote or error frame, wrong length, bad CRC)."""
+        if msg.is_error_frame:
+            raise FrameError("error frame")
+        if msg.is_remote_frame:
+            raise FrameError(f"remote frame 0x{msg.arbitration_id:X}")
+        message = None if msg.is_extended_id else self._by_id.get(msg.arbitration_id)
+        if message is None:
+            raise FrameError(f"unknown frame ID 0x{msg.arbitration_id:X}")
+        info = self._info[message.name]
+        data = bytes(msg.data)
+        if len(data) != info.length:
+            raise FrameError(f"{info.name}: length {len(data)}, expected {info.length}")
+        counter = None
+        if info.e2e_data_id is not None:
+            if not p01.e2e_p01_check(bytearray(data), info.e2e_data_id):
+                raise FrameError(f"{info.name}: E2E CRC mismatch")
+            counter = data[1] & 0x0F
+            if counter >= COUNTER_MODULO:
+                raise FrameError(f"{info.name}: invalid alive counter {counter}")
+        try:
+            signals = message.decode(data, decode_choices=False, scaling=True)
+        except Exception as err:  # cantools DecodeError and struct errors
+            raise FrameError(f"{info.name}: {err}") from err
+        if not isinstance(signals, dict):
+            raise FrameError(f"{info.name}: multiplexed frames are not supported")
+        return Decoded(info.name, cast(dict[str, Value], signals), counter)
+
+    def decode_all(self, frames: Iterable[can.Message]) -> list[Decoded]:
+        return [self.decode(f) for f in frames]
+
+
+@cache
+def load_codec(path: str = str(DBC_PATH)) -> Codec:
+    """The codec for ``path`` (cached: the DBC is parsed once per process)."""
+    return Codec(path)

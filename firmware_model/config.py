@@ -1,0 +1,56 @@
+"""Firmware configuration: limits, timeouts, controller gains and the robot calibration."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from inpipe.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class RobotCalibration:
+    """What the firmware is told about the robot (its calibration, not the physics)."""
+
+    differential_ratio: float  # G, input-shaft speed / mean output speed
+    sprocket_diameter_mm: float
+    shaft_encoder_cpr: int
+    sprocket_encoder_cpr: int
+    #: Input-shaft speed per volt at no load (1 / (worm ratio * back-EMF constant)),
+    #: used for the feed-forward term.
+    shaft_rad_s_per_volt: float
+    supply_voltage_v: float
+
+    def shaft_rad_s_for(self, body_speed_mm_s: float) -> float:
+        return body_speed_mm_s / (self.sprocket_diameter_mm / 2.0) * self.differential_ratio
+
+
+@dataclass(frozen=True)
+class FirmwareConfig:
+    """Behaviour of the firmware. Times in seconds, speeds in mm/s."""
+
+    calibration: RobotCalibration
+    control_period_s: float = 0.02
+    host_timeout_s: float = 0.1
+    sensor_timeout_s: float = 0.1
+    max_speed_mm_s: float = 100.0  # host targets beyond this are clamped and reported
+    accel_limit_mm_s2: float = 100.0  # ramp limit of the speed reference
+    stop_decel_mm_s2: float = 200.0  # ramp used for controlled stops
+    #: PI on input-shaft speed error (duty per rad/s, duty per rad).
+    kp_duty_per_rad_s: float = 0.01
+    ki_duty_per_rad: float = 1.0
+    duty_limit: float = 0.95
+    #: Below this reference speed a stopping robot is considered stopped.
+    stopped_speed_mm_s: float = 0.5
+    #: Largest allowed alive-counter step between two accepted frames (E2E P01).
+    max_counter_delta: int = 3
+
+    def __post_init__(self) -> None:
+        for name in ("control_period_s", "host_timeout_s", "sensor_timeout_s",
+                     "max_speed_mm_s", "accel_limit_mm_s2", "stop_decel_mm_s2",
+                     "duty_limit"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value <= 0.0:
+                raise ConfigError(f"firmware {name}: must be positive, got {value}")
+        if self.duty_limit > 1.0:
+            raise ConfigError("firmware duty_limit: at most 1")

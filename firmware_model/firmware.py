@@ -1,0 +1,340 @@
+"""The motor-driver firmware: state machine, input-shaft speed control, watchdogs.
+
+It talks only through its ports: frames in and out of a :class:`BusPort`, time from a
+:class:`Clock` (real-time) or from the plant's SIM_Sync frames (lockstep). Frames are
+handled in arrival order; a control step runs on each SYNC (lockstep) or each period of
+the clock (real time) and uses everything received before it.
+
+States (numbers from the DBC's value table)::
+
+    BOOT -> IDLE --ARM--> ARMED --target != 0--> RUNNING
+    RUNNING --DISARM--> STOPPING -> IDLE
+    any active state --fault--> STOPPING (fault latched) -> FAULT --CLEAR--> IDLE
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import can
+
+from dbc import Codec, Decoded, E2EState, load_codec
+from firmware_model.config import FirmwareConfig
+from firmware_model.ports import BusPort, Clock
+from inpipe.errors import FrameError
+
+
+class State(enum.Enum):
+    BOOT = "BOOT"
+    IDLE = "IDLE"
+    ARMED = "ARMED"
+    RUNNING = "RUNNING"
+    STOPPING = "STOPPING"
+    FAULT = "FAULT"
+
+
+class Fault(enum.Enum):
+    NONE = "NONE"
+    OVERCURRENT = "OVERCURRENT"
+    HOST_TIMEOUT = "HOST_TIMEOUT"
+    SENSOR_TIMEOUT = "SENSOR_TIMEOUT"
+    SYNC_TIMEOUT = "SYNC_TIMEOUT"
+    BABBLING = "BABBLING"
+    E2E = "E2E"
+    BUS_ERROR = "BUS_ERROR"
+
+
+class Request(enum.Enum):
+    NONE = "NONE"
+    ARM = "ARM"
+    DISARM = "DISARM"
+    CLEAR = "CLEAR"
+
+
+_ACTIVE = (State.ARMED, State.RUNNING, State.STOPPING)
+
+
+@dataclass
+class Counters:
+    """Frame accounting; ``rejected_*`` frames were never used."""
+
+    received: int = 0
+    rejected_decode: int = 0  # unknown ID, bad length, bad CRC
+    rejected_counter: int = 0  # repeated alive counter or a jump beyond the allowed gap
+    ignored: int = 0  # valid frames not meant for the firmware
+    clamped_commands: int = 0
+
+    @property
+    def rejected(self) -> int:
+        return self.rejected_decode + self.rejected_counter
+
+
+@dataclass
+class _Encoder:
+    """Unwraps a wrapping counter signal into a running total."""
+
+    modulus: int
+    last: int | None = None
+    total: int = 0
+
+    def update(self, raw: int) -> int:
+        if self.last is not None:
+            delta = (raw - self.last) % self.modulus
+            if delta >= self.modulus // 2:
+                delta -= self.modulus
+            self.total += delta
+        self.last = raw
+        return self.total
+
+
+@dataclass
+class _Inputs:
+    """Latest sensor values, with the firmware time they arrived."""
+
+    shaft_total: int | None = None
+    shaft_time: float = -math.inf
+    sprocket_totals: tuple[int, int, int] | None = None
+    motor_current_a: float = 0.0
+    host_time: float = -math.inf
+    host_target_mm_s: float = 0.0
+    requests: list[Request] = field(default_factory=list)
+
+
+class Firmware:
+    """Firmware model. ``poll()`` handles what the bus holds; steps run on SYNC."""
+
+    def __init__(
+        self,
+        bus: BusPort,
+        config: FirmwareConfig,
+        codec: Codec | None = None,
+        clock: Clock | None = None,
+    ) -> None:
+        self.bus = bus
+        self.config = config
+        self.codec = codec or load_codec()
+        self.clock = clock
+        self.e2e = E2EState()
+        self.counters = Counters()
+        self.state = State.BOOT
+        self.fault = Fault.NONE
+        self.clamped = False
+        self.now = 0.0
+        self.cycle = 0
+        self.steps = 0
+        self.speed_ref_mm_s = 0.0
+        self.duty = 0.0
+        self._integral_rad = 0.0
+        self._last_shaft_total: int | None = None
+        self._last_shaft_step_time = 0.0
+        self._in = _Inputs()
+        self._rx_counters: dict[str, int] = {}
+        self._shaft = _Encoder(self.codec.wrap_modulus("PLANT_MotorEncoder", "ShaftCount"))
+        modulus = self.codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
+        self._sprockets = (_Encoder(modulus), _Encoder(modulus), _Encoder(modulus))
+        self._state_code = {v: k for k, v in self.codec.choices("FW_Heartbeat", "State").items()}
+        self._fault_code = {v: k for k, v in self.codec.choices("FW_Heartbeat", "Fault").items()}
+        self._request_of = {k: Request(v) for k, v in
+                            self.codec.choices("HOST_Command", "Request").items()}
+        period = config.control_period_s
+        self._every = {
+            name: max(1, round((self.codec.info(name).cycle_time_s or period) / period))
+            for name in ("FW_Heartbeat", "FW_Status")
+        }
+        self._handlers: dict[str, Callable[[Decoded], None]] = {
+            "HOST_Command": self._on_host_command,
+            "SIM_Sync": self._on_sync,
+            "PLANT_MotorEncoder": self._on_motor_encoder,
+            "PLANT_TrackEncoders": self._on_track_encoders,
+        }
+        self._last_sprocket_totals: tuple[int, int, int] | None = None
+        self.measured_speed_mm_s = 0.0
+
+    @property
+    def fault_latched(self) -> bool:
+        return self.fault is not Fault.NONE
+
+    # -- receiving ---------------------------------------------------------------------
+    def poll(self) -> int:
+        """Handle every frame already waiting on the bus; returns how many."""
+        handled = 0
+        while (msg := self.bus.recv(timeout=0.0)) is not None:
+            self.handle(msg)
+            handled += 1
+        return handled
+
+    def handle(self, msg: can.Message) -> None:
+        """Handle one received frame (decode, end-to-end checks, dispatch)."""
+        self.counters.received += 1
+        try:
+            decoded = self.codec.decode(msg)
+        except FrameError:
+            self.counters.rejected_decode += 1
+            return
+        handler = self._handlers.get(decoded.name)
+        if handler is None:
+            self.counters.ignored += 1
+            return
+        if decoded.counter is not None and not self._counter_ok(decoded.name, decoded.counter):
+            self.counters.rejected_counter += 1
+            return
+        handler(decoded)
+
+    def _counter_ok(self, name: str, counter: int) -> bool:
+        last = self._rx_counters.get(name)
+        self._rx_counters[name] = counter
+        if last is None:
+            return True
+        delta = (counter - last) % 15
+        return 0 < delta <= self.config.max_counter_delta
+
+    def _time(self) -> float:
+        return self.clock.now() if self.clock is not None else self.now
+
+    def _on_host_command(self, d: Decoded) -> None:
+        self._in.host_time = self._time()
+        target = float(d.signals["TargetSpeed"])
+        limit = self.config.max_speed_mm_s
+        self.clamped = abs(target) > limit
+        if self.clamped:
+            self.counters.clamped_commands += 1
+            target = math.copysign(limit, target)
+        self._in.host_target_mm_s = target
+        request = self._request_of.get(int(d.signals["Request"]), Request.NONE)
+        if request is not Request.NONE:
+            self._in.requests.append(request)
+
+    def _on_sync(self, d: Decoded) -> None:
+        if self.clock is None:
+            self.now = float(d.signals["SimTime"])
+            self.cycle = int(d.signals["Cycle"])
+            self.step()
+
+    def _on_motor_encoder(self, d: Decoded) -> None:
+        self._in.shaft_total = self._shaft.update(int(d.signals["ShaftCount"]))
+        self._in.shaft_time = self._time()
+        self._in.motor_current_a = float(d.signals["MotorCurrent"])
+
+    def _on_track_encoders(self, d: Decoded) -> None:
+        self._in.sprocket_totals = (
+            self._sprockets[0].update(int(d.signals["CountA"])),
+            self._sprockets[1].update(int(d.signals["CountB"])),
+            self._sprockets[2].update(int(d.signals["CountC"])),
+        )
+
+    # -- control step ------------------------------------------------------------------
+    def latch_fault(self, fault: Fault) -> None:
+        """Begin a controlled stop and latch ``fault`` until an explicit CLEAR."""
+        if self.fault is Fault.NONE:
+            self.fault = fault
+        if self.state in (State.ARMED, State.RUNNING):
+            self.state = State.STOPPING
+        elif self.state in (State.BOOT, State.IDLE):
+            self.state = State.FAULT
+
+    def step(self) -> None:
+        """One control period: watchdogs, state machine, speed control, frames out."""
+        cfg = self.config
+        now = self._time()
+        dt = cfg.control_period_s
+        if self.state is State.BOOT:
+            self.state = State.IDLE
+        self._apply_requests()
+        if self.state in _ACTIVE:
+            if now - self._in.host_time > cfg.host_timeout_s:
+                self.latch_fault(Fault.HOST_TIMEOUT)
+            if now - self._in.shaft_time > cfg.sensor_timeout_s:
+                self.latch_fault(Fault.SENSOR_TIMEOUT)
+        if self.state is State.ARMED and self._in.host_target_mm_s != 0.0:
+            self.state = State.RUNNING
+        # speed reference
+        if self.state is State.RUNNING:
+            target = self._in.host_target_mm_s
+            step = cfg.accel_limit_mm_s2 * dt
+        else:
+            target = 0.0
+            step = cfg.stop_decel_mm_s2 * dt
+        self.speed_ref_mm_s += max(-step, min(step, target - self.speed_ref_mm_s))
+        if self.state is State.STOPPING and abs(self.speed_ref_mm_s) < cfg.stopped_speed_mm_s:
+            self.speed_ref_mm_s = 0.0
+            self.state = State.FAULT if self.fault_latched else State.IDLE
+        self._control(dt)
+        self._measure_track_speed(dt)
+        self._send_outputs()
+        self.steps += 1
+
+    def _apply_requests(self) -> None:
+        for request in self._in.requests:
+            if request is Request.ARM and self.state is State.IDLE:
+                self.state = State.ARMED
+            elif request is Request.DISARM and self.state in (State.ARMED, State.RUNNING):
+                self.state = State.STOPPING
+            elif request is Request.CLEAR and self.state is State.FAULT:
+                self.fault = Fault.NONE
+                self.state = State.IDLE
+        self._in.requests.clear()
+
+    def _control(self, dt: float) -> None:
+        cfg = self.config
+        cal = cfg.calibration
+        drive = self.state in (State.RUNNING, State.STOPPING)
+        total = self._in.shaft_total
+        if not drive or total is None:
+            self.duty = 0.0
+            self._integral_rad = 0.0
+            self._last_shaft_total = total
+            return
+        turn = 2.0 * math.pi / cal.shaft_encoder_cpr
+        last = self._last_shaft_total if self._last_shaft_total is not None else total
+        moved_rad = (total - last) * turn
+        self._last_shaft_total = total
+        w_ref = cal.shaft_rad_s_for(self.speed_ref_mm_s)
+        w_meas = moved_rad / dt
+        error = w_ref - w_meas
+        feed_forward = w_ref / (cal.shaft_rad_s_per_volt * cal.supply_voltage_v)
+        integral = self._integral_rad + w_ref * dt - moved_rad
+        duty = feed_forward + cfg.kp_duty_per_rad_s * error + cfg.ki_duty_per_rad * integral
+        limit = cfg.duty_limit
+        if abs(duty) > limit:  # anti-windup: keep the integral where the output saturates
+            duty = math.copysign(limit, duty)
+            if (integral - self._integral_rad) * duty < 0.0:
+                self._integral_rad = integral
+        else:
+            self._integral_rad = integral
+        self.duty = duty
+
+    def _measure_track_speed(self, dt: float) -> None:
+        totals = self._in.sprocket_totals
+        if totals is not None and self._last_sprocket_totals is not None:
+            cal = self.config.calibration
+            mm_per_count = math.pi * cal.sprocket_diameter_mm / cal.sprocket_encoder_cpr
+            moved = sum(totals) - sum(self._last_sprocket_totals)
+            self.measured_speed_mm_s = moved / 3.0 * mm_per_count / dt
+        self._last_sprocket_totals = totals
+
+    def _send_outputs(self) -> None:
+        """Heartbeat and status first, the motor command last: in lockstep the plant
+        proceeds on the motor command, so everything else of this cycle precedes it."""
+        codec, e2e = self.codec, self.e2e
+        drive = self.state in (State.RUNNING, State.STOPPING)
+        if self.steps % self._every["FW_Heartbeat"] == 0:
+            self.bus.send(codec.message("FW_Heartbeat", {
+                "State": self._state_code[self.state.value],
+                "Fault": self._fault_code[self.fault.value],
+            }, e2e))
+        if self.steps % self._every["FW_Status"] == 0:
+            self.bus.send(codec.message("FW_Status", {
+                "Clamped": int(self.clamped),
+                "FaultLatched": int(self.fault_latched),
+                "TargetSpeed": self._in.host_target_mm_s,
+                "MeasuredSpeed": self.measured_speed_mm_s,
+                "RejectedFrames": min(self.counters.rejected, 65535),
+            }, e2e))
+        self.bus.send(codec.message("FW_MotorCommand", {
+            "Mode": 1 if drive else 0,
+            "Duty": self.duty * 100.0,
+            "SyncCycle": self.cycle,
+        }, e2e))

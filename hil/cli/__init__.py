@@ -1,0 +1,64 @@
+"""The ``inpipe`` command line: one module per command, each with ``add_subparser``."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Sequence
+from importlib import import_module
+from typing import NoReturn
+
+from inpipe.errors import InpipeError
+
+#: Command modules under hil.cli, in the order ``inpipe --help`` lists them.
+COMMANDS = ("run", "vm")
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with a single-line error (no usage block), exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = OneLineParser(
+        prog="inpipe",
+        description="Hardware-in-the-loop toolkit for a three-track in-pipe robot with a "
+                    "passive three-output differential.")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True,
+                                       parser_class=OneLineParser)
+    for name in COMMANDS:
+        try:
+            module = import_module(f"hil.cli.{name}")
+        except ModuleNotFoundError as err:
+            if err.name == f"hil.cli.{name}":
+                continue
+            raise
+        module.add_subparser(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return int(args.func(args) or 0)
+    except InpipeError as err:
+        print(f"inpipe {args.command}: error: {err}", file=sys.stderr)
+        return 1
+    except OSError as err:
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"inpipe {args.command}: error: {where}{err.strerror or err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"inpipe {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

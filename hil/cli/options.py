@@ -1,0 +1,64 @@
+"""Argument types and options shared by several commands."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from hil.buses import DEFAULT_INTERFACE
+from sim_plant import DIFFERENTIALS
+
+
+def angle_deg(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an angle in degrees: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"not a finite angle: {text!r}")
+    return value
+
+
+def seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer seed: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"seed must be >= 0, got {value}")
+    return value
+
+
+def param(text: str) -> tuple[str, str]:
+    name, sep, value = text.partition("=")
+    if not sep or not name or not value:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    return (name.strip(), value.strip())
+
+
+def add_scenario_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--network", default="paper", metavar="FILE",
+                        help="pipe network TOML file, or a built-in name (default: paper)")
+    parser.add_argument("--orientation", type=angle_deg, default=0.0, metavar="DEG",
+                        help="roll orientation mu of track A from the bends' inner side "
+                             "(default 0)")
+    parser.add_argument("--differential", choices=tuple(DIFFERENTIALS),
+                        default="three_output", help="drive train (default three_output)")
+    parser.add_argument("--seed", type=seed, default=1, help="noise seed (default 1)")
+    parser.add_argument("--param", type=param, action="append", default=[],
+                        metavar="NAME=VALUE", help="override a robot parameter "
+                        "(see sim_plant/params.py); repeatable")
+
+
+def add_bus_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--interface", default=DEFAULT_INTERFACE,
+                        help="python-can interface (default virtual)")
+    parser.add_argument("--channel", default=None,
+                        help="python-can channel (default: a fresh virtual channel)")
+    parser.add_argument("--bitrate", type=int, default=500_000,
+                        help="bit rate in bit/s (default 500000)")
+
+
+def output_path(text: str) -> Path:
+    return Path(text)

@@ -1,0 +1,150 @@
+"""The plant and host nodes: each owns a bus and speaks only in DBC frames.
+
+The plant node wraps the simulator: it turns sensor readings and ground truth into
+frames, owns the lockstep clock (SIM_Sync), stamps every frame of a cycle with simulated
+time, and waits for the firmware's motor command before integrating the next period.
+The host node plays the operator: arm, then command the scenario's target speed.
+"""
+
+from __future__ import annotations
+
+import time
+
+import can
+
+from dbc import Codec, E2EState, frame_bits_worst_case
+from hil.recorder import Recorder
+from inpipe.errors import FrameError, WaitTimeoutError
+from sim_plant import DriveInput, Plant
+
+
+class PlantNode:
+    """Simulator on the bus: sensor frames, truth frames and SYNC out; motor command in."""
+
+    def __init__(self, plant: Plant, bus: can.BusABC, codec: Codec, period_s: float,
+                 recorder: Recorder, bitrate: int = 500_000) -> None:
+        self.plant = plant
+        self.bus = bus
+        self.codec = codec
+        self.period_s = period_s
+        self.recorder = recorder
+        self.bitrate = bitrate
+        self.e2e = E2EState()
+        self.cycle = 0
+        self.drive = DriveInput(brake=True)
+        self.rejected = 0
+        self._stamp = 0.0
+        self._springs_every = max(1, round(
+            (codec.info("PLANT_Springs").cycle_time_s or period_s) / period_s))
+        self._sync_mask = codec.wrap_modulus("FW_MotorCommand", "SyncCycle") - 1
+
+    @property
+    def time_s(self) -> float:
+        return self.cycle * self.period_s
+
+    def _stamped(self, msg: can.Message) -> can.Message:
+        msg.timestamp = self._stamp
+        self._stamp += frame_bits_worst_case(len(msg.data)) / self.bitrate
+        return msg
+
+    def _send(self, name: str, signals: dict[str, float | int], protected: bool = True) -> None:
+        msg = self._stamped(self.codec.message(name, signals, self.e2e if protected else None,
+                                               timestamp=0.0))
+        self.bus.send(msg)
+        self.recorder.record(msg)
+
+    def send_cycle(self) -> None:
+        """Sensor frames, ground truth, then SIM_Sync for this cycle."""
+        self._stamp = self.time_s
+        r = self.plant.sense()
+        t = self.plant.truth()
+        self._send("PLANT_MotorEncoder", {"ShaftCount": r.shaft_count,
+                                          "MotorCurrent": r.motor_current_a,
+                                          "SupplyVoltage": r.supply_voltage_v})
+        a, b, c = r.sprocket_counts
+        self._send("PLANT_TrackEncoders", {"CountA": a, "CountB": b, "CountC": c})
+        gx, gy, gz = r.gyro_rad_s
+        self._send("PLANT_ImuGyro", {"GyroX": gx, "GyroY": gy, "GyroZ": gz})
+        ax, ay, az = r.accel_m_s2
+        self._send("PLANT_ImuAccel", {"AccelX": ax, "AccelY": ay, "AccelZ": az})
+        if self.cycle % self._springs_every == 0:
+            ca, cb, cc = r.compression_mm
+            self._send("PLANT_Springs", {"CompressionA": ca, "CompressionB": cb,
+                                         "CompressionC": cc})
+        self._send("SIM_TruthBody", {"Position": t.position_mm, "Speed": t.speed_mm_s,
+                                     "Segment": t.segment}, protected=False)
+        sa, sb, sc = t.slip
+        self._send("SIM_TruthSlip", {"SlipA": sa, "SlipB": sb, "SlipC": sc}, protected=False)
+        self._send("SIM_Sync", {"SimTime": self.time_s, "Cycle": self.cycle}, protected=False)
+
+    def wait_command(self, timeout_s: float) -> None:
+        """Record everything that arrives until this cycle's FW_MotorCommand.
+
+        ``timeout_s`` is wall-clock time (0 for a single-process run, where every frame is
+        already queued); on expiry the plant keeps the last command and raises.
+        """
+        deadline = time.monotonic() + timeout_s
+        while True:
+            remaining = max(0.0, deadline - time.monotonic())
+            msg = self.bus.recv(timeout=remaining)
+            if msg is None:
+                raise WaitTimeoutError(
+                    f"lockstep: no FW_MotorCommand for cycle {self.cycle} "
+                    f"within {timeout_s:g} s")
+            self.recorder.record(self._stamped(msg))
+            if msg.arbitration_id != self.codec.info("FW_MotorCommand").frame_id:
+                continue
+            try:
+                d = self.codec.decode(msg)
+            except FrameError:
+                self.rejected += 1
+                continue
+            if int(d.signals["SyncCycle"]) != self.cycle & self._sync_mask:
+                continue
+            self.drive = DriveInput(brake=int(d.signals["Mode"]) == 0,
+                                    duty=float(d.signals["Duty"]) / 100.0)
+            return
+
+    def integrate(self) -> None:
+        self.plant.step(self.period_s, self.drive)
+        self.cycle += 1
+
+
+class HostNode:
+    """Operator: arms the firmware and commands a target speed, paced by SIM_Sync."""
+
+    def __init__(self, bus: can.BusABC, codec: Codec, target_mm_s: float) -> None:
+        self.bus = bus
+        self.codec = codec
+        self.target_mm_s = target_mm_s
+        self.e2e = E2EState()
+        self.fw_state: str | None = None
+        self.first_command_s: float | None = None
+        self._period = codec.info("HOST_Command").cycle_time_s or 0.04
+        self._next_s = 0.0
+        self._states = codec.choices("FW_Heartbeat", "State")
+        self._requests = {v: k for k, v in codec.choices("HOST_Command", "Request").items()}
+
+    def poll(self) -> None:
+        while (msg := self.bus.recv(timeout=0.0)) is not None:
+            self.handle(msg)
+
+    def handle(self, msg: can.Message) -> None:
+        try:
+            d = self.codec.decode(msg)
+        except FrameError:
+            return
+        if d.name == "FW_Heartbeat":
+            self.fw_state = self._states.get(int(d.signals["State"]))
+        elif d.name == "SIM_Sync":
+            self.on_time(float(d.signals["SimTime"]))
+
+    def on_time(self, now_s: float) -> None:
+        if now_s + 1e-9 < self._next_s:
+            return
+        self._next_s += self._period
+        request = "ARM" if self.fw_state not in ("ARMED", "RUNNING") else "NONE"
+        self.bus.send(self.codec.message("HOST_Command", {
+            "Request": self._requests[request], "TargetSpeed": self.target_mm_s}, self.e2e))
+        if self.first_command_s is None and self.target_mm_s != 0.0:
+            self.first_command_s = now_s

@@ -1,0 +1,200 @@
+"""The run report, computed from the frames on the bus (truth frames included).
+
+Per pipe section: mean track speeds from the sprocket encoder counts, Kim's theoretical
+speeds, APE, largest true slip, mean spring compressions. Means are taken over the part
+of the section where the whole robot length is inside it ("steady"); a section too short
+for that gets its means over the time the robot's centre is in it and ``steady: false``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+import numpy as np
+
+from dbc import Codec, frame_bits_worst_case
+from inpipe.errors import FrameError
+from sim_plant.geometry import kim_track_speeds
+from sim_plant.network import Network
+from sim_plant.params import TRACKS, RobotParams
+
+PAPER_TRAVERSE_TIME_S = 60.04  # the paper's own figure (3016.49 mm / 50.24 mm/s)
+
+
+@dataclass
+class Series:
+    """Per-cycle samples, pushed at each SIM_Sync."""
+
+    time_s: list[float] = field(default_factory=list)
+    position_mm: list[float] = field(default_factory=list)
+    speed_mm_s: list[float] = field(default_factory=list)
+    counts: list[tuple[int, int, int]] = field(default_factory=list)
+    slip: list[tuple[float, float, float]] = field(default_factory=list)
+    compression_mm: list[tuple[float, float, float]] = field(default_factory=list)
+
+
+class ReportCollector:
+    """A frame sink: decodes what it is given and keeps the per-cycle series."""
+
+    def __init__(self, codec: Codec, bitrate: int = 500_000) -> None:
+        self.codec = codec
+        self.bitrate = bitrate
+        self.series = Series()
+        self.frames = 0
+        self.bits = 0
+        self.undecodable = 0
+        self.by_name: dict[str, int] = {}
+        self._modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
+        self._raw: tuple[int, int, int] | None = None
+        self._totals = (0, 0, 0)
+        self._truth: tuple[float, float] | None = None
+        self._slip = (0.0, 0.0, 0.0)
+        self._springs = (math.nan, math.nan, math.nan)
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.frames += 1
+        self.bits += frame_bits_worst_case(len(msg.data))
+        try:
+            d = self.codec.decode(msg)
+        except FrameError:
+            self.undecodable += 1
+            return
+        self.by_name[d.name] = self.by_name.get(d.name, 0) + 1
+        s = d.signals
+        if d.name == "PLANT_TrackEncoders":
+            raw = (int(s["CountA"]), int(s["CountB"]), int(s["CountC"]))
+            if self._raw is not None:
+                half = self._modulus // 2
+                self._totals = tuple(  # type: ignore[assignment]
+                    t + ((r - p + half) % self._modulus - half)
+                    for t, r, p in zip(self._totals, raw, self._raw, strict=True))
+            else:
+                self._totals = raw
+            self._raw = raw
+        elif d.name == "SIM_TruthBody":
+            self._truth = (float(s["Position"]), float(s["Speed"]))
+        elif d.name == "SIM_TruthSlip":
+            self._slip = (float(s["SlipA"]), float(s["SlipB"]), float(s["SlipC"]))
+        elif d.name == "PLANT_Springs":
+            self._springs = (float(s["CompressionA"]), float(s["CompressionB"]),
+                             float(s["CompressionC"]))
+        elif d.name == "SIM_Sync" and self._truth is not None:
+            ser = self.series
+            ser.time_s.append(float(s["SimTime"]))
+            ser.position_mm.append(self._truth[0])
+            ser.speed_mm_s.append(self._truth[1])
+            ser.counts.append(self._totals)
+            ser.slip.append(self._slip)
+            ser.compression_mm.append(self._springs)
+
+
+def _per_track(values: Any) -> dict[str, float]:
+    return {name: round(float(v), 4) for name, v in zip(TRACKS, values, strict=True)}
+
+
+#: Start-up ends once the mean track speed over this many cycles reaches
+#: STARTUP_FRACTION of the target (the firmware's ramp and the speed loop settling).
+STARTUP_WINDOW_CYCLES = 10
+STARTUP_FRACTION = 0.995
+
+
+def startup_end_index(counts: np.ndarray, t: np.ndarray, mm_per_count: float,
+                      target_mm_s: float) -> int:
+    """First cycle at which the robot runs at its commanded speed (see README)."""
+    n = STARTUP_WINDOW_CYCLES
+    if len(t) <= n:
+        return 0
+    mean_counts = counts.mean(axis=1)
+    speed = (mean_counts[n:] - mean_counts[:-n]) * mm_per_count / (t[n:] - t[:-n])
+    reached = np.nonzero(np.abs(speed) >= STARTUP_FRACTION * abs(target_mm_s))[0]
+    return int(reached[0]) + n if reached.size else 0
+
+
+def section_rows(collector: ReportCollector, network: Network, params: RobotParams,
+                 orientation_deg: float, target_mm_s: float) -> list[dict[str, Any]]:
+    ser = collector.series
+    t = np.asarray(ser.time_s)
+    pos = np.asarray(ser.position_mm)
+    counts = np.asarray(ser.counts, dtype=float)
+    slip = np.asarray(ser.slip)
+    comp = np.asarray(ser.compression_mm)
+    mm_per_count = math.pi * params.sprocket_diameter_mm / params.sprocket_encoder_cpr
+    half = params.robot_length_mm / 2.0
+    started = np.arange(len(t)) >= startup_end_index(counts, t, mm_per_count, target_mm_s)
+    rows = []
+    for seg in network.segments:
+        inside = np.nonzero((pos >= seg.s_start_mm) & (pos < seg.s_end_mm))[0]
+        if inside.size == 0:
+            continue
+        lo, hi = seg.s_start_mm + half, seg.s_end_mm - half
+        steady_idx = (np.nonzero((pos >= lo) & (pos <= hi) & started)[0] if hi > lo
+                      else inside[:0])
+        steady = steady_idx.size >= 2
+        idx = steady_idx if steady else inside
+        i0, i1 = int(idx[0]), int(idx[-1])
+        if i1 > i0:
+            speeds = (counts[i1] - counts[i0]) * mm_per_count / (t[i1] - t[i0])
+        else:
+            speeds = np.full(3, math.nan)
+        mu = orientation_deg - seg.plane_deg
+        theory = np.asarray(kim_track_speeds(target_mm_s, network.pipe_inner_radius_mm,
+                                             seg.radius_mm, mu))
+        ape = np.abs(speeds - theory) / theory * 100.0
+        window = comp[idx[0]:idx[-1] + 1]
+        window = window[~np.isnan(window).any(axis=1)]
+        rows.append({
+            "name": seg.name,
+            "kind": seg.kind,
+            "t_start_s": round(float(t[inside[0]]), 3),
+            "t_end_s": round(float(t[inside[-1]]), 3),
+            "length_mm": round(seg.length_mm, 2),
+            "mean_track_speed_mm_s": _per_track(speeds),
+            "theory_track_speed_mm_s": _per_track(theory),
+            "steady": steady,
+            "window_s": [round(float(t[i0]), 3), round(float(t[i1]), 3)],
+            "ape_percent": round(float(np.mean(ape)), 4),
+            "ape_max_percent": round(float(np.max(ape)), 4),
+            "max_abs_slip": _per_track(np.max(np.abs(slip[i0:i1 + 1]), axis=0)),
+            "mean_compression_mm": _per_track(
+                window.mean(axis=0) if window.size else np.full(3, math.nan)),
+        })
+    return rows
+
+
+def format_table(report: dict[str, Any]) -> str:
+    """The report as the paper lays it out: a row per section, then the totals."""
+    head = (f"inpipe run: network {report['scenario']}, mu = {report['orientation_deg']:g} deg, "
+            f"{report['differential']} differential, seed {report['seed']}")
+    cols = (f"{'section':<11}{'kind':<9}{'t [s]':>14}  {'v_A':>7}{'v_B':>7}{'v_C':>7}  "
+            f"{'th_A':>7}{'th_B':>7}{'th_C':>7}  {'APE %':>6}  {'max|slip|':>9}  "
+            f"{'c_A':>5}{'c_B':>5}{'c_C':>5} mm")
+    lines = [head, "", cols, "-" * len(cols)]
+    for row in report["sections"]:
+        v = row["mean_track_speed_mm_s"]
+        th = row["theory_track_speed_mm_s"]
+        c = row["mean_compression_mm"]
+        slip = max(row["max_abs_slip"].values())
+        mark = "" if row["steady"] else " *"
+        lines.append(
+            f"{row['name']:<11}{row['kind']:<9}{row['t_start_s']:>6.2f}-{row['t_end_s']:<7.2f}  "
+            f"{v['A']:>7.2f}{v['B']:>7.2f}{v['C']:>7.2f}  "
+            f"{th['A']:>7.2f}{th['B']:>7.2f}{th['C']:>7.2f}  {row['ape_percent']:>6.2f}  "
+            f"{slip:>9.4f}  {c['A']:>5.2f}{c['B']:>5.2f}{c['C']:>5.2f}{mark}")
+    lines.append("")
+    if any(not r["steady"] for r in report["sections"]):
+        lines.append("* not steady: the robot never lies wholly in this section; means over "
+                     "the time its centre is in it")
+    lines.append(
+        f"traverse time {report['traverse_time_s']:.2f} s, theory "
+        f"{report['theory_traverse_time_s']:.2f} s "
+        f"({report['traverse_time_error_percent']:+.2f} %; the paper quotes "
+        f"{PAPER_TRAVERSE_TIME_S} s), travel {report['travel_mm']:.2f} mm")
+    bus = report["bus"]
+    lines.append(f"bus: {bus['frames']} frames, {bus['frames_per_s']:.1f} frames/s, "
+                 f"{bus['load_percent_500k']:.1f} % of 500 kbit/s (worst-case stuffing)")
+    lines.append(f"wall time {report['wall_time_s']:.2f} s, real-time factor "
+                 f"{report['real_time_factor']:.1f}x, outcome {report['outcome']}")
+    return "\n".join(lines)

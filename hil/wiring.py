@@ -1,0 +1,37 @@
+"""Builds the firmware's configuration and calibration from the plant's parameters.
+
+The firmware model does not import the plant: its calibration is what hil/ tells it,
+taken from the one parameters module (``sim_plant.params``) and the DBC's cycle times.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from dbc import Codec
+from firmware_model import FirmwareConfig, RobotCalibration
+from sim_plant.params import RobotParams
+
+
+def calibration_from(params: RobotParams) -> RobotCalibration:
+    return RobotCalibration(
+        differential_ratio=params.differential_ratio,
+        sprocket_diameter_mm=params.sprocket_diameter_mm,
+        shaft_encoder_cpr=params.shaft_encoder_cpr,
+        sprocket_encoder_cpr=params.sprocket_encoder_cpr,
+        shaft_rad_s_per_volt=1.0 / (params.worm_ratio * params.motor_torque_constant_nm_per_a),
+        supply_voltage_v=params.supply_voltage_v,
+    )
+
+
+def control_period_s(codec: Codec) -> float:
+    """The control period is the motor command's cycle time in the DBC."""
+    period = codec.info("FW_MotorCommand").cycle_time_s
+    if period is None:
+        raise ValueError("FW_MotorCommand has no GenMsgCycleTime in the DBC")
+    return period
+
+
+def firmware_config_from(params: RobotParams, codec: Codec, **overrides: Any) -> FirmwareConfig:
+    return FirmwareConfig(calibration=calibration_from(params),
+                          control_period_s=control_period_s(codec), **overrides)

@@ -1,0 +1,337 @@
+"""Pipe networks: a centre line of straight and bend segments, read from TOML.
+
+Geometry conventions
+--------------------
+The centre line starts at the origin heading ``start_direction`` (world frame, z up).
+Along it runs a parallel-transported frame (t, n1, n2), n1 starting at ``start_normal``
+and n2 = t x n1. Roll angles (the robot's orientation, a bend's ``plane_deg``, a patch's
+``center_deg``) are measured in the (n1, n2) plane from n1 towards n2. A bend's
+``plane_deg`` is the roll angle of its centre of curvature, so a track at roll angle
+alpha sits at mu = alpha - plane_deg from the bend's inner side (Kim et al.'s mu).
+
+File format (see ``networks/paper.toml``)::
+
+    name = "paper"
+    pipe_inner_radius_mm = 137.96
+    start_direction = [0, 0, 1]
+    start_normal = [1, 0, 0]
+    [[segment]]                 # one table per segment, in order
+    name = "vertical"
+    kind = "straight"           # or "bend"
+    length_mm = 550.0           # straight only
+    angle_deg = 90.0            # bend only
+    radius_mm = 418.79          # bend only, centre-line radius
+    plane_deg = 0.0             # bend only, optional (default 0)
+    [[patch]]                   # optional wall patches with their own friction
+    segment = "horizontal"
+    start_mm = 0.0              # from the segment's start, along the centre line
+    length_mm = 350.0
+    center_deg = 0.0            # roll angle of the patch centre
+    width_deg = 60.0
+    friction = 0.05
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from inpipe.errors import NetworkFileError
+
+NETWORKS_DIR = Path(__file__).with_name("networks")
+Vector = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One piece of centre line; curvature is a 2-vector in the transported (n1, n2) frame."""
+
+    name: str
+    kind: str  # "straight" | "bend"
+    s_start_mm: float
+    length_mm: float
+    radius_mm: float | None = None
+    angle_deg: float | None = None
+    plane_deg: float = 0.0
+
+    @property
+    def s_end_mm(self) -> float:
+        return self.s_start_mm + self.length_mm
+
+    @property
+    def curvature_per_mm(self) -> tuple[float, float]:
+        if self.radius_mm is None:
+            return (0.0, 0.0)
+        k = 1.0 / self.radius_mm
+        phi = math.radians(self.plane_deg)
+        return (k * math.cos(phi), k * math.sin(phi))
+
+
+@dataclass(frozen=True)
+class WallPatch:
+    """A region of the pipe wall with its own friction coefficient."""
+
+    segment: str
+    s_start_mm: float  # absolute arc length
+    s_end_mm: float
+    center_deg: float
+    width_deg: float
+    friction: float
+
+    def covers_angle(self, roll_deg: float) -> bool:
+        delta = (roll_deg - self.center_deg + 180.0) % 360.0 - 180.0
+        return abs(delta) <= self.width_deg / 2.0
+
+
+@dataclass(frozen=True)
+class Frame:
+    """Position-independent orientation of the transported frame at one arc length."""
+
+    t: Vector
+    n1: Vector
+    n2: Vector
+
+
+def _rotate(v: Vector, axis: Vector, angle: float) -> Vector:
+    c, s = math.cos(angle), math.sin(angle)
+    return v * c + np.cross(axis, v) * s + axis * float(np.dot(axis, v)) * (1.0 - c)
+
+
+class Network:
+    """A pipe network: segments in order, wall patches, inner radius."""
+
+    def __init__(
+        self,
+        name: str,
+        pipe_inner_radius_mm: float,
+        segments: list[Segment],
+        patches: list[WallPatch],
+        start_direction: Vector,
+        start_normal: Vector,
+        source: Path | None = None,
+    ) -> None:
+        self.name = name
+        self.pipe_inner_radius_mm = pipe_inner_radius_mm
+        self.segments = segments
+        self.patches = patches
+        self.source = source
+        self._ends = np.array([seg.s_end_mm for seg in segments])
+        first = Frame(start_direction, start_normal, np.cross(start_direction, start_normal))
+        self._frames = [first]
+        for seg in segments:
+            self._frames.append(self._advance(self._frames[-1], seg, seg.length_mm))
+
+    @property
+    def length_mm(self) -> float:
+        return self.segments[-1].s_end_mm
+
+    def segment_index(self, s_mm: float) -> int:
+        index = int(np.searchsorted(self._ends, s_mm, side="right"))
+        return min(index, len(self.segments) - 1)
+
+    @staticmethod
+    def _advance(frame: Frame, seg: Segment, ds_mm: float) -> Frame:
+        if seg.radius_mm is None or ds_mm == 0.0:
+            return frame
+        phi = math.radians(seg.plane_deg)
+        towards_centre = math.cos(phi) * frame.n1 + math.sin(phi) * frame.n2
+        axis = np.cross(frame.t, towards_centre)
+        angle = ds_mm / seg.radius_mm
+        return Frame(*(_rotate(v, axis, angle) for v in (frame.t, frame.n1, frame.n2)))
+
+    def frame(self, s_mm: float) -> Frame:
+        """The transported frame (world coordinates) at arc length ``s_mm``."""
+        index = self.segment_index(s_mm)
+        seg = self.segments[index]
+        ds = min(max(s_mm - seg.s_start_mm, 0.0), seg.length_mm)
+        return self._advance(self._frames[index], seg, ds)
+
+    def mean_curvature(self, s_mm: float, window_mm: float) -> tuple[float, float]:
+        """Curvature 2-vector (1/mm, in the n1/n2 frame) averaged over a window centred
+        at ``s_mm``; beyond the network's ends the pipe counts as straight."""
+        lo, hi = s_mm - window_mm / 2.0, s_mm + window_mm / 2.0
+        k1 = k2 = 0.0
+        for seg in self.segments:
+            if seg.radius_mm is None or seg.s_end_mm <= lo or seg.s_start_mm >= hi:
+                continue
+            overlap = min(hi, seg.s_end_mm) - max(lo, seg.s_start_mm)
+            c1, c2 = seg.curvature_per_mm
+            k1 += c1 * overlap
+            k2 += c2 * overlap
+        return (k1 / window_mm, k2 / window_mm)
+
+    def contact_friction(
+        self, s_mm: float, roll_deg: float, window_mm: float, base: float
+    ) -> float:
+        """Friction under a track at roll angle ``roll_deg`` whose contact spans a window
+        centred at ``s_mm``: wall patches count by the fraction of the window they cover."""
+        if not self.patches:
+            return base
+        lo, hi = s_mm - window_mm / 2.0, s_mm + window_mm / 2.0
+        mu = base
+        for patch in self.patches:
+            overlap = min(hi, patch.s_end_mm) - max(lo, patch.s_start_mm)
+            if overlap > 0.0 and patch.covers_angle(roll_deg):
+                mu += (patch.friction - base) * overlap / window_mm
+        return mu
+
+
+# -- loading -----------------------------------------------------------------------------
+class _Reader:
+    """Typed field access that names file, segment and field in every error."""
+
+    def __init__(self, path: Path, where: str, table: dict[str, Any]) -> None:
+        self.path, self.where, self.table = path, where, table
+
+    def fail(self, field: str, problem: str) -> NetworkFileError:
+        return NetworkFileError(f"{self.path}: {self.where}: field {field!r}: {problem}")
+
+    def number(self, field: str, *, default: float | None = None, positive: bool = False,
+               minimum: float | None = None) -> float:
+        if field not in self.table:
+            if default is not None:
+                return default
+            raise self.fail(field, "missing")
+        value = self.table[field]
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.fail(field, f"expected a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise self.fail(field, "must be finite")
+        if positive and value <= 0.0:
+            raise self.fail(field, f"must be positive, got {value:g}")
+        if minimum is not None and value < minimum:
+            raise self.fail(field, f"must be at least {minimum:g}, got {value:g}")
+        return value
+
+    def text(self, field: str, default: str | None = None) -> str:
+        value = self.table.get(field, default)
+        if not isinstance(value, str) or not value:
+            raise self.fail(field, "expected a non-empty string" if field in self.table
+                            else "missing")
+        return value
+
+    def unit_vector(self, field: str, default: tuple[float, float, float]) -> Vector:
+        value = self.table.get(field, list(default))
+        if (not isinstance(value, list) or len(value) != 3
+                or not all(isinstance(x, int | float) and not isinstance(x, bool)
+                           for x in value)):
+            raise self.fail(field, "expected a list of three numbers")
+        vec = np.array(value, dtype=float)
+        norm = float(np.linalg.norm(vec))
+        if not math.isfinite(norm) or norm == 0.0:
+            raise self.fail(field, "must be a non-zero finite vector")
+        return vec / norm
+
+    def check_keys(self, allowed: set[str]) -> None:
+        for key in self.table:
+            if key not in allowed:
+                raise self.fail(key, "unknown field")
+
+
+_TOP = {"name", "description", "pipe_inner_radius_mm", "start_direction", "start_normal",
+        "segment", "patch"}
+_STRAIGHT = {"name", "kind", "length_mm"}
+_BEND = {"name", "kind", "angle_deg", "radius_mm", "plane_deg"}
+_PATCH = {"segment", "start_mm", "length_mm", "center_deg", "width_deg", "friction"}
+
+
+def resolve_network_path(name_or_path: str | Path) -> Path:
+    """A path as given, or a bare name (``paper``) from the built-in networks folder."""
+    path = Path(name_or_path)
+    if path.suffix != ".toml" and not path.exists():
+        builtin = NETWORKS_DIR / f"{path.name}.toml"
+        if builtin.exists():
+            return builtin
+    return path
+
+
+def load_network(name_or_path: str | Path) -> Network:
+    """Read and validate a network file; every error is one :class:`NetworkFileError`."""
+    path = resolve_network_path(name_or_path)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise NetworkFileError(f"{path}: network file not found") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise NetworkFileError(f"{path}: cannot read: {err}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise NetworkFileError(f"{path}: not valid TOML: {err}") from None
+    top = _Reader(path, "top level", raw)
+    top.check_keys(_TOP)
+    radius = top.number("pipe_inner_radius_mm", positive=True)
+    direction = top.unit_vector("start_direction", (0.0, 0.0, 1.0))
+    normal = top.unit_vector("start_normal", (1.0, 0.0, 0.0))
+    normal = normal - direction * float(np.dot(normal, direction))
+    if float(np.linalg.norm(normal)) < 1e-9:
+        raise top.fail("start_normal", "must not be parallel to start_direction")
+    normal /= np.linalg.norm(normal)
+    tables = raw.get("segment")
+    if not isinstance(tables, list) or not tables:
+        raise top.fail("segment", "need at least one [[segment]] table")
+    segments: list[Segment] = []
+    s = 0.0
+    for index, table in enumerate(tables):
+        if not isinstance(table, dict):
+            raise top.fail("segment", f"entry {index + 1} is not a table")
+        label = table.get("name", f"#{index + 1}")
+        reader = _Reader(path, f"segment {index + 1} ({label})", table)
+        name = reader.text("name", f"segment{index + 1}")
+        kind = reader.text("kind")
+        if kind == "straight":
+            reader.check_keys(_STRAIGHT)
+            length = reader.number("length_mm", positive=True)
+            seg = Segment(name, kind, s, length)
+        elif kind == "bend":
+            reader.check_keys(_BEND)
+            angle = reader.number("angle_deg", positive=True)
+            bend_radius = reader.number("radius_mm", positive=True)
+            if bend_radius <= radius:
+                raise reader.fail("radius_mm", f"bend radius {bend_radius:g} mm must exceed "
+                                  f"the pipe inner radius {radius:g} mm")
+            plane = reader.number("plane_deg", default=0.0)
+            seg = Segment(name, kind, s, math.radians(angle) * bend_radius, bend_radius,
+                          angle, plane)
+        else:
+            raise reader.fail("kind", f"expected 'straight' or 'bend', got {kind!r}")
+        if any(other.name == name for other in segments):
+            raise reader.fail("name", f"duplicate segment name {name!r}")
+        segments.append(seg)
+        s = seg.s_end_mm
+    patches: list[WallPatch] = []
+    patch_tables = raw.get("patch", [])
+    if not isinstance(patch_tables, list):
+        raise top.fail("patch", "expected [[patch]] tables")
+    by_name = {seg.name: seg for seg in segments}
+    for index, table in enumerate(patch_tables):
+        if not isinstance(table, dict):
+            raise top.fail("patch", f"entry {index + 1} is not a table")
+        reader = _Reader(path, f"patch {index + 1}", table)
+        reader.check_keys(_PATCH)
+        seg_name = reader.text("segment")
+        if seg_name not in by_name:
+            raise reader.fail("segment", f"no segment named {seg_name!r}")
+        seg = by_name[seg_name]
+        start = reader.number("start_mm", minimum=0.0)
+        length = reader.number("length_mm", positive=True)
+        if start + length > seg.length_mm + 1e-9:
+            raise reader.fail("length_mm", f"patch ends past segment {seg_name!r} "
+                              f"({seg.length_mm:.2f} mm long)")
+        patches.append(WallPatch(
+            segment=seg_name,
+            s_start_mm=seg.s_start_mm + start,
+            s_end_mm=seg.s_start_mm + start + length,
+            center_deg=reader.number("center_deg", default=0.0),
+            width_deg=reader.number("width_deg", positive=True),
+            friction=reader.number("friction", minimum=0.0),
+        ))
+    name = raw.get("name", path.stem)
+    if not isinstance(name, str):
+        raise top.fail("name", "expected a string")
+    return Network(name, radius, segments, patches, direction, normal, source=path)

@@ -1,0 +1,128 @@
+"""The plant: drivetrain + geometry + sensors along a pipe network. Knows nothing of CAN.
+
+Inputs come in as :class:`DriveInput` (what the motor driver's power stage does), outputs
+go out as :class:`~sim_plant.sensors.SensorReadings` and, for evaluation only,
+:class:`Truth`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim_plant.drivetrain import Drivetrain
+from sim_plant.geometry import GeometryModel, TrackGeometry
+from sim_plant.network import Network
+from sim_plant.params import RobotParams
+from sim_plant.sensors import SensorModel, SensorReadings
+
+
+@dataclass(frozen=True)
+class DriveInput:
+    """Power-stage input: ``brake`` shorts the windings, otherwise ``duty`` in [-1, 1]."""
+
+    brake: bool = True
+    duty: float = 0.0
+
+
+@dataclass(frozen=True)
+class Truth:
+    """Ground truth at the plant's current time (simulation only)."""
+
+    time_s: float
+    position_mm: float
+    speed_mm_s: float
+    segment: int
+    slip: tuple[float, float, float]
+    track_speed_mm_s: tuple[float, float, float]
+    wall_speed_mm_s: tuple[float, float, float]
+    compression_mm: tuple[float, float, float]
+    current_a: float
+    shaft_speed_rpm: float
+
+
+class Plant:
+    """Robot in a pipe network. ``step(dt, drive)`` integrates with fixed substeps."""
+
+    def __init__(
+        self,
+        params: RobotParams,
+        network: Network,
+        orientation_deg: float,
+        differential: str,
+        rng: np.random.Generator,
+    ) -> None:
+        self.params = params
+        self.network = network
+        self.orientation_deg = orientation_deg
+        self.drivetrain = Drivetrain(params, differential)
+        self.geometry = GeometryModel(params, network, orientation_deg)
+        self.sensors = SensorModel(params, rng)
+        half = params.robot_length_mm / 2.0
+        if network.length_mm <= params.robot_length_mm:
+            raise ValueError(f"network {network.name!r} is shorter than the robot")
+        self.start_mm = half
+        self.end_mm = network.length_mm - half
+        self.state = self.drivetrain.initial_state(self.start_mm)
+        self.time_s = 0.0
+        self._geo: TrackGeometry = self.geometry.at(self.state.position_mm)
+        self._accel_m_s2 = 0.0
+
+    @property
+    def finished(self) -> bool:
+        """The robot's centre has reached L_R / 2 before the network's end."""
+        return self.state.position_mm >= self.end_mm
+
+    def step(self, dt: float, drive: DriveInput) -> None:
+        n = self.params.substeps_per_period
+        h = dt / n
+        voltage = 0.0 if drive.brake else max(-1.0, min(1.0, drive.duty)) * \
+            self.params.supply_voltage_v
+        v0 = self.state.body_speed_m_s
+        for _ in range(n):
+            self._geo = self.geometry.at(self.state.position_mm)
+            self.drivetrain.step(self.state, voltage, self._geo, h)
+        self._geo = self.geometry.at(self.state.position_mm)
+        self._accel_m_s2 = (self.state.body_speed_m_s - v0) / dt
+        self.time_s += dt
+
+    def sense(self) -> SensorReadings:
+        st = self.state
+        geo = self._geo
+        angles = st.sprocket_angle_rad
+        return self.sensors.read(
+            shaft_angle_rad=st.shaft_angle_rad,
+            sprocket_angle_rad=(float(angles[0]), float(angles[1]), float(angles[2])),
+            current_a=st.current_a,
+            frame=self.network.frame(st.position_mm),
+            track_a_roll_deg=self.geometry.roll_deg[0],
+            curvature_per_mm=geo.curvature_per_mm,
+            speed_mm_s=st.body_speed_m_s * 1000.0,
+            accel_along_m_s2=self._accel_m_s2,
+            compression_mm=geo.compression_mm,
+        )
+
+    def truth(self) -> Truth:
+        st = self.state
+        geo = self._geo
+        w = self.drivetrain.shaft_speeds(st.q)
+        rs_mm = self.params.sprocket_diameter_mm / 2.0
+        v = st.body_speed_m_s * 1000.0
+        eps = self.params.slip_reference_speed_mm_s
+        track = tuple(float(rs_mm * w[j + 1]) for j in range(3))
+        wall = tuple(geo.wall_speed_ratio[j] * v for j in range(3))
+        slip = tuple((track[j] - wall[j]) / max(abs(track[j]), eps) for j in range(3))
+        return Truth(
+            time_s=self.time_s,
+            position_mm=st.position_mm,
+            speed_mm_s=v,
+            segment=self.network.segment_index(st.position_mm),
+            slip=(slip[0], slip[1], slip[2]),
+            track_speed_mm_s=(track[0], track[1], track[2]),
+            wall_speed_mm_s=(wall[0], wall[1], wall[2]),
+            compression_mm=(geo.compression_mm[0], geo.compression_mm[1],
+                            geo.compression_mm[2]),
+            current_a=st.current_a,
+            shaft_speed_rpm=float(w[0]) * 60.0 / (2.0 * np.pi),
+        )

@@ -1,0 +1,97 @@
+"""The paper's scenario end to end in lockstep: the figures the core issue asks for."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from hil.lockstep import Scenario, run_lockstep
+from sim_plant import PAPER_ROBOT
+
+pytestmark = pytest.mark.slow
+V = PAPER_ROBOT.nominal_track_speed_mm_s
+
+
+@pytest.fixture(scope="module")
+def paper_runs(tmp_path_factory):
+    out = {}
+    for mu in (0.0, 30.0, 60.0):
+        log = tmp_path_factory.mktemp(f"mu{mu:g}") / "run.log"
+        out[mu] = (run_lockstep(Scenario(orientation_deg=mu), log_path=log), log)
+    return out
+
+
+@pytest.fixture(scope="module")
+def locked_and_cascade():
+    return {d: run_lockstep(Scenario(differential=d)) for d in ("locked", "cascade")}
+
+
+@pytest.mark.parametrize("mu", [0.0, 30.0, 60.0])
+def test_paper_figures(paper_runs, mu):
+    report = paper_runs[mu][0].report
+    assert report["outcome"] == "completed"
+    for row in report["sections"]:
+        if not row["steady"]:
+            continue
+        if row["kind"] == "bend":
+            assert row["ape_max_percent"] <= 1.0, row
+        else:
+            for v in row["mean_track_speed_mm_s"].values():
+                assert abs(v - V) / V * 100.0 <= 0.5, row
+    assert abs(report["traverse_time_s"] - 56.17) / 56.17 * 100.0 <= 1.0
+    assert report["theory_traverse_time_s"] == pytest.approx(56.17, abs=0.01)
+    steady = [r["steady"] for r in report["sections"]]
+    assert steady == [True, True, True, True, False]  # the final 150 mm is never filled
+
+
+def test_report_keys(paper_runs):
+    report = paper_runs[0.0][0].report
+    for key in ("scenario", "orientation_deg", "differential", "seed", "traverse_time_s",
+                "theory_traverse_time_s", "travel_mm", "sections", "bus", "wall_time_s",
+                "real_time_factor"):
+        assert key in report
+    row = report["sections"][1]
+    for key in ("name", "kind", "t_start_s", "t_end_s", "length_mm", "mean_track_speed_mm_s",
+                "theory_track_speed_mm_s", "steady", "ape_percent", "max_abs_slip",
+                "mean_compression_mm"):
+        assert key in row
+    assert set(report["bus"]) >= {"frames", "frames_per_s", "load_percent_500k"}
+    assert report["bus"]["load_percent_500k"] <= 30.0
+
+
+def test_bend_compression_grows_by_about_1_5_mm(paper_runs):
+    u_bend = paper_runs[0.0][0].report["sections"][3]
+    mean = sum(u_bend["mean_compression_mm"].values()) / 3.0
+    assert mean - PAPER_ROBOT.spring_preload_mm == pytest.approx(1.5, abs=0.15)
+
+
+def test_cantools_decodes_every_frame_of_the_log(paper_runs):
+    result, log = paper_runs[0.0]
+    out = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line",
+                          "dbc/inpipe.dbc"], stdin=log.open("rb"), capture_output=True,
+                         check=True, cwd=str(__import__("tests.conftest").conftest.ROOT))
+    lines = out.stdout.decode().splitlines()
+    assert len(lines) == result.report["bus"]["frames"]
+    assert not [line for line in lines if "Unknown frame id" in line or "::" not in line]
+    assert sum("SIM_Sync(" in line for line in lines) == result.report["bus"]["by_message"][
+        "SIM_Sync"]
+
+
+def bend_slips(report):
+    return [max(r["max_abs_slip"].values()) for r in report["sections"]
+            if r["kind"] == "bend" and r["steady"]]
+
+
+def test_locked_drive_slips_ten_times_more_in_bends(paper_runs, locked_and_cascade):
+    three = max(bend_slips(paper_runs[0.0][0].report))
+    locked = max(bend_slips(locked_and_cascade["locked"].report))
+    assert locked >= 10.0 * three
+
+
+def test_cascade_slips_most_on_its_half_torque_output(locked_and_cascade):
+    for row in locked_and_cascade["cascade"].report["sections"]:
+        if row["kind"] == "bend" and row["steady"]:
+            slip = row["max_abs_slip"]
+            assert slip["A"] > 1.5 * max(slip["B"], slip["C"]), row
