@@ -98,9 +98,16 @@ class Frame:
     n2: Vector
 
 
+def cross3(a: Vector, b: Vector) -> Vector:
+    """Cross product of two 3-vectors (numpy's general ``cross`` is slow at this size)."""
+    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]))
+
+
 def _rotate(v: Vector, axis: Vector, angle: float) -> Vector:
     c, s = math.cos(angle), math.sin(angle)
-    return v * c + np.cross(axis, v) * s + axis * float(np.dot(axis, v)) * (1.0 - c)
+    dot = float(axis[0] * v[0] + axis[1] * v[1] + axis[2] * v[2])
+    return v * c + cross3(axis, v) * s + axis * (dot * (1.0 - c))
 
 
 class Network:
@@ -122,7 +129,7 @@ class Network:
         self.patches = patches
         self.source = source
         self._ends = np.array([seg.s_end_mm for seg in segments])
-        first = Frame(start_direction, start_normal, np.cross(start_direction, start_normal))
+        first = Frame(start_direction, start_normal, cross3(start_direction, start_normal))
         self._frames = [first]
         for seg in segments:
             self._frames.append(self._advance(self._frames[-1], seg, seg.length_mm))
@@ -141,7 +148,7 @@ class Network:
             return frame
         phi = math.radians(seg.plane_deg)
         towards_centre = math.cos(phi) * frame.n1 + math.sin(phi) * frame.n2
-        axis = np.cross(frame.t, towards_centre)
+        axis = cross3(frame.t, towards_centre)
         angle = ds_mm / seg.radius_mm
         return Frame(*(_rotate(v, axis, angle) for v in (frame.t, frame.n1, frame.n2)))
 

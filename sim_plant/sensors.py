@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim_plant.network import Frame
+from sim_plant.network import Frame, cross3
 from sim_plant.params import GRAVITY_M_S2, RobotParams
 
 
@@ -56,9 +56,9 @@ class SensorModel:
         alpha = math.radians(track_a_roll_deg)
         x = frame.t
         y = math.cos(alpha) * frame.n1 + math.sin(alpha) * frame.n2
-        z = np.cross(x, y)
+        z = cross3(x, y)
         kappa = curvature_per_mm[0] * frame.n1 + curvature_per_mm[1] * frame.n2  # 1/mm
-        omega = np.cross(x, kappa) * speed_mm_s  # rad/s, world frame
+        omega = cross3(x, kappa) * speed_mm_s  # rad/s, world frame
         v_m_s = speed_mm_s / 1000.0
         force = (accel_along_m_s2 * x + v_m_s * v_m_s * kappa * 1000.0
                  - np.array([0.0, 0.0, -GRAVITY_M_S2]))
