@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from firmware_model.estimator import EstimatorConfig
 from inpipe.errors import ConfigError
 
 
@@ -44,6 +45,8 @@ class FirmwareConfig:
     stopped_speed_mm_s: float = 0.5
     #: Largest allowed alive-counter step between two accepted frames (E2E P01).
     max_counter_delta: int = 3
+    #: Slip/odometry estimator (firmware_model/estimator.py); None: not run.
+    estimator: EstimatorConfig | None = None
 
     def __post_init__(self) -> None:
         for name in ("control_period_s", "host_timeout_s", "sensor_timeout_s",

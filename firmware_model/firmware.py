@@ -23,6 +23,7 @@ import can
 
 from dbc import Codec, Decoded, E2EState, load_codec
 from firmware_model.config import FirmwareConfig
+from firmware_model.estimator import ESTIMATOR_INPUTS, Estimate, EstimatorFrontEnd
 from firmware_model.ports import BusPort, Clock
 from inpipe.errors import FrameError
 
@@ -152,6 +153,13 @@ class Firmware:
         }
         self._last_sprocket_totals: tuple[int, int, int] | None = None
         self.measured_speed_mm_s = 0.0
+        #: Slip/odometry estimator: fed every accepted frame, stepped each control period.
+        self.estimator = (None if config.estimator is None
+                          else EstimatorFrontEnd(config.estimator, self.codec))
+        self.estimate: Estimate | None = None
+        if self.estimator is not None:
+            for name in ESTIMATOR_INPUTS:
+                self._handlers.setdefault(name, self.estimator.on_frame)
 
     @property
     def fault_latched(self) -> bool:
@@ -182,6 +190,8 @@ class Firmware:
             self.counters.rejected_counter += 1
             return
         handler(decoded)
+        if self.estimator is not None and handler != self.estimator.on_frame:
+            self.estimator.on_frame(decoded)
 
     def _counter_ok(self, name: str, counter: int) -> bool:
         last = self._rx_counters.get(name)
@@ -263,6 +273,8 @@ class Firmware:
             self.state = State.FAULT if self.fault_latched else State.IDLE
         self._control(dt)
         self._measure_track_speed(dt)
+        if self.estimator is not None:
+            self.estimate = self.estimator.step(now)
         self._send_outputs()
         self.steps += 1
 
@@ -333,6 +345,9 @@ class Firmware:
                 "MeasuredSpeed": self.measured_speed_mm_s,
                 "RejectedFrames": min(self.counters.rejected, 65535),
             }, e2e))
+        if self.estimator is not None:
+            for name, signals in self.estimator.frame_signals():
+                self.bus.send(codec.message(name, signals, e2e))
         self.bus.send(codec.message("FW_MotorCommand", {
             "Mode": 1 if drive else 0,
             "Duty": self.duty * 100.0,

@@ -21,7 +21,9 @@ import numpy as np
 from dbc import Codec, load_codec
 from firmware_model import Firmware
 from hil.buses import DEFAULT_INTERFACE, fresh_virtual_channel, open_bus
+from hil.estimation import EstimationCollector, estimation_metrics, estimator_config_for
 from hil.nodes import HostNode, PlantNode
+from hil.overrides import applied_overrides, apply_network_overrides
 from hil.recorder import Recorder, open_log
 from hil.report import ReportCollector, section_rows
 from hil.wiring import control_period_s, firmware_config_from
@@ -42,6 +44,8 @@ class Scenario:
     target_mm_s: float | None = None  # None: the paper's 120 rpm input (50.265 mm/s)
     #: Give up (outcome "timeout") after this many times the theoretical traverse time.
     time_limit_factor: float = 3.0
+    #: Fit the odometer (idler) wheel and send its frame (``--no-odometer``: False).
+    odometer: bool = True
 
     def validate(self) -> None:
         if self.differential not in DIFFERENTIALS:
@@ -82,14 +86,15 @@ def run_lockstep(
     scenario.validate()
     codec = codec or load_codec()
     network = load_network(scenario.network)
-    params = scenario.params.validate()
+    params = apply_network_overrides(scenario.params, network).validate()
     rng = np.random.default_rng(scenario.seed)
     plant = Plant(params, network, scenario.orientation_deg % 360.0, scenario.differential,
                   rng)
     period = control_period_s(codec)
     log = open_log(log_path) if log_path is not None else None
     collector = ReportCollector(codec)
-    recorder = Recorder([collector], log)
+    estimation = EstimationCollector(codec)
+    recorder = Recorder([collector, estimation], log)
     if interface == "virtual" and channel is None:
         channel = fresh_virtual_channel()
     buses = [open_bus(interface, channel, receive_own_messages=False) for _ in range(3)]
@@ -97,8 +102,11 @@ def run_lockstep(
     try:
         plant_bus, host_bus, fw_bus = buses
         plant_node = PlantNode(plant, plant_bus, codec, period, recorder)
+        plant_node.odometer = scenario.odometer
         host = HostNode(host_bus, codec, scenario.target)
-        firmware = Firmware(fw_bus, firmware_config_from(params, codec), codec)
+        estimator = estimator_config_for(params, network, scenario.differential)
+        firmware = Firmware(fw_bus, firmware_config_from(params, codec, estimator=estimator),
+                            codec)
         travel = plant.end_mm - plant.start_mm
         theory_time = travel / scenario.target
         max_cycles = int(scenario.time_limit_factor * theory_time / period) + 100
@@ -152,6 +160,8 @@ def run_lockstep(
             "fault": firmware.fault.value,
             "rejected_frames": firmware.counters.rejected,
         },
+        "robot_overrides": applied_overrides(params, network),
+        "estimation": estimation_metrics(estimation, params, scenario.target),
         "sim_time_s": round(sim_time, 3),
         "wall_time_s": round(wall, 3),
         "real_time_factor": round(sim_time / wall, 2) if wall > 0 else None,

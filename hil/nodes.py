@@ -34,6 +34,8 @@ class PlantNode:
         self.drive = DriveInput(brake=True)
         self.rejected = 0
         self._stamp = 0.0
+        #: Send the odometer wheel's frame (a run option: the wheel is optional).
+        self.odometer = True
         self._springs_every = max(1, round(
             (codec.info("PLANT_Springs").cycle_time_s or period_s) / period_s))
         self._sync_mask = codec.wrap_modulus("FW_MotorCommand", "SyncCycle") - 1
@@ -71,6 +73,8 @@ class PlantNode:
             ca, cb, cc = r.compression_mm
             self._send("PLANT_Springs", {"CompressionA": ca, "CompressionB": cb,
                                          "CompressionC": cc})
+        if self.odometer:
+            self._send("PLANT_Odometer", {"OdometerCount": self.plant.odometer_count()})
         self._send("SIM_TruthBody", {"Position": t.position_mm, "Speed": t.speed_mm_s,
                                      "Segment": t.segment}, protected=False)
         sa, sb, sc = t.slip

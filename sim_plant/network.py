@@ -29,10 +29,13 @@ File format (see ``networks/paper.toml``)::
     center_deg = 0.0            # roll angle of the patch centre
     width_deg = 60.0
     friction = 0.05
+    [robot]                     # optional: robot parameters this scenario needs
+    spring_preload_mm = 0.67    # (names from sim_plant/params.py; --param still wins)
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass
@@ -43,6 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from inpipe.errors import NetworkFileError
+from sim_plant.params import RobotParams
 
 NETWORKS_DIR = Path(__file__).with_name("networks")
 Vector = NDArray[np.float64]
@@ -122,8 +126,11 @@ class Network:
         start_direction: Vector,
         start_normal: Vector,
         source: Path | None = None,
+        robot_overrides: dict[str, float] | None = None,
     ) -> None:
         self.name = name
+        #: Robot parameters the scenario sets (the file's optional [robot] table).
+        self.robot_overrides = dict(robot_overrides or {})
         self.pipe_inner_radius_mm = pipe_inner_radius_mm
         self.segments = segments
         self.patches = patches
@@ -243,7 +250,7 @@ class _Reader:
 
 
 _TOP = {"name", "description", "pipe_inner_radius_mm", "start_direction", "start_normal",
-        "segment", "patch"}
+        "segment", "patch", "robot"}
 _STRAIGHT = {"name", "kind", "length_mm"}
 _BEND = {"name", "kind", "angle_deg", "radius_mm", "plane_deg"}
 _PATCH = {"segment", "start_mm", "length_mm", "center_deg", "width_deg", "friction"}
@@ -338,7 +345,15 @@ def load_network(name_or_path: str | Path) -> Network:
             width_deg=reader.number("width_deg", positive=True),
             friction=reader.number("friction", minimum=0.0),
         ))
+    robot = raw.get("robot", {})
+    if not isinstance(robot, dict):
+        raise top.fail("robot", "expected a [robot] table")
+    known = {f.name for f in dataclasses.fields(RobotParams)}
+    reader = _Reader(path, "[robot]", robot)
+    reader.check_keys(known)
+    overrides = {key: reader.number(key, minimum=0.0) for key in robot}
     name = raw.get("name", path.stem)
     if not isinstance(name, str):
         raise top.fail("name", "expected a string")
-    return Network(name, radius, segments, patches, direction, normal, source=path)
+    return Network(name, radius, segments, patches, direction, normal, source=path,
+                   robot_overrides=overrides)

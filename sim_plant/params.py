@@ -76,6 +76,17 @@ class RobotParams:
     accel_bias_m_s2: float = 0.02
     spring_sensor_noise_mm: float = 0.02
     current_sensor_noise_a: float = 0.005
+    #: Odometer (idler) wheel: an unloaded measuring wheel on the body, spring-held
+    #: against the wall at this roll angle from track A (between A and B).
+    odometer_wheel_diameter_mm: float = 40.0
+    odometer_encoder_cpr: int = 8192
+    odometer_roll_deg: float = 60.0
+    #: True wheel diameter / nominal diameter - 1 (the firmware assumes nominal).
+    odometer_scale_error: float = 0.001
+    #: Mean slip of the unloaded wheel (it turns this fraction slower than the wall)
+    #: and the spread of its slow random variation (1 sigma, first-order, 2 s).
+    odometer_slip: float = 0.0005
+    odometer_slip_noise: float = 0.0003
     # simulation
     substeps_per_period: int = 20
 
@@ -102,6 +113,7 @@ class RobotParams:
             "worm_ratio", "shaft_encoder_cpr", "sprocket_encoder_cpr", "substeps_per_period",
             "contact_length_mm", "traction_slip_scale", "slip_reference_speed_mm_s",
             "rolling_reference_speed_mm_s", "worm_friction_speed_rad_s",
+            "odometer_wheel_diameter_mm", "odometer_encoder_cpr",
         )
         for name in positive:
             if getattr(self, name) <= 0:

@@ -14,6 +14,7 @@ import numpy as np
 from sim_plant.drivetrain import Drivetrain
 from sim_plant.geometry import GeometryModel, TrackGeometry
 from sim_plant.network import Network
+from sim_plant.odometer import OdometerWheel
 from sim_plant.params import RobotParams
 from sim_plant.sensors import SensorModel, SensorReadings
 
@@ -59,6 +60,8 @@ class Plant:
         self.drivetrain = Drivetrain(params, differential)
         self.geometry = GeometryModel(params, network, orientation_deg)
         self.sensors = SensorModel(params, rng)
+        # its own child stream, so the other sensors' noise does not depend on it
+        self.odometer = OdometerWheel(params, self.geometry.roll_deg[0], rng.spawn(1)[0])
         half = params.robot_length_mm / 2.0
         if network.length_mm <= params.robot_length_mm:
             raise ValueError(f"network {network.name!r} is shorter than the robot")
@@ -83,6 +86,10 @@ class Plant:
         for _ in range(n):
             self._geo = self.geometry.at(self.state.position_mm)
             self.drivetrain.step(self.state, voltage, self._geo, h)
+            self.odometer.advance(h, self.state.body_speed_m_s * 1000.0,
+                                  self._geo.curvature_per_mm,
+                                  self.network.pipe_inner_radius_mm)
+        self.odometer.end_period(dt)
         self._geo = self.geometry.at(self.state.position_mm)
         self._accel_m_s2 = (self.state.body_speed_m_s - v0) / dt
         self.time_s += dt
@@ -102,6 +109,10 @@ class Plant:
             accel_along_m_s2=self._accel_m_s2,
             compression_mm=geo.compression_mm,
         )
+
+    def odometer_count(self) -> int:
+        """The odometer wheel's unwrapped encoder count."""
+        return self.odometer.count()
 
     def truth(self) -> Truth:
         st = self.state

@@ -12,7 +12,7 @@ from typing import NoReturn
 from inpipe.errors import InpipeError
 
 #: Command modules under hil.cli, in the order ``inpipe --help`` lists them.
-COMMANDS = ("run", "vm")
+COMMANDS = ("run", "vm", "replay")
 
 
 class OneLineParser(argparse.ArgumentParser):

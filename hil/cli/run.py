@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -11,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli.options import add_bus_options, add_scenario_options, output_path
+from hil.estimation import format_estimation
 from hil.lockstep import Scenario, run_lockstep
 from hil.report import format_table
 from inpipe.errors import ConfigError
@@ -24,6 +26,9 @@ def add_subparser(subparsers: Any) -> None:
                     "lockstep (default: the paper's scenario on python-can's virtual bus).")
     add_scenario_options(parser)
     add_bus_options(parser)
+    parser.add_argument("--no-odometer", action="store_true",
+                        help="run without the odometer (idler) wheel: the estimator must then "
+                             "report common-mode slip as not observable")
     parser.add_argument("--log", type=output_path, metavar="FILE",
                         help="bus log; the suffix picks the format (.log candump, .asc, .blf)")
     parser.add_argument("--json", type=output_path, metavar="FILE", help="JSON report")
@@ -64,6 +69,7 @@ def _do_run(args: argparse.Namespace) -> int:
     params = PAPER_ROBOT.with_overrides(dict(args.param)) if args.param else PAPER_ROBOT
     scenario = Scenario(network=args.network, orientation_deg=args.orientation,
                         differential=args.differential, seed=args.seed, params=params)
+    scenario = dataclasses.replace(scenario, odometer=not args.no_odometer)
 
     def progress(done: float, sim_time: float) -> None:
         print(f"  {done * 100:5.1f} % of travel, t = {sim_time:6.2f} s", file=sys.stderr,
@@ -78,6 +84,7 @@ def _do_run(args: argparse.Namespace) -> int:
             args.log.unlink()  # nothing half-written
         raise
     print(format_table(result.report))
+    print(format_estimation(result.report))
     if args.json is not None:
         write_json_atomic(args.json, result.report)
     if args.plot is not None:

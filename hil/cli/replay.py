@@ -1,0 +1,65 @@
+"""``inpipe replay LOG``: feed a recorded run back through the firmware's estimator.
+
+The firmware model (and so its estimator) gets every frame of the log that it got live,
+in the same order; the estimate frames it sends are compared byte for byte with the
+ones in the log, and the estimation metrics are recomputed from the log's truth frames.
+The robot, network and differential must be those of the recorded run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from dbc import load_codec
+from hil.cli.options import add_scenario_options, output_path
+from hil.estimation import (
+    estimation_metrics,
+    estimator_config_for,
+    format_estimation,
+    read_log,
+    replay_frames,
+)
+from hil.overrides import apply_network_overrides
+from hil.wiring import firmware_config_from
+from sim_plant import PAPER_ROBOT, load_network
+
+
+def add_subparser(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "replay", help="re-run the firmware's estimator on a recorded log",
+        description="Feed a recorded bus log (.log candump, .asc, .blf) back through the "
+                    "firmware model offline; check its estimate frames against the log's "
+                    "and print the estimation metrics.")
+    parser.add_argument("log", type=Path, metavar="LOG", help="bus log of an inpipe run")
+    add_scenario_options(parser)
+    parser.add_argument("--json", type=output_path, metavar="FILE",
+                        help="write the recomputed estimation section as JSON")
+    parser.set_defaults(func=_do_replay)
+
+
+def _do_replay(args: argparse.Namespace) -> int:
+    codec = load_codec()
+    network = load_network(args.network)
+    params = PAPER_ROBOT.with_overrides(dict(args.param)) if args.param else PAPER_ROBOT
+    params = apply_network_overrides(params, network)
+    estimator = estimator_config_for(params, network, args.differential)
+    result = replay_frames(read_log(args.log),
+                           firmware_config_from(params, codec, estimator=estimator), codec)
+    metrics = estimation_metrics(result.collector, params, params.nominal_track_speed_mm_s)
+    print(format_estimation({"estimation": metrics}))
+    same = result.identical
+    print(f"replay: {len(result.replayed)} estimate frames recomputed, "
+          f"{len(result.live)} in the log: "
+          f"{'identical' if same else f'{result.mismatches()} differ'}")
+    if args.json is not None:
+        args.json.write_text(json.dumps({"identical": same, "estimation": metrics},
+                                        indent=2) + "\n", encoding="utf-8")
+    if not same:
+        print("replay: the estimates differ from the log (wrong --network, --differential "
+              "or --param?)", file=sys.stderr)
+        return 4
+    return 0

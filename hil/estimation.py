@@ -1,0 +1,340 @@
+"""Estimation metrics and offline replay, both computed from frames only.
+
+:class:`EstimationCollector` is a frame sink (like the report collector): it keeps, per
+control cycle, the truth (SIM_TruthBody, SIM_TruthSlip), the sprocket encoder totals and
+the firmware's estimate frames. :func:`estimation_metrics` turns that into the report's
+``estimation`` section. :func:`replay_log` feeds a recorded log back through a fresh
+firmware model (so through its estimator) and returns the estimate frames it sends, to be
+compared with the ones in the log.
+
+Metric definitions (README "Slip estimation"): slips are fractions; samples before the
+end of start-up (the same rule as the report's section means) are left out; RMSE and NEES
+use the cycles where the firmware flagged the track's estimate valid; a crossing is
+``|s|`` rising through 0.05 (re-armed below 0.04); an estimate crossing more than
+``MATCH_WINDOW_S`` away from every true crossing of that track is a false alarm.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from dbc import Codec, load_codec
+from firmware_model import Firmware
+from firmware_model.estimator import ESTIMATE_FRAMES, EstimatorConfig
+from hil.report import startup_end_index
+from inpipe.errors import ConfigError, FrameError
+from sim_plant.drivetrain import DIFFERENTIALS
+from sim_plant.network import Network
+from sim_plant.params import TRACKS, RobotParams
+
+SLIP_THRESHOLD = 0.05
+REARM_THRESHOLD = 0.04
+MATCH_WINDOW_S = 1.0
+
+
+def estimator_config_for(params: RobotParams, network: Network,
+                         differential: str) -> EstimatorConfig:
+    """What the firmware is told: robot calibration, pipe radius, differential law."""
+    weights = DIFFERENTIALS.get(differential)
+    if differential not in DIFFERENTIALS:
+        raise ConfigError(f"unknown differential {differential!r}")
+    return EstimatorConfig(
+        pipe_inner_radius_mm=network.pipe_inner_radius_mm,
+        sprocket_diameter_mm=params.sprocket_diameter_mm,
+        sprocket_encoder_cpr=params.sprocket_encoder_cpr,
+        shaft_encoder_cpr=params.shaft_encoder_cpr,
+        differential_ratio=params.differential_ratio,
+        differential_weights=weights if weights is not None else (1 / 3, 1 / 3, 1 / 3),
+        odometer_wheel_diameter_mm=params.odometer_wheel_diameter_mm,
+        odometer_encoder_cpr=params.odometer_encoder_cpr,
+        odometer_roll_deg=params.odometer_roll_deg,
+        gyro_noise_rad_s=params.gyro_noise_rad_s,
+        initial_gyro_bias_std_rad_s=max(params.gyro_bias_rad_s, 1e-5),
+    )
+
+
+@dataclass
+class EstimationSeries:
+    """One row per firmware estimate (paired with that cycle's truth)."""
+
+    time_s: list[float] = field(default_factory=list)
+    true_position_mm: list[float] = field(default_factory=list)
+    true_slip: list[tuple[float, float, float]] = field(default_factory=list)
+    counts: list[tuple[int, int, int]] = field(default_factory=list)
+    slip: list[tuple[float, float, float]] = field(default_factory=list)
+    slip_std: list[tuple[float, float, float]] = field(default_factory=list)
+    valid: list[tuple[bool, bool, bool]] = field(default_factory=list)
+    common_mode: list[bool] = field(default_factory=list)
+    distance_mm: list[float] = field(default_factory=list)
+    distance_std_mm: list[float] = field(default_factory=list)
+    speed_mm_s: list[float] = field(default_factory=list)
+    curvature_per_m: list[float] = field(default_factory=list)
+    orientation_deg: list[float] = field(default_factory=list)
+    bend_valid: list[bool] = field(default_factory=list)
+
+
+class EstimationCollector:
+    """Frame sink: truth, encoder totals and the firmware's estimates per cycle."""
+
+    def __init__(self, codec: Codec) -> None:
+        self.codec = codec
+        self.series = EstimationSeries()
+        self.odometer_frames = 0
+        self._modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
+        self._raw: tuple[int, int, int] | None = None
+        self._totals = (0, 0, 0)
+        self._position = math.nan
+        self._slip = (math.nan, math.nan, math.nan)
+        self._time = math.nan
+        self._est: dict[str, dict[str, float]] = {}
+
+    def on_message_received(self, msg: can.Message) -> None:
+        try:
+            d = self.codec.decode(msg)
+        except FrameError:
+            return
+        s = d.signals
+        if d.name == "PLANT_TrackEncoders":
+            raw = (int(s["CountA"]), int(s["CountB"]), int(s["CountC"]))
+            if self._raw is not None:
+                half = self._modulus // 2
+                a, b, c = (t + ((r - p + half) % self._modulus - half)
+                           for t, r, p in zip(self._totals, raw, self._raw, strict=True))
+                self._totals = (a, b, c)
+            self._raw = raw
+        elif d.name == "PLANT_Odometer":
+            self.odometer_frames += 1
+        elif d.name == "SIM_TruthBody":
+            self._position = float(s["Position"])
+        elif d.name == "SIM_TruthSlip":
+            self._slip = (float(s["SlipA"]), float(s["SlipB"]), float(s["SlipC"]))
+        elif d.name == "SIM_Sync":
+            self._time = float(s["SimTime"])
+            self._est = {}
+        elif d.name in ESTIMATE_FRAMES:
+            self._est[d.name] = {k: float(v) for k, v in s.items()}
+            if all(name in self._est for name in ESTIMATE_FRAMES):
+                self._push()
+                self._est = {}
+
+    def _push(self) -> None:
+        ser = self.series
+        slip = self._est["FW_SlipEstimate"]
+        std = self._est["FW_SlipStd"]
+        odo = self._est["FW_OdometryEstimate"]
+        bend = self._est["FW_BendEstimate"]
+        ser.time_s.append(self._time)
+        ser.true_position_mm.append(self._position)
+        ser.true_slip.append(self._slip)
+        ser.counts.append(self._totals)
+        ser.slip.append((slip["SlipA"], slip["SlipB"], slip["SlipC"]))
+        ser.slip_std.append((std["SlipStdA"], std["SlipStdB"], std["SlipStdC"]))
+        ser.valid.append((slip["ValidA"] == 1, slip["ValidB"] == 1, slip["ValidC"] == 1))
+        ser.common_mode.append(slip["CommonModeObservable"] == 1)
+        ser.distance_mm.append(odo["Distance"])
+        ser.speed_mm_s.append(odo["Speed"])
+        ser.distance_std_mm.append(bend["DistanceStd"])
+        ser.curvature_per_m.append(bend["Curvature"])
+        ser.orientation_deg.append(bend["BendOrientation"])
+        ser.bend_valid.append(bend["BendValid"] == 1)
+
+
+def _rising(times: np.ndarray, magnitude: np.ndarray, usable: np.ndarray) -> list[float]:
+    """Times at which ``magnitude`` rises through SLIP_THRESHOLD (where ``usable``); the
+    detector re-arms only once it has fallen below REARM_THRESHOLD (hysteresis)."""
+    out: list[float] = []
+    armed = True
+    for t, m, ok in zip(times, magnitude, usable, strict=True):
+        if not ok:
+            continue
+        if armed and m >= SLIP_THRESHOLD:
+            out.append(float(t))
+            armed = False
+        elif not armed and m < REARM_THRESHOLD:
+            armed = True
+    return out
+
+
+def _round(value: float | None, digits: int = 5) -> float | None:
+    if value is None or not math.isfinite(value):
+        return None
+    return round(value, digits)
+
+
+def estimation_metrics(collector: EstimationCollector, params: RobotParams,
+                       target_mm_s: float) -> dict[str, Any]:
+    """The report's ``estimation`` section (definitions in the module docstring)."""
+    ser = collector.series
+    n = len(ser.time_s)
+    odometer = collector.odometer_frames > 0
+    if n < 2:
+        return {"samples": n, "odometer_wheel": odometer}
+    t = np.asarray(ser.time_s)
+    counts = np.asarray(ser.counts, dtype=float)
+    mm_per_count = math.pi * params.sprocket_diameter_mm / params.sprocket_encoder_cpr
+    start = startup_end_index(counts, t, mm_per_count, target_mm_s)
+    true = np.asarray(ser.true_slip)[start:]
+    est = np.asarray(ser.slip)[start:]
+    std = np.asarray(ser.slip_std)[start:]
+    valid = np.asarray(ser.valid, dtype=bool)[start:]
+    tt = t[start:]
+    err = est - true
+    rmse: dict[str, float | None] = {}
+    max_err: dict[str, float | None] = {}
+    latency: dict[str, float | None] = {}
+    valid_fraction: dict[str, float] = {}
+    false_alarms = 0
+    nees_terms: list[np.ndarray] = []
+    for j, name in enumerate(TRACKS):
+        ok = valid[:, j]
+        valid_fraction[name] = round(float(ok.mean()), 4) if ok.size else 0.0
+        e = err[ok, j]
+        rmse[name] = _round(float(np.sqrt(np.mean(e * e)))) if e.size else None
+        max_err[name] = _round(float(np.max(np.abs(e)))) if e.size else None
+        if e.size:
+            nees_terms.append((e / np.maximum(std[ok, j], 1e-5)) ** 2)
+        true_cross = _rising(tt, np.abs(true[:, j]), np.ones_like(ok))
+        est_cross = _rising(tt, np.abs(est[:, j]), ok)
+        if true_cross:
+            after = [c for c in est_cross if c >= true_cross[0] - MATCH_WINDOW_S]
+            latency[name] = _round(after[0] - true_cross[0], 3) if after else None
+        else:
+            latency[name] = None
+        false_alarms += sum(
+            1 for c in est_cross
+            if not any(abs(c - tc) <= MATCH_WINDOW_S for tc in true_cross))
+    nees = float(np.mean(np.concatenate(nees_terms))) if nees_terms else math.nan
+    pos = np.asarray(ser.true_position_mm)
+    true_distance = float(pos[-1] - pos[0])
+    naive = float((counts[-1] - counts[0]).mean() * mm_per_count)
+    distance = float(ser.distance_mm[-1] - ser.distance_mm[0])
+    common = np.asarray(ser.common_mode, dtype=bool)[start:]
+    return {
+        "samples": n,
+        "odometer_wheel": odometer,
+        "slip_rmse": rmse,
+        "slip_max_abs_error": max_err,
+        "slip_valid_fraction": valid_fraction,
+        "common_mode_observable_fraction": round(float(common.mean()), 4)
+        if common.size else 0.0,
+        "detection_latency_s": latency,
+        "false_alarms": false_alarms,
+        "max_true_abs_slip": {name: _round(float(np.max(np.abs(true[:, j]))))
+                              for j, name in enumerate(TRACKS)} if true.size else {},
+        "true_distance_mm": round(true_distance, 2),
+        "estimated_distance_mm": round(distance, 2),
+        "final_distance_std_mm": round(float(ser.distance_std_mm[-1]), 2),
+        "distance_error_percent": _round((distance - true_distance) / true_distance * 100.0,
+                                         4) if true_distance else None,
+        "naive_distance_mm": round(naive, 2),
+        "naive_distance_error_percent": _round((naive - true_distance) / true_distance
+                                               * 100.0, 4) if true_distance else None,
+        "nees_mean": _round(nees, 3),
+        "nees_note": "mean over valid samples and tracks of ((est - true) / std)^2; "
+                     "1 for a consistent filter",
+    }
+
+
+# -- replay ----------------------------------------------------------------------------
+class _CaptureBus:
+    """A bus port that keeps what the firmware sends and never receives anything."""
+
+    def __init__(self) -> None:
+        self.sent: list[can.Message] = []
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.sent.append(msg)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        return None
+
+
+@dataclass
+class ReplayResult:
+    """Estimate frames as logged (live) and as recomputed offline, cycle by cycle."""
+
+    live: list[can.Message]
+    replayed: list[can.Message]
+    collector: EstimationCollector
+
+    @property
+    def identical(self) -> bool:
+        return len(self.live) == len(self.replayed) and all(
+            a.arbitration_id == b.arbitration_id and bytes(a.data) == bytes(b.data)
+            for a, b in zip(self.live, self.replayed, strict=True))
+
+    def mismatches(self) -> int:
+        count = abs(len(self.live) - len(self.replayed))
+        return count + sum(1 for a, b in zip(self.live, self.replayed, strict=False)
+                           if a.arbitration_id != b.arbitration_id
+                           or bytes(a.data) != bytes(b.data))
+
+
+def read_log(path: Path) -> Iterator[can.Message]:
+    """The frames of a python-can log (.log candump, .asc, .blf)."""
+    if not path.is_file():
+        raise ConfigError(f"{path}: log file not found")
+    yield from can.LogReader(str(path))
+
+
+def replay_frames(frames: Iterable[can.Message], firmware_config: Any,
+                  codec: Codec | None = None) -> ReplayResult:
+    """Feed a run's frames through a fresh firmware model, as the live firmware got them:
+    every frame not sent by the firmware, in log order (the firmware steps on SIM_Sync).
+    """
+    codec = codec or load_codec()
+    bus = _CaptureBus()
+    firmware = Firmware(bus, firmware_config, codec)
+    if firmware.estimator is None:
+        raise ConfigError("replay: the firmware configuration has no estimator")
+    estimate_ids = {codec.info(name).frame_id for name in ESTIMATE_FRAMES}
+    fw_ids = {i.frame_id for i in codec.messages if "FW" in i.senders}
+    collector = EstimationCollector(codec)
+    live: list[can.Message] = []
+    replayed: list[can.Message] = []
+    for msg in frames:
+        if msg.is_extended_id:
+            continue
+        if msg.arbitration_id in estimate_ids:
+            live.append(msg)
+        if msg.arbitration_id in fw_ids:
+            continue
+        collector.on_message_received(msg)
+        firmware.handle(msg)
+        for out in bus.sent:
+            if out.arbitration_id in estimate_ids:
+                replayed.append(out)
+                collector.on_message_received(out)
+        bus.sent.clear()
+    return ReplayResult(live, replayed, collector)
+
+
+def format_estimation(report: dict[str, Any]) -> str:
+    """One block of text for the run's ``estimation`` section."""
+    est = report.get("estimation") or {}
+    if "slip_rmse" not in est:
+        return "estimation: no estimates"
+
+    def tracks(values: dict[str, Any], scale: float = 1.0, digits: int = 2) -> str:
+        return " ".join(f"{k} {'-' if v is None else format(v * scale, f'.{digits}f')}"
+                        for k, v in values.items())
+
+    wheel = "with odometer wheel" if est["odometer_wheel"] else "WITHOUT odometer wheel"
+    lines = [
+        f"estimation ({wheel}): slip RMSE [points] {tracks(est['slip_rmse'], 100.0)}; "
+        f"valid {tracks(est['slip_valid_fraction'], 100.0, 0)} %; common mode observable "
+        f"{est['common_mode_observable_fraction'] * 100.0:.0f} %",
+        f"  detection latency [s] {tracks(est['detection_latency_s'], 1.0, 3)}; false alarms "
+        f"{est['false_alarms']}; mean NEES {est['nees_mean']}",
+        f"  distance error {est['distance_error_percent']:+.3f} % (naive odometry "
+        f"{est['naive_distance_error_percent']:+.3f} %), final one-sigma "
+        f"{est['final_distance_std_mm']:.1f} mm",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,58 @@
+"""The odometer (idler) wheel: an unloaded measuring wheel on the body.
+
+It is spring-held against the wall at roll angle ``odometer_roll_deg`` from track A, so in
+a bend the wall under it moves ``k = 1 - r (K . u)`` times as fast as the body's centre
+(the same bend kinematics as a track, geometry.py). It carries no load, so its slip is
+small: a mean ``odometer_slip`` plus a slow first-order random variation; its true
+diameter differs from the nominal one by ``odometer_scale_error``. Randomness comes from
+the generator passed in.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sim_plant.params import RobotParams
+
+#: Correlation time of the wheel's slip variation.
+SLIP_CORRELATION_S = 2.0
+
+
+class OdometerWheel:
+    """Integrates the wheel's angle from the body speed and the local curvature."""
+
+    def __init__(self, params: RobotParams, track_a_roll_deg: float,
+                 rng: np.random.Generator) -> None:
+        self.params = params
+        self.rng = rng
+        roll = math.radians(track_a_roll_deg + params.odometer_roll_deg)
+        self.unit = (math.cos(roll), math.sin(roll))
+        self.slip = params.odometer_slip
+        self.angle_rad = 0.0
+
+    def wall_speed_ratio(self, curvature_per_mm: tuple[float, float],
+                         pipe_radius_mm: float) -> float:
+        towards = curvature_per_mm[0] * self.unit[0] + curvature_per_mm[1] * self.unit[1]
+        return 1.0 - pipe_radius_mm * towards
+
+    def advance(self, h: float, speed_mm_s: float, curvature_per_mm: tuple[float, float],
+                pipe_radius_mm: float) -> None:
+        """Turn the wheel for ``h`` seconds at body speed ``speed_mm_s``."""
+        p = self.params
+        wall = self.wall_speed_ratio(curvature_per_mm, pipe_radius_mm) * speed_mm_s
+        radius = p.odometer_wheel_diameter_mm * (1.0 + p.odometer_scale_error) / 2.0
+        self.angle_rad += h * wall * (1.0 - self.slip) / radius
+
+    def end_period(self, dt: float) -> None:
+        """Update the slow slip variation once per control period."""
+        p = self.params
+        a = math.exp(-dt / SLIP_CORRELATION_S)
+        noise = p.odometer_slip_noise * math.sqrt(1.0 - a * a)
+        self.slip = (p.odometer_slip + a * (self.slip - p.odometer_slip)
+                     + noise * float(self.rng.standard_normal()))
+
+    def count(self) -> int:
+        """Unwrapped encoder count (nominal counts per revolution)."""
+        return math.floor(self.angle_rad / (2.0 * math.pi) * self.params.odometer_encoder_cpr)

@@ -1,0 +1,107 @@
+"""The slip estimator on synthetic measurements: no slip, a slip step, a bend, and the
+observability flags with and without the odometer wheel."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from dbc import Codec, E2EState
+from firmware_model.estimator import (
+    ESTIMATE_FRAMES,
+    Estimate,
+    EstimatorConfig,
+    Measurements,
+    SlipEstimator,
+    estimate_signals,
+)
+
+R_PIPE = 137.96
+CONFIG = EstimatorConfig(pipe_inner_radius_mm=R_PIPE, sprocket_diameter_mm=80.0,
+                         sprocket_encoder_cpr=16384, shaft_encoder_cpr=4096,
+                         differential_ratio=10.0)
+DT = 0.02
+
+
+def simulate(steps: int, *, slip=lambda k: (0.0, 0.0, 0.0), kappa_per_mm=0.0,
+             bend_deg=0.0, odometer=True, seed=3, speed=50.0) -> list[Estimate]:
+    """Robot at ``speed`` (after a ramp); the bend's centre at ``bend_deg`` from track A."""
+    rng = np.random.default_rng(seed)
+    est = SlipEstimator(CONFIG)
+    phi = math.radians(-bend_deg)  # centre direction in the body frame
+    c = (kappa_per_mm * math.cos(phi), kappa_per_mm * math.sin(phi))
+    out = []
+    for k in range(steps):
+        v = min(speed, 2.0 * (k + 1))
+        s = slip(k)
+        ratios = [1.0 - R_PIPE * (c[0] * math.cos(math.radians(a))
+                                  + c[1] * math.sin(math.radians(a))) for a in (0, 120, 240)]
+        tracks = [ratios[j] * v / (1.0 - s[j]) + float(rng.normal(0.0, 0.3)) for j in range(3)]
+        odo_ratio = 1.0 - R_PIPE * (c[0] * 0.5 + c[1] * math.sqrt(3) / 2)
+        m = Measurements(
+            track_speed_mm_s=(tracks[0], tracks[1], tracks[2]),
+            shaft_speed_mm_s=sum(tracks) / 3.0,
+            gyro_yz_rad_s=(-v * c[1] + float(rng.normal(0.0, 0.002)),
+                           v * c[0] + float(rng.normal(0.0, 0.002))),
+            odometer_speed_mm_s=odo_ratio * v + float(rng.normal(0.0, 0.3)) if odometer
+            else None,
+        )
+        est.step(DT, m)
+        out.append(est.estimate(k * DT))
+    return out
+
+
+def test_no_slip_straight_is_valid_and_near_zero():
+    run = simulate(500)
+    last = run[100:]
+    slips = np.array([e.slip for e in last])
+    assert np.sqrt(np.mean(slips ** 2)) < 0.004
+    assert all(all(e.slip_valid) and e.common_mode_observable for e in last)
+    travelled = DT * sum(min(50.0, 2.0 * (k + 1)) for k in range(500))
+    assert abs(run[-1].distance_mm - travelled) < 0.01 * travelled
+    assert not run[-1].bend_valid
+
+
+def test_slip_step_on_one_track_is_named_quickly():
+    step_at = 300
+    run = simulate(450, slip=lambda k: (0.0, 0.2 if k >= step_at else 0.0, 0.0))
+    crossed = [k for k, e in enumerate(run) if abs(e.slip[1]) >= 0.05]
+    assert crossed and step_at <= crossed[0] <= step_at + 2  # within 40 ms
+    assert abs(run[-1].slip[1] - 0.2) < 0.02
+    assert max(abs(e.slip[j]) for e in run for j in (0, 2)) < 0.05
+
+
+def test_without_odometer_common_mode_is_not_observable_in_straight_pipe():
+    run = simulate(500, odometer=False)
+    last = run[-1]
+    assert not last.common_mode_observable
+    assert not any(last.slip_valid)
+    assert min(last.slip_std) > CONFIG.valid_std
+    with_wheel = simulate(500, odometer=True)[-1]
+    assert max(with_wheel.slip_std) < CONFIG.valid_std < min(last.slip_std)
+
+
+@pytest.mark.parametrize("mu", [0.0, 30.0, 60.0, 200.0])
+def test_bend_curvature_and_orientation(mu):
+    run = simulate(400, kappa_per_mm=1 / 418.79, bend_deg=mu)
+    last = run[-1]
+    assert last.bend_valid
+    assert last.curvature_per_m == pytest.approx(1000 / 418.79, rel=0.03)
+    delta = (last.bend_orientation_deg - mu + 180.0) % 360.0 - 180.0
+    assert abs(delta) < 3.0
+    assert max(abs(s) for s in last.slip) < 0.01
+
+
+def test_estimate_frames_round_trip(codec: Codec):
+    est = simulate(100)[-1]
+    e2e = E2EState()
+    signals = estimate_signals(est)
+    assert tuple(name for name, _ in signals) == ESTIMATE_FRAMES
+    for name, values in signals:
+        decoded = codec.decode(codec.message(name, values, e2e)).signals
+        for key, value in values.items():
+            assert decoded[key] == pytest.approx(value, abs=0.01), (name, key)
+        assert codec.info(name).cycle_time_s == pytest.approx(0.02)
+        assert codec.info(name).protected
