@@ -251,6 +251,17 @@ class Codec:
             raise FrameError(f"{info.name}: multiplexed frames are not supported")
         return Decoded(info.name, cast(dict[str, Value], signals), counter)
 
+    def with_counter(self, msg: can.Message, counter: int) -> bytes:
+        """The payload of protected ``msg`` with its alive counter set to ``counter`` and
+        the CRC recomputed (fault injection: a sender whose counter freezes)."""
+        info = self._info.get(self.name_of(msg.arbitration_id) or "")
+        if info is None or info.e2e_data_id is None or len(msg.data) != info.length:
+            raise ValueError(f"0x{msg.arbitration_id:X}: not a protected frame of ours")
+        data = bytearray(msg.data)
+        data[1] = (data[1] & 0xF0) | (counter % COUNTER_MODULO)
+        p01.e2e_p01_protect(data, info.e2e_data_id, increment_counter=False)
+        return bytes(data)
+
     def decode_all(self, frames: Iterable[can.Message]) -> list[Decoded]:
         return [self.decode(f) for f in frames]
 

@@ -22,9 +22,12 @@ from dataclasses import dataclass, field
 import can
 
 from dbc import Codec, Decoded, E2EState, load_codec
+from dbc.codec import COUNTER_MODULO
+from dbc.counter import CounterCheck
 from firmware_model.config import FirmwareConfig
 from firmware_model.estimator import ESTIMATOR_INPUTS, Estimate, EstimatorFrontEnd
 from firmware_model.ports import BusPort, Clock
+from firmware_model.safety import SafetyMonitor
 from inpipe.errors import FrameError
 
 
@@ -56,6 +59,10 @@ class Request(enum.Enum):
 
 
 _ACTIVE = (State.ARMED, State.RUNNING, State.STOPPING)
+#: Float slack of the timeout comparisons: a gap of exactly the timeout is not beyond it.
+_TIME_EPS_S = 1e-9
+#: Longest gap between two encoder samples the PI integrates over (lost frames).
+_MAX_STEP_PERIODS = 5
 
 
 @dataclass
@@ -131,8 +138,13 @@ class Firmware:
         self._integral_rad = 0.0
         self._last_shaft_total: int | None = None
         self._last_shaft_step_time = 0.0
+        self._w_meas = 0.0  # input-shaft speed from the last two encoder samples
+        #: Encoder periods since the sample the PI last used, from the alive counters
+        #: (several when frames were lost); 0: no new sample.
+        self._shaft_periods = 0
+        self._shaft_counter: int | None = None
         self._in = _Inputs()
-        self._rx_counters: dict[str, int] = {}
+        self._counter_check = CounterCheck(config.max_counter_delta)
         self._shaft = _Encoder(self.codec.wrap_modulus("PLANT_MotorEncoder", "ShaftCount"))
         modulus = self.codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
         self._sprockets = (_Encoder(modulus), _Encoder(modulus), _Encoder(modulus))
@@ -153,6 +165,13 @@ class Firmware:
         }
         self._last_sprocket_totals: tuple[int, int, int] | None = None
         self.measured_speed_mm_s = 0.0
+        #: Bus-level checks (babbling, error frames, SYNC plausibility and loss).
+        self.safety = SafetyMonitor()
+        #: Monotonic clock of a serving loop, used only to notice a SYNC that stops
+        #: coming in lockstep (see :meth:`check_timeouts`); never for control.
+        self.watch_clock: Clock | None = None
+        #: Called with every frame that passed all checks and is about to be used.
+        self.on_accept: Callable[[can.Message], None] | None = None
         #: Slip/odometry estimator: fed every accepted frame, stepped each control period.
         self.estimator = (None if config.estimator is None
                           else EstimatorFrontEnd(config.estimator, self.codec))
@@ -164,6 +183,11 @@ class Firmware:
     @property
     def fault_latched(self) -> bool:
         return self.fault is not Fault.NONE
+
+    @property
+    def last_host_command_s(self) -> float:
+        """Firmware time of the last accepted host command (-inf: none yet)."""
+        return self._in.host_time
 
     # -- receiving ---------------------------------------------------------------------
     def poll(self) -> int:
@@ -177,6 +201,12 @@ class Firmware:
     def handle(self, msg: can.Message) -> None:
         """Handle one received frame (decode, end-to-end checks, dispatch)."""
         self.counters.received += 1
+        self.safety.on_frame()
+        if msg.is_error_frame:
+            self.counters.rejected_decode += 1
+            if self.safety.on_error_frame(msg, self._time()):
+                self.latch_fault(Fault.BUS_ERROR)
+            return
         try:
             decoded = self.codec.decode(msg)
         except FrameError:
@@ -189,17 +219,19 @@ class Firmware:
         if decoded.counter is not None and not self._counter_ok(decoded.name, decoded.counter):
             self.counters.rejected_counter += 1
             return
+        if decoded.name == "SIM_Sync" and not self.safety.sync_ok(
+                float(decoded.signals["SimTime"]), int(decoded.signals["Cycle"]),
+                self.config.control_period_s):
+            self.counters.rejected_decode += 1
+            return
+        if self.on_accept is not None:
+            self.on_accept(msg)
         handler(decoded)
         if self.estimator is not None and handler != self.estimator.on_frame:
             self.estimator.on_frame(decoded)
 
     def _counter_ok(self, name: str, counter: int) -> bool:
-        last = self._rx_counters.get(name)
-        self._rx_counters[name] = counter
-        if last is None:
-            return True
-        delta = (counter - last) % 15
-        return 0 < delta <= self.config.max_counter_delta
+        return self._counter_check.ok(name, counter)
 
     def _time(self) -> float:
         return self.clock.now() if self.clock is not None else self.now
@@ -217,7 +249,21 @@ class Firmware:
         if request is not Request.NONE:
             self._in.requests.append(request)
 
+    def check_timeouts(self, now: float) -> None:
+        """Called by a serving loop with monotonic time ``now`` (the ``watch_clock``'s):
+        a SYNC missing beyond the timeout in lockstep latches SYNC_TIMEOUT and brakes at
+        once (without SYNC there is no simulated time to ramp in)."""
+        if self.state in _ACTIVE and self.safety.sync_lost(now):
+            self.latch_fault(Fault.SYNC_TIMEOUT)
+            self.speed_ref_mm_s = 0.0
+            self.duty = 0.0
+            self._integral_rad = 0.0
+            self.state = State.FAULT
+            self.bus.send(self.codec.message("FW_MotorCommand", {
+                "Mode": 0, "Duty": 0.0, "SyncCycle": self.cycle}, self.e2e))
+
     def _on_sync(self, d: Decoded) -> None:
+        self.safety.sync_seen(None if self.watch_clock is None else self.watch_clock.now())
         if self.clock is None:
             self.now = float(d.signals["SimTime"])
             self.cycle = int(d.signals["Cycle"])
@@ -226,6 +272,9 @@ class Firmware:
     def _on_motor_encoder(self, d: Decoded) -> None:
         self._in.shaft_total = self._shaft.update(int(d.signals["ShaftCount"]))
         self._in.shaft_time = self._time()
+        last, self._shaft_counter = self._shaft_counter, d.counter
+        self._shaft_periods += 1 if last is None or d.counter is None else \
+            (d.counter - last) % COUNTER_MODULO
         self._in.motor_current_a = float(d.signals["MotorCurrent"])
 
     def _on_track_encoders(self, d: Decoded) -> None:
@@ -253,10 +302,12 @@ class Firmware:
         if self.state is State.BOOT:
             self.state = State.IDLE
         self._apply_requests()
+        if self.safety.end_period():
+            self.latch_fault(Fault.BABBLING)
         if self.state in _ACTIVE:
-            if now - self._in.host_time > cfg.host_timeout_s:
+            if now - self._in.host_time > cfg.host_timeout_s + _TIME_EPS_S:
                 self.latch_fault(Fault.HOST_TIMEOUT)
-            if now - self._in.shaft_time > cfg.sensor_timeout_s:
+            if now - self._in.shaft_time > cfg.sensor_timeout_s + _TIME_EPS_S:
                 self.latch_fault(Fault.SENSOR_TIMEOUT)
         if self.state is State.ARMED and self._in.host_target_mm_s != 0.0:
             self.state = State.RUNNING
@@ -298,16 +349,26 @@ class Firmware:
             self.duty = 0.0
             self._integral_rad = 0.0
             self._last_shaft_total = total
+            self._shaft_periods = 0
+            self._w_meas = 0.0
             return
         turn = 2.0 * math.pi / cal.shaft_encoder_cpr
-        last = self._last_shaft_total if self._last_shaft_total is not None else total
-        moved_rad = (total - last) * turn
-        self._last_shaft_total = total
         w_ref = cal.shaft_rad_s_for(self.speed_ref_mm_s)
-        w_meas = moved_rad / dt
+        if self._last_shaft_total is None or self._shaft_periods > 0:
+            # a new encoder sample: speed and position error over the encoder periods
+            # since the last one (more than one when frames were lost)
+            last = self._last_shaft_total if self._last_shaft_total is not None else total
+            span = dt * min(max(self._shaft_periods, 1), _MAX_STEP_PERIODS)
+            moved_rad = (total - last) * turn
+            self._last_shaft_total = total
+            self._shaft_periods = 0
+            self._w_meas = moved_rad / span
+            integral = self._integral_rad + w_ref * span - moved_rad
+        else:  # no new sample this period (a lost frame): hold measurement and integral
+            integral = self._integral_rad
+        w_meas = self._w_meas
         error = w_ref - w_meas
         feed_forward = w_ref / (cal.shaft_rad_s_per_volt * cal.supply_voltage_v)
-        integral = self._integral_rad + w_ref * dt - moved_rad
         duty = feed_forward + cfg.kp_duty_per_rad_s * error + cfg.ki_duty_per_rad * integral
         limit = cfg.duty_limit
         if abs(duty) > limit:  # anti-windup: keep the integral where the output saturates

@@ -22,13 +22,14 @@ from dbc import Codec, load_codec
 from firmware_model import Firmware
 from hil.buses import DEFAULT_INTERFACE, fresh_virtual_channel, open_bus
 from hil.estimation import EstimationCollector, estimation_metrics, estimator_config_for
+from hil.faults import FaultInjector, FaultPlan, FaultyBus
 from hil.nodes import HostNode, PlantNode
 from hil.overrides import applied_overrides, apply_network_overrides
 from hil.recorder import Recorder, open_log
 from hil.report import ReportCollector, section_rows
 from hil.wiring import control_period_s, firmware_config_from
-from inpipe.errors import ConfigError
-from sim_plant import DIFFERENTIALS, PAPER_ROBOT, Plant, RobotParams, load_network
+from inpipe.errors import ConfigError, WaitTimeoutError
+from sim_plant import DIFFERENTIALS, PAPER_ROBOT, DriveInput, Plant, RobotParams, load_network
 from sim_plant.network import Network
 
 
@@ -44,6 +45,8 @@ class Scenario:
     target_mm_s: float | None = None  # None: the paper's 120 rpm input (50.265 mm/s)
     #: Give up (outcome "timeout") after this many times the theoretical traverse time.
     time_limit_factor: float = 3.0
+    #: Faults injected into every node's transmissions (hil.faults); None: a clean bus.
+    faults: FaultPlan | None = None
     #: Fit the odometer (idler) wheel and send its frame (``--no-odometer``: False).
     odometer: bool = True
 
@@ -98,6 +101,12 @@ def run_lockstep(
     if interface == "virtual" and channel is None:
         channel = fresh_virtual_channel()
     buses = [open_bus(interface, channel, receive_own_messages=False) for _ in range(3)]
+    injector = None
+    if scenario.faults is not None:  # own RNG stream: the plant's noise stays the same
+        injector = FaultInjector(scenario.faults, np.random.default_rng([scenario.seed, 5]),
+                                 codec, clock=lambda: plant.time_s)
+        buses = [FaultyBus(b, injector) for b in buses]
+    faults = _FaultWatch(scenario.faults) if scenario.faults is not None else None
     wall0 = time.perf_counter()
     try:
         plant_bus, host_bus, fw_bus = buses
@@ -107,19 +116,33 @@ def run_lockstep(
         estimator = estimator_config_for(params, network, scenario.differential)
         firmware = Firmware(fw_bus, firmware_config_from(params, codec, estimator=estimator),
                             codec)
+        if injector is not None:
+            firmware.on_accept = plant_node.on_accept = injector.accept_hook
         travel = plant.end_mm - plant.start_mm
         theory_time = travel / scenario.target
         max_cycles = int(scenario.time_limit_factor * theory_time / period) + 100
         outcome = "timeout"
         next_progress = 0.1
+        missed = 0
         for _ in range(max_cycles):
             plant_node.send_cycle()
             host.poll()
             firmware.poll()
-            plant_node.wait_command(timeout_s=0.0 if interface == "virtual" else 1.0)
+            try:
+                plant_node.wait_command(timeout_s=0.0 if interface == "virtual" else 1.0)
+                missed = 0
+            except WaitTimeoutError:
+                if faults is None:
+                    raise
+                missed += 1  # the power stage holds the last command, then brakes
+                if missed * period > firmware.config.host_timeout_s:
+                    plant_node.drive = DriveInput(brake=True)
             plant_node.integrate()
             if plant.finished:
                 outcome = "completed"
+                break
+            if faults is not None and faults.update(firmware, plant.time_s):
+                outcome = "safe_stop"
                 break
             done = (plant.state.position_mm - plant.start_mm) / travel
             if progress is not None and done >= next_progress:
@@ -166,4 +189,62 @@ def run_lockstep(
         "wall_time_s": round(wall, 3),
         "real_time_factor": round(sim_time / wall, 2) if wall > 0 else None,
     }
-    return RunResult(report, collector, network, firmware)
+    extra: dict[str, Any] = {}
+    if faults is not None and injector is not None:
+        extra = faults.summary(injector, firmware, plant_node)
+        report["faults"] = extra
+    return RunResult(report, collector, network, firmware, extra)
+
+
+class _FaultWatch:
+    """Follows the firmware's state during a faulted run (simulated time only)."""
+
+    #: A run ends as a safe stop once the firmware has been in FAULT this long.
+    SETTLE_S = 2.0
+
+    def __init__(self, plan: FaultPlan) -> None:
+        self.plan = plan
+        self.was_running = False
+        self.left_running_s: float | None = None
+        self.last_host_s: float | None = None
+        self.fault_since: float | None = None
+        self.fault: str = "NONE"
+        self._host_before = -math.inf  # last host command accepted before this step
+
+    def update(self, firmware: Firmware, now: float) -> bool:
+        state = firmware.state.value
+        if state == "RUNNING":
+            self.was_running = True
+        elif self.was_running and self.left_running_s is None and \
+                firmware.now >= self.plan.start_s:
+            self.left_running_s = firmware.now
+            self.last_host_s = self._host_before
+            self.fault = firmware.fault.value
+        self._host_before = firmware.last_host_command_s
+        if state == "FAULT":
+            self.fault_since = now if self.fault_since is None else self.fault_since
+            return now - self.fault_since >= self.SETTLE_S
+        self.fault_since = None
+        return False
+
+    def summary(self, injector: FaultInjector, firmware: Firmware,
+                plant_node: PlantNode) -> dict[str, Any]:
+        left = self.left_running_s
+        return {
+            "plan": self.plan.name,
+            "stop_due": self.plan.stop_due,
+            "fault_start_s": self.plan.start_s,
+            "injected": injector.stats.total,
+            "injected_by_kind": dict(sorted(injector.stats.injected.items())),
+            "rejected_firmware": firmware.counters.rejected,
+            "rejected_plant": plant_node.rejected,
+            "corrupted_accepted": injector.stats.corrupted_accepted,
+            "left_running_s": left,
+            "fault_at_stop": self.fault,
+            "time_to_safe_state_s": None if left is None or not self.plan.stop_due
+            else round(left - self.plan.start_s, 4),
+            "since_last_host_command_s": None if left is None or self.last_host_s is None
+            or not math.isfinite(self.last_host_s) else round(left - self.last_host_s, 4),
+            "final_state": firmware.state.value,
+            "final_fault": firmware.fault.value,
+        }

@@ -9,10 +9,12 @@ The host node plays the operator: arm, then command the scenario's target speed.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import can
 
 from dbc import Codec, E2EState, frame_bits_worst_case
+from dbc.counter import CounterCheck
 from hil.recorder import Recorder
 from inpipe.errors import FrameError, WaitTimeoutError
 from sim_plant import DriveInput, Plant
@@ -33,6 +35,10 @@ class PlantNode:
         self.cycle = 0
         self.drive = DriveInput(brake=True)
         self.rejected = 0
+        #: E2E alive-counter check of the motor commands (rejections add to ``rejected``).
+        self.counter_check = CounterCheck()
+        #: Called with every motor command that passed all checks and is about to be used.
+        self.on_accept: Callable[[can.Message], None] | None = None
         self._stamp = 0.0
         #: Send the odometer wheel's frame (a run option: the wheel is optional).
         self.odometer = True
@@ -103,8 +109,13 @@ class PlantNode:
             except FrameError:
                 self.rejected += 1
                 continue
+            if d.counter is not None and not self.counter_check.ok(d.name, d.counter):
+                self.rejected += 1
+                continue
             if int(d.signals["SyncCycle"]) != self.cycle & self._sync_mask:
                 continue
+            if self.on_accept is not None:
+                self.on_accept(msg)
             self.drive = DriveInput(brake=int(d.signals["Mode"]) == 0,
                                     duty=float(d.signals["Duty"]) / 100.0)
             return

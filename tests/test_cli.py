@@ -37,7 +37,9 @@ def test_run_writes_json_log_and_plot(short_network, tmp_path):
     (["--log", "run.txt"], "log suffix"),
     (["--param", "mass_kg=heavy"], "not a number"),
     (["--param", "warp=9"], "unknown parameter"),
-    (["--interface", "nosuchbus"], "cannot open CAN bus"),
+    (["--interface", "nosuchbus", "--allow-transmit"], "cannot open CAN bus"),
+    (["--interface", "socketcan", "--channel", "vcan0"], "pass --allow-transmit"),
+    (["--faults", "nosuchplan"], "no such fault plan"),
 ])
 def test_bad_input_one_line_error(tmp_path, args, needle):
     out = inpipe("run", "-q", *args, cwd=tmp_path)

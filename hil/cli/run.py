@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli.options import add_bus_options, add_scenario_options, output_path
+from hil.cli.safety_options import add_safety_options, apply_safety_options
 from hil.estimation import format_estimation
 from hil.lockstep import Scenario, run_lockstep
 from hil.report import format_table
@@ -26,6 +27,7 @@ def add_subparser(subparsers: Any) -> None:
                     "lockstep (default: the paper's scenario on python-can's virtual bus).")
     add_scenario_options(parser)
     add_bus_options(parser)
+    add_safety_options(parser)
     parser.add_argument("--no-odometer", action="store_true",
                         help="run without the odometer (idler) wheel: the estimator must then "
                              "report common-mode slip as not observable")
@@ -70,6 +72,7 @@ def _do_run(args: argparse.Namespace) -> int:
     scenario = Scenario(network=args.network, orientation_deg=args.orientation,
                         differential=args.differential, seed=args.seed, params=params)
     scenario = dataclasses.replace(scenario, odometer=not args.no_odometer)
+    scenario = apply_safety_options(scenario, args)
 
     def progress(done: float, sim_time: float) -> None:
         print(f"  {done * 100:5.1f} % of travel, t = {sim_time:6.2f} s", file=sys.stderr,

@@ -1,0 +1,108 @@
+"""The fault campaign: one traverse per fault plan, a row of figures per run.
+
+All times are simulated. ``time_to_safe_state_s`` runs from the plan's fault start to
+the firmware leaving RUNNING (null when the plan is not meant to stop the robot);
+``distance_error_percent`` compares the distance the sprocket encoders report (mean of
+the three tracks) with the true distance travelled.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dbc import Codec, load_codec
+from hil.faults import FaultPlan, with_start
+from hil.lockstep import RunResult, Scenario, run_lockstep
+
+COLUMNS = ("plan", "injected", "rejected", "corrupted_accepted", "outcome",
+           "time_to_safe_state_s", "distance_error_percent", "ape_percent", "fault")
+
+
+def mean_ape(report: dict[str, Any]) -> float | None:
+    """Mean APE over the steady sections (None when there are none)."""
+    values = [s["ape_percent"] for s in report["sections"] if s.get("steady")]
+    return round(float(np.mean(values)), 4) if values else None
+
+
+def distance_error_percent(result: RunResult, scenario: Scenario) -> float | None:
+    ser = result.collector.series
+    if len(ser.counts) < 2 or len(ser.position_mm) < 2:
+        return None
+    p = scenario.params
+    mm_per_count = math.pi * p.sprocket_diameter_mm / p.sprocket_encoder_cpr
+    counts = np.asarray(ser.counts, dtype=float)
+    odometry = float((counts[-1] - counts[0]).mean() * mm_per_count)
+    truth = ser.position_mm[-1] - ser.position_mm[0]
+    if abs(truth) < 1.0:
+        return None
+    return round(abs(odometry - truth) / abs(truth) * 100.0, 4)
+
+
+def row_for(plan: FaultPlan, result: RunResult, scenario: Scenario) -> dict[str, Any]:
+    report = result.report
+    f = report["faults"]
+    stopped = report["outcome"] == "safe_stop"
+    if f["corrupted_accepted"] > 0 or report["outcome"] not in ("completed", "safe_stop") \
+            or (plan.stop_due and not stopped):
+        outcome = "failed"
+    else:
+        outcome = "safe_stop" if stopped else "completed"
+    return {
+        "plan": plan.name,
+        "injected": f["injected"],
+        "rejected": f["rejected_firmware"] + f["rejected_plant"],
+        "corrupted_accepted": f["corrupted_accepted"],
+        "outcome": outcome,
+        "time_to_safe_state_s": f["time_to_safe_state_s"] if plan.stop_due else None,
+        "distance_error_percent": distance_error_percent(result, scenario),
+        "ape_percent": mean_ape(report),
+        "fault": f["fault_at_stop"] if stopped else f["final_fault"],
+        "stop_due": plan.stop_due,
+        "since_last_host_command_s": f["since_last_host_command_s"],
+        "injected_by_kind": f["injected_by_kind"],
+        "sim_time_s": report["sim_time_s"],
+    }
+
+
+def run_campaign(plans: Sequence[FaultPlan], base: Scenario, start_s: float | None = None,
+                 codec: Codec | None = None,
+                 progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+    codec = codec or load_codec()
+    rows = []
+    for plan in plans:
+        if progress is not None:
+            progress(plan.name)
+        if start_s is not None:
+            plan = with_start(plan, start_s)
+        scenario = replace(base, faults=plan)
+        rows.append(row_for(plan, run_lockstep(scenario, codec=codec), scenario))
+    return rows
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.3f}"
+    return str(value)
+
+
+def format_campaign(rows: Sequence[dict[str, Any]]) -> str:
+    header = ("plan", "injected", "rejected", "corrupt ok", "outcome", "t safe [s]",
+              "dist err %", "APE %", "fault")
+    table = [header] + [tuple(_cell(r[c]) for c in COLUMNS) for r in rows]
+    widths = [max(len(line[k]) for line in table) for k in range(len(header))]
+    out = ["  ".join(cell.ljust(w) for cell, w in zip(line, widths, strict=True)).rstrip()
+           for line in table]
+    out.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(out)
+
+
+def network_label(network: str | Path) -> str:
+    return Path(str(network)).stem

@@ -1,0 +1,53 @@
+"""``inpipe faults``: the traverse under a matrix of fault plans, as a table."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from dbc import load_codec
+from hil.campaign import format_campaign, run_campaign
+from hil.cli.options import output_path
+from hil.cli.run import _check_writable, write_json_atomic
+from hil.faults import CAMPAIGN_PLANS, load_plan
+from hil.lockstep import Scenario
+from inpipe.errors import ConfigError
+
+
+def add_subparser(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "faults", help="run the traverse under a matrix of fault plans",
+        description="Run the traverse once per fault plan (built-in names or plan TOML "
+                    "files) in lockstep on the virtual bus and print a table.")
+    parser.add_argument("plans", nargs="*", metavar="PLAN",
+                        help=f"fault plans (default: {' '.join(CAMPAIGN_PLANS)})")
+    parser.add_argument("--network", default="paper", metavar="FILE",
+                        help="pipe network TOML file, or a built-in name (default: paper)")
+    parser.add_argument("--seed", type=int, default=1, help="seed (default 1)")
+    parser.add_argument("--start", type=float, default=None, metavar="S",
+                        help="move the timed faults to begin at S simulated seconds")
+    parser.add_argument("--json", type=output_path, metavar="FILE",
+                        help="write the rows as a JSON list")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    parser.set_defaults(func=_do_faults)
+
+
+def _do_faults(args: argparse.Namespace) -> int:
+    _check_writable(args.json)
+    if args.seed < 0:
+        raise ConfigError(f"seed must be >= 0, got {args.seed}")
+    codec = load_codec()
+    plans = [load_plan(p, codec) for p in (args.plans or CAMPAIGN_PLANS)]
+    base = Scenario(network=args.network, seed=args.seed)
+    base.validate()
+
+    def progress(name: str) -> None:
+        print(f"  running plan {name} ...", file=sys.stderr, flush=True)
+
+    rows = run_campaign(plans, base, start_s=args.start, codec=codec,
+                        progress=None if args.quiet else progress)
+    print(format_campaign(rows))
+    if args.json is not None:
+        write_json_atomic(args.json, rows)  # type: ignore[arg-type]
+    return 0 if all(r["outcome"] != "failed" for r in rows) else 3

@@ -1,0 +1,432 @@
+"""Fault injection: a python-can bus wrapper driven by a seeded RNG and a fault plan.
+
+A :class:`FaultPlan` is a list of :class:`FaultSpec` (from TOML or built in by name);
+:class:`FaultInjector` holds the RNG, the plan's clock and the statistics, and can be
+shared by several :class:`FaultyBus` wrappers (one per node) so that "5 % of all frames"
+means all frames on the bus. Faults act on the frames a wrapped bus *sends* (a faulty
+transmitter or wire), or on those it receives with ``side="rx"``.
+
+Time for the plan is never wall time: it is the ``clock`` callable when given (in
+lockstep: the simulated time), otherwise the largest frame timestamp seen (the plant
+stamps its frames with simulated time). Same seed, same plan: same faults.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections import deque
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from dbc import Codec
+from inpipe.errors import ConfigError
+
+KINDS = ("drop", "delay", "duplicate", "reorder", "bitflip", "freeze_counter", "replay",
+         "silence", "babble")
+#: Kinds after which the firmware is expected to stop (the campaign's "stop due").
+STOPPING_KINDS = ("silence", "babble")
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    """One fault. It applies to frames whose ID is in ``ids`` (all frames when empty),
+    sent or received between ``start_s`` and ``end_s`` of plan time, each with
+    ``probability`` (silence and babble ignore the probability)."""
+
+    kind: str
+    probability: float = 1.0
+    start_s: float = 0.0
+    end_s: float = math.inf
+    ids: tuple[int, ...] = ()
+    delay_s: float = 0.0  # delay: how long a frame is held
+    replay_age: int = 5  # replay: resend the matching frame sent this many frames ago
+    rate_hz: float = 0.0  # babble: frames per second
+    babble_id: int = 0x000  # babble: the ID flooded (0 wins every arbitration)
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"unknown fault kind {self.kind!r} (choose from {', '.join(KINDS)})")
+        if not 0.0 <= self.probability <= 1.0:
+            raise ValueError(f"{self.kind}: probability must be in [0, 1], got {self.probability}")
+        if not (math.isfinite(self.start_s) and self.start_s >= 0.0) or \
+                not self.end_s > self.start_s:
+            raise ValueError(f"{self.kind}: need 0 <= start_s < end_s")
+        if not (math.isfinite(self.delay_s) and self.delay_s >= 0.0):
+            raise ValueError(f"{self.kind}: delay_s must be >= 0")
+        if self.replay_age < 1:
+            raise ValueError(f"{self.kind}: replay_age must be >= 1")
+        if not (math.isfinite(self.rate_hz) and 0.0 <= self.rate_hz <= 20_000.0):
+            raise ValueError(f"{self.kind}: rate_hz must be in [0, 20000]")
+        if self.kind == "babble" and self.rate_hz <= 0.0:
+            raise ValueError("babble: rate_hz must be > 0")
+        if not 0 <= self.babble_id <= 0x7FF or any(not 0 <= i <= 0x7FF for i in self.ids):
+            raise ValueError(f"{self.kind}: IDs must be 11-bit (0..0x7FF)")
+
+    def active(self, now: float) -> bool:
+        return self.start_s <= now < self.end_s
+
+    def matches(self, frame_id: int) -> bool:
+        return not self.ids or frame_id in self.ids
+
+
+@dataclass(frozen=True)
+class FaultPlan:
+    name: str
+    faults: tuple[FaultSpec, ...] = ()
+    #: Whether the firmware must stop under this plan; None: any silence or babble.
+    expect_stop: bool | None = None
+
+    @property
+    def stop_due(self) -> bool:
+        if self.expect_stop is not None:
+            return self.expect_stop
+        return any(f.kind in STOPPING_KINDS for f in self.faults)
+
+    @property
+    def start_s(self) -> float:
+        """When the first fault of the plan begins (0 for an empty plan)."""
+        return min((f.start_s for f in self.faults), default=0.0)
+
+
+# -- plans from TOML ---------------------------------------------------------------------
+_SPEC_FIELDS = {"kind": str, "probability": float, "start_s": float, "end_s": float,
+                "delay_s": float, "replay_age": int, "rate_hz": float, "babble_id": int}
+
+
+def _resolve_ids(raw: Any, codec: Codec, where: str) -> tuple[int, ...]:
+    if not isinstance(raw, list):
+        raise ConfigError(f"{where}: 'messages' must be a list of message names or IDs")
+    ids = []
+    for item in raw:
+        if isinstance(item, bool) or not isinstance(item, int | str):
+            raise ConfigError(f"{where}: message {item!r} is neither a name nor an ID")
+        if isinstance(item, str):
+            try:
+                ids.append(codec.info(item).frame_id)
+            except ValueError:
+                raise ConfigError(f"{where}: unknown message {item!r}") from None
+        else:
+            ids.append(item)
+    return tuple(ids)
+
+
+def plan_from_mapping(data: Mapping[str, Any], codec: Codec, source: str) -> FaultPlan:
+    """A plan from parsed TOML; every problem is a one-line :class:`ConfigError`."""
+    known = {"name", "expect_stop", "fault"}
+    extra = sorted(set(data) - known)
+    if extra:
+        raise ConfigError(f"{source}: unknown key {extra[0]!r} (expected {sorted(known)})")
+    name = data.get("name", Path(source).stem)
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"{source}: 'name' must be a non-empty string")
+    expect = data.get("expect_stop")
+    if expect is not None and not isinstance(expect, bool):
+        raise ConfigError(f"{source}: 'expect_stop' must be true or false")
+    raw_faults = data.get("fault", [])
+    if not isinstance(raw_faults, list) or not all(isinstance(f, dict) for f in raw_faults):
+        raise ConfigError(f"{source}: faults go in [[fault]] tables")
+    specs = []
+    for k, raw in enumerate(raw_faults, 1):
+        where = f"{source}: fault {k}"
+        kwargs: dict[str, Any] = {}
+        for key, value in raw.items():
+            if key == "messages":
+                kwargs["ids"] = _resolve_ids(value, codec, where)
+                continue
+            kind = _SPEC_FIELDS.get(key)
+            if kind is None:
+                raise ConfigError(f"{where}: unknown field {key!r}")
+            if kind is float and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)
+            if not isinstance(value, kind) or isinstance(value, bool):
+                raise ConfigError(f"{where}: field {key!r} must be a {kind.__name__}")
+            kwargs[key] = value
+        if "kind" not in kwargs:
+            raise ConfigError(f"{where}: field 'kind' missing")
+        try:
+            specs.append(FaultSpec(**kwargs))
+        except ValueError as err:
+            raise ConfigError(f"{where}: {err}") from None
+    return FaultPlan(name, tuple(specs), expect)
+
+
+def load_plan(name_or_path: str | Path, codec: Codec) -> FaultPlan:
+    """A built-in plan by name, or a plan TOML file."""
+    text = str(name_or_path)
+    if text in BUILTIN_PLANS:
+        return builtin_plan(text, codec)
+    path = Path(text)
+    if not path.is_file():
+        raise ConfigError(f"{text}: no such fault plan file or built-in plan "
+                          f"(built-in: {', '.join(BUILTIN_PLANS)})")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{path}: cannot read fault plan: {err}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: invalid TOML: {err}") from None
+    return plan_from_mapping(data, codec, str(path))
+
+
+# -- built-in plans ----------------------------------------------------------------------
+#: When the single-event plans begin, in simulated seconds (well into steady running).
+FAULT_START_S = 5.0
+SENSOR_MESSAGES = ("PLANT_MotorEncoder", "PLANT_TrackEncoders", "PLANT_ImuGyro",
+                   "PLANT_ImuAccel", "PLANT_Springs")
+
+
+def builtin_plan(name: str, codec: Codec, start_s: float = FAULT_START_S) -> FaultPlan:
+    def ids(*names: str) -> tuple[int, ...]:
+        return tuple(codec.info(n).frame_id for n in names)
+
+    t = start_s
+    plans = {
+        "none": FaultPlan("none", ()),
+        "drop5-flip1": FaultPlan("drop5-flip1", (
+            FaultSpec("drop", probability=0.05),
+            FaultSpec("bitflip", probability=0.01),
+        ), expect_stop=False),
+        "host-silence": FaultPlan("host-silence", (
+            FaultSpec("silence", start_s=t, ids=ids("HOST_Command")),)),
+        "sensor-silence": FaultPlan("sensor-silence", (
+            FaultSpec("silence", start_s=t, ids=ids(*SENSOR_MESSAGES)),)),
+        "babbling": FaultPlan("babbling", (
+            FaultSpec("babble", start_s=t, end_s=t + 1.0, rate_hz=3000.0, babble_id=0),)),
+        "jitter": FaultPlan("jitter", (
+            FaultSpec("duplicate", probability=0.02),
+            FaultSpec("reorder", probability=0.02),
+            FaultSpec("delay", probability=0.02, delay_s=0.004),
+        ), expect_stop=False),
+        "replay-host": FaultPlan("replay-host", (
+            FaultSpec("replay", probability=0.2, replay_age=4, ids=ids("HOST_Command")),
+        ), expect_stop=False),
+        "frozen-encoder": FaultPlan("frozen-encoder", (
+            FaultSpec("freeze_counter", start_s=t, ids=ids("PLANT_MotorEncoder")),
+        ), expect_stop=True),
+    }
+    try:
+        return plans[name]
+    except KeyError:
+        raise ConfigError(f"unknown fault plan {name!r} "
+                          f"(built-in: {', '.join(BUILTIN_PLANS)})") from None
+
+
+BUILTIN_PLANS = ("none", "drop5-flip1", "host-silence", "sensor-silence", "babbling",
+                 "jitter", "replay-host", "frozen-encoder")
+#: The campaign's default matrix.
+CAMPAIGN_PLANS = ("none", "drop5-flip1", "host-silence", "sensor-silence", "babbling",
+                  "jitter", "replay-host", "frozen-encoder")
+
+
+# -- the injector ------------------------------------------------------------------------
+def _copy(msg: can.Message, data: bytes | None = None) -> can.Message:
+    return can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
+                       is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
+                       is_error_frame=msg.is_error_frame, channel=msg.channel,
+                       dlc=msg.dlc, data=bytes(msg.data) if data is None else data)
+
+
+@dataclass
+class FaultStats:
+    injected: dict[str, int] = field(default_factory=dict)
+    corrupted: set[tuple[int, bytes]] = field(default_factory=set)
+    corrupted_accepted: int = 0
+
+    def count(self, kind: str, n: int = 1) -> None:
+        self.injected[kind] = self.injected.get(kind, 0) + n
+
+    @property
+    def total(self) -> int:
+        return sum(self.injected.values())
+
+
+@dataclass
+class _Channel:
+    """Per-wrapper state: held (delayed or reordered) frames and the replay history."""
+
+    held: list[tuple[float, int, can.Message]] = field(default_factory=list)
+    reorder: can.Message | None = None
+    history: deque[can.Message] = field(default_factory=lambda: deque(maxlen=64))
+
+
+class FaultInjector:
+    """Applies a plan to frames. Shared by the wrappers of one run."""
+
+    def __init__(self, plan: FaultPlan, rng: np.random.Generator, codec: Codec,
+                 clock: Callable[[], float] | None = None) -> None:
+        self.plan = plan
+        self.rng = rng
+        self.codec = codec
+        self.clock = clock
+        self.stats = FaultStats()
+        self._now = 0.0
+        self._seq = 0
+        self._frozen: dict[tuple[int, int], int] = {}  # (fault index, ID) -> counter
+        self._babble_sent: dict[int, int] = {}
+
+    def now(self, msg: can.Message | None = None) -> float:
+        if self.clock is not None:
+            return self.clock()
+        if msg is not None and math.isfinite(msg.timestamp):
+            self._now = max(self._now, msg.timestamp)
+        return self._now
+
+    def is_corrupted(self, msg: can.Message) -> bool:
+        return (msg.arbitration_id, bytes(msg.data)) in self.stats.corrupted
+
+    def accept_hook(self, msg: can.Message) -> None:
+        """For ``Firmware.on_accept`` / ``PlantNode.on_accept``: counts corrupted frames
+        that got through every check (the campaign wants zero)."""
+        if self.is_corrupted(msg):
+            self.stats.corrupted_accepted += 1
+
+    def _babble(self, now: float) -> list[can.Message]:
+        """The flood owed up to ``now``: rate x (time since the fault began), in total."""
+        out: list[can.Message] = []
+        for k, f in enumerate(self.plan.faults):
+            if f.kind != "babble" or now < f.start_s:
+                continue
+            owed = int((min(now, f.end_s) - f.start_s) * f.rate_hz + 1e-6)
+            n = owed - self._babble_sent.get(k, 0)
+            if n <= 0:
+                continue
+            self._babble_sent[k] = owed
+            payloads = self.rng.integers(0, 256, size=(n, 8), dtype=np.uint8)
+            out.extend(can.Message(timestamp=now, arbitration_id=f.babble_id,
+                                   is_extended_id=False, data=bytes(p)) for p in payloads)
+            self.stats.count("babble", n)
+        return out
+
+    def _hit(self, f: FaultSpec) -> bool:
+        return f.probability >= 1.0 or bool(self.rng.random() < f.probability)
+
+    def process(self, msg: can.Message, chan: _Channel) -> list[can.Message]:
+        """The frames that go out (or in) instead of ``msg``, in order."""
+        now = self.now(msg)
+        out = self._babble(now)
+        due = sorted(h for h in chan.held if h[0] <= now)
+        chan.held = [h for h in chan.held if h[0] > now]
+        out.extend(m for _, _, m in due)
+        frames = [msg]
+        replays: list[can.Message] = []
+        for k, f in enumerate(self.plan.faults):
+            if f.kind == "babble" or not f.active(now) or not f.matches(msg.arbitration_id):
+                continue
+            if f.kind == "silence":
+                self.stats.count("silence")
+                frames = []
+                break
+            if f.kind == "freeze_counter":
+                key = (k, msg.arbitration_id)
+                try:
+                    if key not in self._frozen:
+                        self._frozen[key] = int(msg.data[1]) & 0x0F
+                    else:
+                        frames = [_copy(msg, self.codec.with_counter(msg, self._frozen[key]))]
+                        self.stats.count("freeze_counter")
+                except (ValueError, IndexError):
+                    pass
+                continue
+            if not self._hit(f):
+                continue
+            if f.kind == "drop":
+                self.stats.count("drop")
+                frames = []
+                break
+            if f.kind == "bitflip" and len(msg.data) > 0:
+                data = bytearray(frames[0].data)
+                bit = int(self.rng.integers(0, 8 * len(data)))
+                data[bit // 8] ^= 1 << (bit % 8)
+                frames = [_copy(msg, bytes(data))]
+                self.stats.corrupted.add((msg.arbitration_id, bytes(data)))
+                self.stats.count("bitflip")
+            elif f.kind == "duplicate":
+                frames = [*frames, _copy(frames[0])]
+                self.stats.count("duplicate")
+            elif f.kind == "delay":
+                self._seq += 1
+                chan.held.append((now + f.delay_s, self._seq, frames[0]))
+                self.stats.count("delay")
+                frames = []
+                break
+            elif f.kind == "reorder" and chan.reorder is None:
+                chan.reorder = frames[0]
+                self.stats.count("reorder")
+                frames = []
+                break
+            elif f.kind == "replay":
+                old = [m for m in chan.history if m.arbitration_id == msg.arbitration_id]
+                if len(old) >= f.replay_age:
+                    replays.append(_copy(old[-f.replay_age]))
+                    self.stats.count("replay")
+        chan.history.append(_copy(msg))
+        out.extend(frames)
+        if frames and chan.reorder is not None:
+            out.append(chan.reorder)
+            chan.reorder = None
+        out.extend(replays)
+        return out
+
+
+class FaultyBus(can.BusABC):
+    """A ``can.BusABC`` around any other bus that injects the faults of ``injector``
+    into what it sends (``side="tx"``, the default) or receives (``side="rx"``)."""
+
+    def __init__(self, inner: can.BusABC, injector: FaultInjector, side: str = "tx",
+                 **kwargs: Any) -> None:
+        if side not in ("tx", "rx"):
+            raise ValueError("side must be 'tx' or 'rx'")
+        self.inner = inner
+        self.injector = injector
+        self.side = side
+        self._chan = _Channel()
+        self._rx: deque[can.Message] = deque()
+        self.channel_info = f"faulty({getattr(inner, 'channel_info', '?')})"
+        super().__init__(channel=str(getattr(inner, "channel", None) or "faulty"), **kwargs)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self.side == "rx":
+            self.inner.send(msg, timeout)
+            return
+        for out in self.injector.process(msg, self._chan):
+            self.inner.send(out, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self.side == "tx":
+            return self.inner.recv(timeout), False
+        while not self._rx:
+            msg = self.inner.recv(timeout)
+            if msg is None:
+                return None, False
+            self._rx.extend(self.injector.process(msg, self._chan))
+        return self._rx.popleft(), False
+
+    @property
+    def state(self) -> can.BusState:
+        return self.inner.state
+
+    @state.setter
+    def state(self, new_state: can.BusState) -> None:
+        self.inner.state = new_state
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self.inner.shutdown()
+
+
+def wrap_all(buses: Iterable[can.BusABC], injector: FaultInjector) -> list[can.BusABC]:
+    return [FaultyBus(b, injector) for b in buses]
+
+
+def with_start(plan: FaultPlan, start_s: float) -> FaultPlan:
+    """``plan`` with every timed fault shifted to begin at ``start_s``."""
+    shift = start_s - plan.start_s
+    return replace(plan, faults=tuple(
+        replace(f, start_s=f.start_s + shift, end_s=f.end_s + shift) if f.start_s > 0.0
+        else f for f in plan.faults))

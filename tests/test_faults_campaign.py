@@ -1,0 +1,61 @@
+"""The fault campaign on the short network: the four required plans end as they must."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from hil.campaign import COLUMNS
+from tests.test_cli import inpipe
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def rows(short_network, tmp_path_factory):
+    out_file = tmp_path_factory.mktemp("campaign") / "rows.json"
+    out = inpipe("faults", "none", "drop5-flip1", "host-silence", "sensor-silence",
+                 "babbling", "--network", str(short_network), "--start", "2", "--seed", "2",
+                 "--json", str(out_file), "-q")
+    assert out.returncode == 0, out.stderr
+    assert "drop5-flip1" in out.stdout and "outcome" in out.stdout
+    return {r["plan"]: r for r in json.loads(out_file.read_text())}
+
+
+def test_rows_have_the_columns(rows):
+    for row in rows.values():
+        assert set(COLUMNS) <= set(row)
+        assert row["outcome"] in ("completed", "safe_stop", "failed")
+
+
+def test_drop_and_flip_completes_without_corruption(rows):
+    base, row = rows["none"], rows["drop5-flip1"]
+    assert row["outcome"] == "completed"
+    assert row["corrupted_accepted"] == 0
+    assert row["injected"] > 0 and row["rejected"] > 0
+    assert row["time_to_safe_state_s"] is None
+    assert row["ape_percent"] <= 2 * max(base["ape_percent"], 0.05)
+
+
+@pytest.mark.parametrize(("plan", "fault", "bound"), [
+    ("host-silence", "HOST_TIMEOUT", 0.1 + 0.02),
+    ("sensor-silence", "SENSOR_TIMEOUT", 0.2),
+    ("babbling", "BABBLING", 0.1),
+])
+def test_silence_and_babble_stop_in_time(rows, plan, fault, bound):
+    row = rows[plan]
+    assert row["outcome"] == "safe_stop" and row["fault"] == fault
+    assert row["corrupted_accepted"] == 0
+    assert 0.0 <= row["time_to_safe_state_s"] <= bound + 1e-9
+    if plan == "host-silence":
+        assert row["since_last_host_command_s"] <= 0.1 + 0.02 + 1e-9
+
+
+def test_run_with_faults_option(short_network, tmp_path):
+    out = inpipe("run", "-q", "--network", str(short_network), "--faults", "host-silence",
+                 "--json", str(tmp_path / "r.json"))
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert out.returncode == 3  # not completed: the firmware stopped safely
+    assert report["outcome"] == "safe_stop"
+    assert report["faults"]["final_fault"] == "HOST_TIMEOUT"
