@@ -28,6 +28,13 @@ the slip covariance only grows, the per-track standard deviations stay above
 ``valid_std`` and the estimates are flagged not valid: the filter says "not observable"
 instead of giving a confident number.
 
+What stays weakly observable: at constant speed a gyro bias ``b`` looks like a constant
+curvature offset ``b / v``, and the sprocket encoders cannot tell a curvature offset from
+a fixed pattern of differential slips. Two things resolve it: the robot is launched in
+straight pipe (small initial curvature variance), so the first seconds of gyro readings
+give the bias, and the slips' weak pull to zero. What is left is about ``r b / v`` of
+slip pattern (0.3 points for a 0.001 rad/s bias at 50 mm/s).
+
 The accelerometer frame is received but not fused: along the pipe its reading is
 ``dv/dt`` plus the gravity component along an unknown pipe pitch, across it the gravity
 projection (9.8 m/s^2) swamps the centripetal ``v^2 kappa`` (0.006 m/s^2 here), so without
@@ -82,8 +89,9 @@ class EstimatorConfig:
     odometer_roll_deg: float = 60.0
     # -- tuning (per control period unless stated) ---------------------------------------
     speed_walk_mm_s: float = 2.0
-    #: Curvature change per mm travelled (bend entry over a contact length), 1/mm^2.
-    curvature_walk_per_mm2: float = 3.0e-5
+    #: Curvature change per mm travelled, 1/mm^2: about the steepest bend entry, 1/R
+    #: over a contact length (2.4e-3 / 122 mm = 2e-5 in the paper's bends).
+    curvature_walk_per_mm2: float = 1.5e-5
     curvature_walk_floor_per_mm: float = 1.0e-7
     slip_walk: float = 0.0035
     #: Slips are random walks with a weak pull to zero (first-order Gauss-Markov with
@@ -95,7 +103,9 @@ class EstimatorConfig:
     speed_model_noise_mm_s: float = 0.1
     gyro_noise_rad_s: float = 0.002
     initial_speed_std_mm_s: float = 1.0
-    initial_curvature_std_per_mm: float = 0.003
+    #: The robot is launched in straight pipe (R > 50 m): with the curvature known at
+    #: the start, the first seconds of gyro readings give its bias (see above).
+    initial_curvature_std_per_mm: float = 2.0e-5
     initial_slip_std: float = 0.01
     initial_gyro_bias_std_rad_s: float = 0.001
     #: A slip estimate is valid (observable) when its one-sigma is below this; the

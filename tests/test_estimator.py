@@ -26,15 +26,25 @@ DT = 0.02
 
 
 def simulate(steps: int, *, slip=lambda k: (0.0, 0.0, 0.0), kappa_per_mm=0.0,
-             bend_deg=0.0, odometer=True, seed=3, speed=50.0) -> list[Estimate]:
-    """Robot at ``speed`` (after a ramp); the bend's centre at ``bend_deg`` from track A."""
+             bend_deg=0.0, bend_from=150, odometer=True, seed=3,
+             speed=50.0) -> list[Estimate]:
+    """Robot at ``speed`` (after a ramp), launched in straight pipe; from step
+    ``bend_from`` the curvature ramps up over a 122 mm contact length, the bend's centre at
+    ``bend_deg`` from track A."""
     rng = np.random.default_rng(seed)
     est = SlipEstimator(CONFIG)
     phi = math.radians(-bend_deg)  # centre direction in the body frame
-    c = (kappa_per_mm * math.cos(phi), kappa_per_mm * math.sin(phi))
     out = []
+    travelled = 0.0
+    entered = None
     for k in range(steps):
         v = min(speed, 2.0 * (k + 1))
+        travelled += v * DT
+        if k >= bend_from and entered is None:
+            entered = travelled
+        kappa = 0.0 if entered is None else \
+            kappa_per_mm * min(1.0, (travelled - entered) / 122.0)
+        c = (kappa * math.cos(phi), kappa * math.sin(phi))
         s = slip(k)
         ratios = [1.0 - R_PIPE * (c[0] * math.cos(math.radians(a))
                                   + c[1] * math.sin(math.radians(a))) for a in (0, 120, 240)]
@@ -85,13 +95,14 @@ def test_without_odometer_common_mode_is_not_observable_in_straight_pipe():
 
 @pytest.mark.parametrize("mu", [0.0, 30.0, 60.0, 200.0])
 def test_bend_curvature_and_orientation(mu):
-    run = simulate(400, kappa_per_mm=1 / 418.79, bend_deg=mu)
+    run = simulate(600, kappa_per_mm=1 / 418.79, bend_deg=mu)
     last = run[-1]
     assert last.bend_valid
     assert last.curvature_per_m == pytest.approx(1000 / 418.79, rel=0.03)
     delta = (last.bend_orientation_deg - mu + 180.0) % 360.0 - 180.0
     assert abs(delta) < 3.0
-    assert max(abs(s) for s in last.slip) < 0.01
+    slips = np.array([e.slip for e in run[-100:]])
+    assert float(np.sqrt(np.mean(slips ** 2, axis=0)).max()) < 0.006  # no slip made up
 
 
 def test_estimate_frames_round_trip(codec: Codec):
