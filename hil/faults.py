@@ -35,9 +35,12 @@ STOPPING_KINDS = ("silence", "babble")
 
 @dataclass(frozen=True)
 class FaultSpec:
-    """One fault. It applies to frames whose ID is in ``ids`` (all frames when empty),
-    sent or received between ``start_s`` and ``end_s`` of plan time, each with
-    ``probability`` (silence and babble ignore the probability)."""
+    """One fault. It applies to frames whose ID is in ``ids``, sent or received between
+    ``start_s`` and ``end_s`` of plan time, each with ``probability`` (silence and babble
+    ignore the probability). Empty ``ids`` means all frames of the robot's wire format:
+    the simulation-only frames (DBC attribute ``SimOnly``: SIM_Sync, truth) are left
+    alone unless ``sim_only`` is set, as they do not exist on the real robot's bus (a
+    dropped SYNC stops the simulated clock itself, not a node)."""
 
     kind: str
     probability: float = 1.0
@@ -48,6 +51,7 @@ class FaultSpec:
     replay_age: int = 5  # replay: resend the matching frame sent this many frames ago
     rate_hz: float = 0.0  # babble: frames per second
     babble_id: int = 0x000  # babble: the ID flooded (0 wins every arbitration)
+    sim_only: bool = False  # with empty ids: hit the simulation-only frames too
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -71,8 +75,10 @@ class FaultSpec:
     def active(self, now: float) -> bool:
         return self.start_s <= now < self.end_s
 
-    def matches(self, frame_id: int) -> bool:
-        return not self.ids or frame_id in self.ids
+    def matches(self, frame_id: int, sim_ids: frozenset[int] = frozenset()) -> bool:
+        if self.ids:
+            return frame_id in self.ids
+        return self.sim_only or frame_id not in sim_ids
 
 
 @dataclass(frozen=True)
@@ -96,7 +102,8 @@ class FaultPlan:
 
 # -- plans from TOML ---------------------------------------------------------------------
 _SPEC_FIELDS = {"kind": str, "probability": float, "start_s": float, "end_s": float,
-                "delay_s": float, "replay_age": int, "rate_hz": float, "babble_id": int}
+                "delay_s": float, "replay_age": int, "rate_hz": float, "babble_id": int,
+                "sim_only": bool}
 
 
 def _resolve_ids(raw: Any, codec: Codec, where: str) -> tuple[int, ...]:
@@ -144,7 +151,7 @@ def plan_from_mapping(data: Mapping[str, Any], codec: Codec, source: str) -> Fau
                 raise ConfigError(f"{where}: unknown field {key!r}")
             if kind is float and isinstance(value, int) and not isinstance(value, bool):
                 value = float(value)
-            if not isinstance(value, kind) or isinstance(value, bool):
+            if not isinstance(value, kind) or (isinstance(value, bool) and kind is not bool):
                 raise ConfigError(f"{where}: field {key!r} must be a {kind.__name__}")
             kwargs[key] = value
         if "kind" not in kwargs:
@@ -269,6 +276,7 @@ class FaultInjector:
         self._seq = 0
         self._frozen: dict[tuple[int, int], int] = {}  # (fault index, ID) -> counter
         self._babble_sent: dict[int, int] = {}
+        self._sim_ids = frozenset(m.frame_id for m in codec.messages if m.sim_only)
 
     def now(self, msg: can.Message | None = None) -> float:
         if self.clock is not None:
@@ -316,7 +324,8 @@ class FaultInjector:
         frames = [msg]
         replays: list[can.Message] = []
         for k, f in enumerate(self.plan.faults):
-            if f.kind == "babble" or not f.active(now) or not f.matches(msg.arbitration_id):
+            if f.kind == "babble" or not f.active(now) or \
+                    not f.matches(msg.arbitration_id, self._sim_ids):
                 continue
             if f.kind == "silence":
                 self.stats.count("silence")

@@ -145,3 +145,17 @@ def test_rx_side_wrapper(codec, make_injector):
 def test_bad_specs(kwargs, needle):
     with pytest.raises(ValueError, match=needle):
         FaultSpec(**kwargs)
+
+
+def test_sim_only_frames_spared_unless_asked(codec, faulty_pair):
+    sync = [codec.message("SIM_Sync", {"SimTime": k * 0.02, "Cycle": k}, timestamp=k * 0.02)
+            for k in range(10)]
+    tx, rx, _ = faulty_pair(FaultPlan("d", (FaultSpec("drop"),)))
+    send_all(tx, sync + frames(codec, 5))
+    assert [m.arbitration_id for m in drain(rx)] == [m.arbitration_id for m in sync]
+    tx, rx, _ = faulty_pair(FaultPlan("d", (FaultSpec("drop", sim_only=True),)))
+    send_all(tx, sync)
+    assert drain(rx) == []
+    tx, rx, _ = faulty_pair(FaultPlan("d", (FaultSpec("drop", ids=(sync[0].arbitration_id,)),)))
+    send_all(tx, sync)
+    assert drain(rx) == []
