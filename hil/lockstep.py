@@ -14,12 +14,15 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
+import can
 import numpy as np
 
 from dbc import Codec, load_codec
 from firmware_model import Firmware
+from firmware_model.firmware import Counters, Fault, State
+from firmware_model.ports import BusPort
 from hil.buses import DEFAULT_INTERFACE, fresh_virtual_channel, open_bus
 from hil.estimation import EstimationCollector, estimation_metrics, estimator_config_for
 from hil.faults import FaultInjector, FaultPlan, FaultyBus
@@ -45,10 +48,10 @@ class Scenario:
     target_mm_s: float | None = None  # None: the paper's 120 rpm input (50.265 mm/s)
     #: Give up (outcome "timeout") after this many times the theoretical traverse time.
     time_limit_factor: float = 3.0
-    #: Faults injected into every node's transmissions (hil.faults); None: a clean bus.
-    faults: FaultPlan | None = None
     #: Fit the odometer (idler) wheel and send its frame (``--no-odometer``: False).
     odometer: bool = True
+    #: Faults injected into every node's transmissions (hil.faults); None: a clean bus.
+    faults: FaultPlan | None = None
 
     def validate(self) -> None:
         if self.differential not in DIFFERENTIALS:
@@ -86,18 +89,10 @@ def run_lockstep(
     progress: Progress | None = None,
 ) -> RunResult:
     """Run ``scenario`` to its end in lockstep and return the report."""
-    scenario.validate()
-    codec = codec or load_codec()
-    network = load_network(scenario.network)
-    params = apply_network_overrides(scenario.params, network).validate()
-    rng = np.random.default_rng(scenario.seed)
-    plant = Plant(params, network, scenario.orientation_deg % 360.0, scenario.differential,
-                  rng)
-    period = control_period_s(codec)
-    log = open_log(log_path) if log_path is not None else None
-    collector = ReportCollector(codec)
-    estimation = EstimationCollector(codec)
-    recorder = Recorder([collector, estimation], log)
+    setup = prepare_run(scenario, codec, log_path)
+    codec, network, params, plant, period = (setup.codec, setup.network, setup.params,
+                                             setup.plant, setup.period)
+    collector, recorder = setup.collector, setup.recorder
     if interface == "virtual" and channel is None:
         channel = fresh_virtual_channel()
     buses = [open_bus(interface, channel, receive_own_messages=False) for _ in range(3)]
@@ -110,17 +105,12 @@ def run_lockstep(
     wall0 = time.perf_counter()
     try:
         plant_bus, host_bus, fw_bus = buses
-        plant_node = PlantNode(plant, plant_bus, codec, period, recorder)
-        plant_node.odometer = scenario.odometer
+        plant_node = make_plant_node(setup, scenario, plant_bus)
         host = HostNode(host_bus, codec, scenario.target)
-        estimator = estimator_config_for(params, network, scenario.differential)
-        firmware = Firmware(fw_bus, firmware_config_from(params, codec, estimator=estimator),
-                            codec)
+        firmware = make_firmware(scenario, params, network, codec, fw_bus)
         if injector is not None:
             firmware.on_accept = plant_node.on_accept = injector.accept_hook
-        travel = plant.end_mm - plant.start_mm
-        theory_time = travel / scenario.target
-        max_cycles = int(scenario.time_limit_factor * theory_time / period) + 100
+        travel, _, max_cycles = run_limits(scenario, plant, period)
         outcome = "timeout"
         next_progress = 0.1
         missed = 0
@@ -153,7 +143,93 @@ def run_lockstep(
             bus.shutdown()
         recorder.close()
     wall = time.perf_counter() - wall0
-    start = host.first_command_s or 0.0
+    report = build_report(scenario, setup, outcome, host.first_command_s, firmware, wall)
+    extra: dict[str, Any] = {}
+    if faults is not None and injector is not None:
+        extra = faults.summary(injector, firmware, plant_node)
+        report["faults"] = extra
+    return RunResult(report, collector, network, firmware, extra)
+
+
+@dataclass
+class RunSetup:
+    """What a run's plant side is made of, before any bus is opened."""
+
+    codec: Codec
+    network: Network
+    params: RobotParams
+    plant: Plant
+    period: float
+    collector: ReportCollector
+    estimation: EstimationCollector
+    recorder: Recorder
+
+
+class FirmwareOutcome(Protocol):
+    """What the report needs of the firmware: a :class:`Firmware`, or (separate
+    processes) its last state as seen on the bus."""
+
+    @property
+    def state(self) -> State: ...
+
+    @property
+    def fault(self) -> Fault: ...
+
+    @property
+    def counters(self) -> Counters: ...
+
+
+def prepare_run(scenario: Scenario, codec: Codec | None, log_path: Path | None) -> RunSetup:
+    """The seeded plant, the recorder (log writer and report collectors) of a run."""
+    scenario.validate()
+    codec = codec or load_codec()
+    network = load_network(scenario.network)
+    params = apply_network_overrides(scenario.params, network).validate()
+    rng = np.random.default_rng(scenario.seed)
+    plant = Plant(params, network, scenario.orientation_deg % 360.0, scenario.differential,
+                  rng)
+    period = control_period_s(codec)
+    log = open_log(log_path) if log_path is not None else None
+    collector = ReportCollector(codec)
+    estimation = EstimationCollector(codec)
+    recorder = Recorder([collector, estimation], log)
+    return RunSetup(codec, network, params, plant, period, collector, estimation, recorder)
+
+
+def make_plant_node(setup: RunSetup, scenario: Scenario, plant_bus: can.BusABC) -> PlantNode:
+    plant_node = PlantNode(setup.plant, plant_bus, setup.codec, setup.period, setup.recorder)
+    plant_node.odometer = scenario.odometer
+    return plant_node
+
+
+def make_firmware(scenario: Scenario, params: RobotParams, network: Network, codec: Codec,
+                  fw_bus: BusPort) -> Firmware:
+    """The firmware as a run configures it (calibration and estimator from the plant's
+    parameters and network)."""
+    estimator = estimator_config_for(params, network, scenario.differential)
+    return Firmware(fw_bus, firmware_config_from(params, codec, estimator=estimator), codec)
+
+
+def run_limits(scenario: Scenario, plant: Plant, period: float) -> tuple[float, float, int]:
+    """Travel [mm], theoretical traverse time [s] and the cycle limit of a run."""
+    travel = plant.end_mm - plant.start_mm
+    theory_time = travel / scenario.target
+    max_cycles = int(scenario.time_limit_factor * theory_time / period) + 100
+    return travel, theory_time, max_cycles
+
+
+def build_report(scenario: Scenario, setup: RunSetup, outcome: str,
+                 first_command_s: float | None, firmware: FirmwareOutcome,
+                 wall: float) -> dict[str, Any]:
+    """The report, from the recorded frames; ``wall_time_s`` and ``real_time_factor``
+    are its only wall-clock entries."""
+    network, params, plant = setup.network, setup.params, setup.plant
+    collector, estimation = setup.collector, setup.estimation
+    travel, theory_time, _ = run_limits(scenario, plant, setup.period)
+    # the traverse runs from the cycle the firmware entered RUNNING (its first drive
+    # command, after the standstill calibration hold), else from the first speed command
+    start = collector.drive_start_s if collector.drive_start_s is not None else \
+        (first_command_s or 0.0)
     traverse = plant.time_s - start
     sim_time = plant.time_s
     report: dict[str, Any] = {
@@ -165,6 +241,7 @@ def run_lockstep(
         "outcome": outcome,
         "target_speed_mm_s": round(scenario.target, 4),
         "traverse_time_s": round(traverse, 3),
+        "traverse_start_s": round(start, 3),
         "theory_traverse_time_s": round(theory_time, 3),
         "traverse_time_error_percent": round((traverse - theory_time) / theory_time * 100.0, 3),
         "travel_mm": round(travel, 2),
@@ -189,11 +266,7 @@ def run_lockstep(
         "wall_time_s": round(wall, 3),
         "real_time_factor": round(sim_time / wall, 2) if wall > 0 else None,
     }
-    extra: dict[str, Any] = {}
-    if faults is not None and injector is not None:
-        extra = faults.summary(injector, firmware, plant_node)
-        report["faults"] = extra
-    return RunResult(report, collector, network, firmware, extra)
+    return report
 
 
 class _FaultWatch:

@@ -45,6 +45,10 @@ class PlantNode:
         self._springs_every = max(1, round(
             (codec.info("PLANT_Springs").cycle_time_s or period_s) / period_s))
         self._sync_mask = codec.wrap_modulus("FW_MotorCommand", "SyncCycle") - 1
+        #: Cycles between the host's commands, and the frames the host sends (DBC).
+        self._host_every = max(1, round(
+            (codec.info("HOST_Command").cycle_time_s or period_s) / period_s))
+        self._host_ids = frozenset(m.frame_id for m in codec.messages if "HOST" in m.senders)
 
     @property
     def time_s(self) -> float:
@@ -87,38 +91,62 @@ class PlantNode:
         self._send("SIM_TruthSlip", {"SlipA": sa, "SlipB": sb, "SlipC": sc}, protected=False)
         self._send("SIM_Sync", {"SimTime": self.time_s, "Cycle": self.cycle}, protected=False)
 
-    def wait_command(self, timeout_s: float) -> None:
-        """Record everything that arrives until this cycle's FW_MotorCommand.
+    def wait_command(self, timeout_s: float, host_timeout_s: float | None = None) -> bool:
+        """Receive this cycle's frames up to the barrier, then record them canonically.
 
-        ``timeout_s`` is wall-clock time (0 for a single-process run, where every frame is
-        already queued); on expiry the plant keeps the last command and raises.
+        The barrier is this cycle's FW_MotorCommand and, when ``host_timeout_s`` is given
+        and the host's command is due this cycle (HOST_Command's cycle time over the
+        control period, both from the DBC), a HOST_Command. The frames are recorded host's
+        first, then all others, each in arrival order: nodes in separate processes then
+        record the same bytes as a single-process run, where the host's frames always
+        queue first. Timeouts are wall-clock (0 in a single-process run, where every frame
+        is already queued). Without the motor command the plant keeps the last one and
+        raises :class:`WaitTimeoutError`; without the host's command it returns False.
         """
-        deadline = time.monotonic() + timeout_s
-        while True:
-            remaining = max(0.0, deadline - time.monotonic())
-            msg = self.bus.recv(timeout=remaining)
-            if msg is None:
-                raise WaitTimeoutError(
-                    f"lockstep: no FW_MotorCommand for cycle {self.cycle} "
-                    f"within {timeout_s:g} s")
-            self.recorder.record(self._stamped(msg))
-            if msg.arbitration_id != self.codec.info("FW_MotorCommand").frame_id:
-                continue
-            try:
-                d = self.codec.decode(msg)
-            except FrameError:
-                self.rejected += 1
-                continue
-            if d.counter is not None and not self.counter_check.ok(d.name, d.counter):
-                self.rejected += 1
-                continue
-            if int(d.signals["SyncCycle"]) != self.cycle & self._sync_mask:
-                continue
-            if self.on_accept is not None:
-                self.on_accept(msg)
-            self.drive = DriveInput(brake=int(d.signals["Mode"]) == 0,
-                                    duty=float(d.signals["Duty"]) / 100.0)
-            return
+        start = time.monotonic()
+        need_host = host_timeout_s is not None and self.cycle % self._host_every == 0
+        held: list[can.Message] = []
+        got_command = False
+        try:
+            while not got_command or need_host:
+                limit = timeout_s if not got_command else (host_timeout_s or 0.0)
+                msg = self.bus.recv(timeout=max(0.0, start + limit - time.monotonic()))
+                if msg is None:
+                    if not got_command:
+                        raise WaitTimeoutError(
+                            f"lockstep: no FW_MotorCommand for cycle {self.cycle} "
+                            f"within {timeout_s:g} s")
+                    return False
+                held.append(msg)
+                if msg.arbitration_id in self._host_ids:
+                    need_host = False
+                elif not got_command:
+                    got_command = self._take_command(msg)
+            return True
+        finally:
+            held.sort(key=lambda m: m.arbitration_id not in self._host_ids)  # stable
+            for msg in held:
+                self.recorder.record(self._stamped(msg))
+
+    def _take_command(self, msg: can.Message) -> bool:
+        """Use ``msg`` if it is this cycle's valid FW_MotorCommand."""
+        if msg.arbitration_id != self.codec.info("FW_MotorCommand").frame_id:
+            return False
+        try:
+            d = self.codec.decode(msg)
+        except FrameError:
+            self.rejected += 1
+            return False
+        if d.counter is not None and not self.counter_check.ok(d.name, d.counter):
+            self.rejected += 1
+            return False
+        if int(d.signals["SyncCycle"]) != self.cycle & self._sync_mask:
+            return False
+        if self.on_accept is not None:
+            self.on_accept(msg)
+        self.drive = DriveInput(brake=int(d.signals["Mode"]) == 0,
+                                duty=float(d.signals["Duty"]) / 100.0)
+        return True
 
     def integrate(self) -> None:
         self.plant.step(self.period_s, self.drive)

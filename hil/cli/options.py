@@ -62,3 +62,37 @@ def add_bus_options(parser: argparse.ArgumentParser) -> None:
 
 def output_path(text: str) -> Path:
     return Path(text)
+
+
+def add_node_bus_options(parser: argparse.ArgumentParser) -> None:
+    """Bus options of a node in its own process: unset ones fall back on python-can's
+    own configuration (``~/.canrc``, ``CAN_INTERFACE``, ``CAN_CHANNEL``, ``CAN_BITRATE``)."""
+    parser.add_argument("--interface", default=None,
+                        help="python-can interface, e.g. socketcan (default: python-can's "
+                             "configuration)")
+    parser.add_argument("--channel", default=None,
+                        help="python-can channel, e.g. vcan0 (default: python-can's "
+                             "configuration)")
+    parser.add_argument("--bitrate", type=int, default=None,
+                        help="bit rate in bit/s, for interfaces that set it "
+                             "(default: python-can's configuration)")
+
+
+def positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number of seconds: {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"must be > 0 seconds, got {text!r}")
+    return value
+
+
+def add_serve_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--start-timeout", type=positive_seconds, default=30.0,
+                        metavar="S", help="give up if no SIM_Sync arrives within S wall "
+                        "seconds (default 30)")
+    parser.add_argument("--idle-timeout", type=positive_seconds, default=1.0, metavar="S",
+                        help="end once SIM_Sync has been silent for S wall seconds "
+                             "(default 1); the firmware's SYNC watchdog uses the same "
+                             "limit")

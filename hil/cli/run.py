@@ -63,14 +63,24 @@ def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
         raise
 
 
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """The scenario of :func:`add_scenario_options`'s options (shared by run and plant)."""
+    params = PAPER_ROBOT.with_overrides(dict(args.param)) if args.param else PAPER_ROBOT
+    return Scenario(network=args.network, orientation_deg=args.orientation,
+                    differential=args.differential, seed=args.seed, params=params)
+
+
+def check_outputs(args: argparse.Namespace) -> None:
+    for path in (args.log, args.json, getattr(args, "plot", None)):
+        _check_writable(path)
+
+
 def _do_run(args: argparse.Namespace) -> int:
     for path in (args.log, args.json, args.plot):
         _check_writable(path)
     if args.plot is not None and args.plot.suffix.lower() not in (".png", ".svg", ".pdf"):
         raise ConfigError(f"{args.plot}: plot suffix must be .png, .svg or .pdf")
-    params = PAPER_ROBOT.with_overrides(dict(args.param)) if args.param else PAPER_ROBOT
-    scenario = Scenario(network=args.network, orientation_deg=args.orientation,
-                        differential=args.differential, seed=args.seed, params=params)
+    scenario = scenario_from_args(args)
     scenario = dataclasses.replace(scenario, odometer=not args.no_odometer)
     scenario = apply_safety_options(scenario, args)
 

@@ -1,0 +1,41 @@
+"""``inpipe host``: the operator node as its own process: arms the firmware and commands
+the scenario's target speed, paced by SIM_Sync, until SIM_Sync stops."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from dbc import load_codec
+from hil.buses import open_bus
+from hil.cli.options import add_node_bus_options, add_scenario_options, add_serve_options
+from hil.cli.run import scenario_from_args
+from hil.distributed import ServeTimeouts, serve_host
+from hil.nodes import HostNode
+
+
+def add_subparser(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "host", help="the host node alone, serving the bus until SIM_Sync stops",
+        description="Serve the host (operator) on a CAN bus (multi-process lockstep): arm "
+                    "the firmware, then command the scenario's target speed (the paper's "
+                    "nominal speed from the parameters, see --param).")
+    add_scenario_options(parser)
+    add_node_bus_options(parser)
+    add_serve_options(parser)
+    parser.set_defaults(func=_do_host)
+
+
+def _do_host(args: argparse.Namespace) -> int:
+    scenario = scenario_from_args(args)
+    scenario.validate()
+    codec = load_codec()
+    bus = open_bus(args.interface, args.channel, args.bitrate, receive_own_messages=False)
+    try:
+        host = HostNode(bus, codec, scenario.target)
+        print(f"inpipe host: listening on {bus.channel_info}", file=sys.stderr, flush=True)
+        return serve_host(host, bus, timeouts=ServeTimeouts(args.start_timeout,
+                                                            args.idle_timeout))
+    finally:
+        bus.shutdown()

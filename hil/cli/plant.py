@@ -1,0 +1,83 @@
+"""``inpipe plant``: the plant simulator as its own process; owns the lockstep clock.
+
+Start ``inpipe firmware`` and ``inpipe host`` on the same bus first (see
+:mod:`hil.distributed` for the protocol, the timeouts and the exit statuses).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+from hil.buses import open_bus
+from hil.cli.options import (
+    add_node_bus_options,
+    add_scenario_options,
+    output_path,
+    positive_seconds,
+)
+from hil.cli.run import check_outputs, scenario_from_args, write_json_atomic
+from hil.distributed import PlantTimeouts, run_plant
+from hil.report import format_table
+
+
+def add_subparser(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "plant", help="the plant node alone (multi-process lockstep; start firmware and "
+                      "host first)",
+        description="Run the plant simulator as one node of a multi-process lockstep run: "
+                    "it sends the sensor, truth and SIM_Sync frames, waits for the "
+                    "firmware's motor command (and the host's command when due), and "
+                    "writes the same log and report as 'inpipe run'.")
+    add_scenario_options(parser)
+    add_node_bus_options(parser)
+    parser.add_argument("--log", type=output_path, metavar="FILE",
+                        help="bus log; the suffix picks the format (.log candump, .asc, .blf)")
+    parser.add_argument("--json", type=output_path, metavar="FILE", help="JSON report")
+    parser.add_argument("--firmware-timeout", type=positive_seconds, default=2.0, metavar="S",
+                        help="wall seconds to wait for the firmware's motor command of a "
+                             "cycle before braking and ending the run (default 2)")
+    parser.add_argument("--host-timeout", type=positive_seconds, default=2.0, metavar="S",
+                        help="wall seconds to wait for a due host command before going on "
+                             "without the host (default 2)")
+    parser.add_argument("--realtime", action="store_true",
+                        help="pace the cycles on the wall clock (one control period each) "
+                             "and report the period jitter and deadline misses")
+    parser.add_argument("--wait-stdin", action="store_true",
+                        help="once the bus is open, print 'ready' on stderr and start the "
+                             "run only when a line arrives on stdin (lets a harness start "
+                             "all three nodes at once)")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    parser.set_defaults(func=_do_plant)
+
+
+def _do_plant(args: argparse.Namespace) -> int:
+    check_outputs(args)
+    scenario = scenario_from_args(args)
+
+    def progress(done: float, sim_time: float) -> None:
+        print(f"  {done * 100:5.1f} % of travel, t = {sim_time:6.2f} s", file=sys.stderr,
+              flush=True)
+
+    bus = open_bus(args.interface, args.channel, args.bitrate, receive_own_messages=False)
+    if args.wait_stdin:
+        print("inpipe plant: ready", file=sys.stderr, flush=True)
+        sys.stdin.readline()
+    try:
+        report = run_plant(scenario, bus, log_path=args.log,
+                           timeouts=PlantTimeouts(args.firmware_timeout, args.host_timeout),
+                           realtime=args.realtime, progress=None if args.quiet else progress)
+    except BaseException:
+        if args.log is not None and args.log.is_file():
+            args.log.unlink()  # nothing half-written
+        raise
+    finally:
+        bus.shutdown()
+    print(format_table(report))
+    if args.json is not None:
+        write_json_atomic(args.json, report)
+    if "error" in report:
+        print(f"inpipe plant: error: {report['error']}", file=sys.stderr)
+        return 1
+    return 0 if report["outcome"] == "completed" else 3

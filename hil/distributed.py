@@ -1,0 +1,291 @@
+"""The three nodes as separate processes on one CAN bus (``inpipe plant|firmware|host``).
+
+Lockstep across processes: the plant owns the clock. After SIM_Sync of cycle k its
+barrier (:meth:`PlantNode.wait_command`) waits, with a wall-clock timeout, for the
+FW_MotorCommand of cycle k and, on the cycles where the host's command is due (from the
+DBC), for the HOST_Command; it then records the cycle's frames in the canonical order
+(host's first, then the firmware's), so the log and the report are byte for byte those
+of the single-process ``inpipe run`` with the same seed (except the wall-clock entries
+``wall_time_s``, ``real_time_factor`` and, with ``--realtime``, ``realtime``).
+
+Start the firmware and the host first: each prints ``... listening on ...`` once its
+bus is open; frames sent before a node listens are lost to it.
+
+Ends and exit statuses:
+
+* plant: 0 when the traverse completed, 3 for another outcome (``timeout``, or
+  ``safe_stop`` once the firmware's heartbeat has shown FAULT for 2 s of simulated
+  time). A missing motor command (dead firmware) brakes the plant and ends the run with
+  outcome ``failed``: the report is still written, one error line, exit status 1. A
+  missing host command (dead host) is noted once and the run goes on without the host.
+* firmware and host: they end when SIM_Sync has been silent for ``--idle-timeout`` wall
+  seconds, with one line on stderr. The plant sends nothing special at the end, so a
+  finished run and a dead plant look the same to them: the firmware, if it was active,
+  latches SYNC_TIMEOUT and sends a BRAKE motor command in both cases. Exit status 0 then
+  (the plant's status tells how the run went), except the firmware exits 4 if it had
+  latched any other fault (e.g. HOST_TIMEOUT after the host died). Both exit 1 with an
+  error line if no SIM_Sync arrives within ``--start-timeout``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+from dbc import Codec
+from firmware_model import Firmware
+from firmware_model.firmware import Counters, Fault, State
+from hil.lockstep import (
+    FirmwareOutcome,
+    Progress,
+    Scenario,
+    build_report,
+    make_plant_node,
+    prepare_run,
+    run_limits,
+)
+from hil.nodes import HostNode
+from inpipe.errors import FrameError, WaitTimeoutError
+from sim_plant import DriveInput
+
+Say = Callable[[str], None]
+
+#: A plant run ends as a safe stop once the firmware's heartbeat has shown FAULT this long
+#: (simulated seconds).
+SAFE_STOP_SETTLE_S = 2.0
+
+
+def say_stderr(prog: str) -> Say:
+    def say(text: str) -> None:
+        print(f"{prog}: {text}", file=sys.stderr, flush=True)
+    return say
+
+
+class MonotonicClock:
+    """Wall-clock monotonic time (the firmware's SYNC watchdog in a serving loop)."""
+
+    def now(self) -> float:
+        return time.monotonic()
+
+
+@dataclass
+class FirmwareWatch:
+    """The firmware as the plant sees it on the bus: a recorder sink that follows
+    FW_Heartbeat (state, fault), FW_Status (rejected frames) and the host's first
+    speed command. It stands in for the firmware object in the report."""
+
+    codec: Codec
+    state: State = State.BOOT
+    fault: Fault = Fault.NONE
+    counters: Counters = field(default_factory=Counters)
+    first_command_s: float | None = None
+    fault_since_s: float | None = None
+    cycle_time_s: float = 0.0
+    _ids: dict[int, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self._ids = {self.codec.info(n).frame_id: n
+                     for n in ("FW_Heartbeat", "FW_Status", "HOST_Command")}
+        self._states = self.codec.choices("FW_Heartbeat", "State")
+        self._faults = self.codec.choices("FW_Heartbeat", "Fault")
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.arbitration_id not in self._ids:
+            return
+        try:
+            d = self.codec.decode(msg)
+        except FrameError:
+            return
+        if d.name == "FW_Heartbeat":
+            self.state = State(self._states.get(int(d.signals["State"]), "BOOT"))
+            self.fault = Fault(self._faults.get(int(d.signals["Fault"]), "NONE"))
+        elif d.name == "FW_Status":
+            self.counters = Counters(rejected_decode=int(d.signals["RejectedFrames"]))
+        elif self.first_command_s is None and float(d.signals["TargetSpeed"]) != 0.0:
+            self.first_command_s = self.cycle_time_s
+
+    def safe_stopped(self, now_s: float) -> bool:
+        if self.state is not State.FAULT:
+            self.fault_since_s = None
+            return False
+        if self.fault_since_s is None:
+            self.fault_since_s = now_s
+        return now_s - self.fault_since_s >= SAFE_STOP_SETTLE_S
+
+
+@dataclass(frozen=True)
+class PlantTimeouts:
+    """Wall-clock waits of the plant's barrier."""
+
+    firmware_s: float = 2.0
+    host_s: float = 2.0
+
+
+@dataclass
+class _Pacer:
+    """Real-time pacing: cycle k starts at t0 + k * period on the monotonic clock."""
+
+    period_s: float
+    t0: float = 0.0
+    starts: list[float] = field(default_factory=list)
+    misses: int = 0
+
+    def wait_start(self, cycle: int) -> None:
+        now = time.monotonic()
+        if cycle == 0:
+            self.t0 = now
+        else:
+            due = self.t0 + cycle * self.period_s
+            if due > now:
+                time.sleep(due - now)
+        self.starts.append(time.monotonic())
+
+    def end_cycle(self, cycle: int) -> None:
+        if time.monotonic() > self.t0 + (cycle + 1) * self.period_s:
+            self.misses += 1
+
+    def summary(self) -> dict[str, Any]:
+        jitter = sorted(abs(b - a - self.period_s) * 1000.0
+                        for a, b in zip(self.starts, self.starts[1:], strict=False))
+        p99 = jitter[min(len(jitter) - 1, int(0.99 * len(jitter)))] if jitter else 0.0
+        return {
+            "period_ms": round(self.period_s * 1000.0, 3),
+            "cycles": len(self.starts),
+            "period_jitter_ms": {
+                "median": round(statistics.median(jitter), 3) if jitter else 0.0,
+                "p99": round(p99, 3),
+                "max": round(jitter[-1], 3) if jitter else 0.0,
+            },
+            "deadline_misses": self.misses,
+        }
+
+
+def run_plant(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = None,
+              codec: Codec | None = None, timeouts: PlantTimeouts = PlantTimeouts(),
+              realtime: bool = False, progress: Progress | None = None,
+              say: Say | None = None) -> dict[str, Any]:
+    """The plant node of a multi-process run on ``bus``; returns the report."""
+    say = say or say_stderr("inpipe plant")
+    setup = prepare_run(scenario, codec, log_path)
+    watch = FirmwareWatch(setup.codec)
+    setup.recorder.sinks.append(watch)
+    plant = setup.plant
+    pacer = _Pacer(setup.period) if realtime else None
+    travel, _, max_cycles = run_limits(scenario, plant, setup.period)
+    outcome, error = "timeout", None
+    host_alive = True
+    next_progress = 0.1
+    wall0 = time.perf_counter()
+    try:
+        node = make_plant_node(setup, scenario, bus)
+        for _ in range(max_cycles):
+            cycle = node.cycle
+            watch.cycle_time_s = node.time_s
+            if pacer is not None:
+                pacer.wait_start(cycle)
+            node.send_cycle()
+            try:
+                if not node.wait_command(timeouts.firmware_s,
+                                         timeouts.host_s if host_alive else None):
+                    host_alive = False
+                    say(f"no HOST_Command for cycle {cycle} within {timeouts.host_s:g} s; "
+                        "going on without the host")
+            except WaitTimeoutError as err:
+                node.drive = DriveInput(brake=True)
+                outcome, error = "failed", f"{err}; braked and ended the run"
+                break
+            if pacer is not None:
+                pacer.end_cycle(cycle)
+            node.integrate()
+            if plant.finished:
+                outcome = "completed"
+                break
+            if watch.safe_stopped(plant.time_s):
+                outcome = "safe_stop"
+                break
+            done = (plant.state.position_mm - plant.start_mm) / travel
+            if progress is not None and done >= next_progress:
+                progress(done, plant.time_s)
+                next_progress += 0.1
+    finally:
+        setup.recorder.close()
+    wall = time.perf_counter() - wall0
+    firmware: FirmwareOutcome = watch
+    report = build_report(scenario, setup, outcome, watch.first_command_s, firmware, wall)
+    if error is not None:
+        report["error"] = error
+    if pacer is not None:
+        report["realtime"] = pacer.summary()
+    return report
+
+
+@dataclass(frozen=True)
+class ServeTimeouts:
+    """Wall-clock limits of a serving node: the first SIM_Sync, then SYNC silence."""
+
+    start_s: float = 30.0
+    idle_s: float = 1.0
+
+
+def _no_sync(start_s: float) -> WaitTimeoutError:
+    return WaitTimeoutError(f"no SIM_Sync within {start_s:g} s; is the plant running?")
+
+
+def serve_firmware(firmware: Firmware, bus: can.BusABC, *,
+                   timeouts: ServeTimeouts = ServeTimeouts(),
+                   say: Say | None = None) -> int:
+    """Serve the firmware on ``bus`` until SIM_Sync stops; returns the exit status."""
+    say = say or say_stderr("inpipe firmware")
+    clock = MonotonicClock()
+    firmware.watch_clock = clock
+    firmware.safety.config = dataclasses.replace(firmware.safety.config,
+                                                 sync_timeout_s=timeouts.idle_s)
+    started = clock.now()
+    while True:
+        msg = bus.recv(timeout=min(0.05, timeouts.idle_s / 4))
+        if msg is not None:
+            firmware.handle(msg)
+        now = clock.now()
+        firmware.check_timeouts(now)
+        last = firmware.safety.last_sync_wall
+        if last is None:
+            if now - started > timeouts.start_s:
+                raise _no_sync(timeouts.start_s)
+            continue
+        if now - last > timeouts.idle_s:
+            say(f"SIM_Sync silent for {timeouts.idle_s:g} s after cycle {firmware.cycle}; "
+                f"state {firmware.state.value}, fault {firmware.fault.value}, "
+                f"{firmware.steps} steps; exiting")
+            return 0 if firmware.fault in (Fault.NONE, Fault.SYNC_TIMEOUT) else 4
+
+
+def serve_host(host: HostNode, bus: can.BusABC, *, timeouts: ServeTimeouts = ServeTimeouts(),
+               say: Say | None = None) -> int:
+    """Serve the host on ``bus`` until SIM_Sync stops; returns the exit status."""
+    say = say or say_stderr("inpipe host")
+    sync_id = host.codec.info("SIM_Sync").frame_id
+    started = time.monotonic()
+    last: float | None = None
+    syncs = 0
+    while True:
+        msg = bus.recv(timeout=min(0.05, timeouts.idle_s / 4))
+        now = time.monotonic()
+        if msg is not None:
+            host.handle(msg)
+            if msg.arbitration_id == sync_id:
+                last, syncs = now, syncs + 1
+        if last is None:
+            if now - started > timeouts.start_s:
+                raise _no_sync(timeouts.start_s)
+        elif now - last > timeouts.idle_s:
+            say(f"SIM_Sync silent for {timeouts.idle_s:g} s after {syncs} SYNCs; "
+                f"firmware last seen {host.fw_state or 'never'}; exiting")
+            return 0

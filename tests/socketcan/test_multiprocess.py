@@ -1,0 +1,344 @@
+"""The three nodes as separate processes on a real vcan0 (``inpipe plant|firmware|host``),
+with can-utils on the same bus. Run inside the VM by ``.ci/socketcan``.
+
+The guest is slow (TCG, imports take ~12 s), so every wait has a generous wall timeout
+and nothing checks speed; every subprocess is killed at the end of its test.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import can
+import pytest
+
+from dbc import E2EState, load_codec
+from hil.lockstep import Scenario, run_lockstep
+from tests.socketcan.conftest import CHANNEL, require_tool, require_vcan
+
+pytestmark = pytest.mark.socketcan
+
+ROOT = Path(__file__).resolve().parents[2]
+SHORT = ROOT / "tests" / "data" / "short.toml"
+DBC = ROOT / "dbc" / "inpipe.dbc"
+WALL = {"wall_time_s", "real_time_factor"}
+START_S = 400.0  # a node's import and bus opening in the guest, with two others starting
+RUN_S = 400.0  # a whole short traverse, three processes, in the guest
+BUS = ["--interface", "socketcan", "--channel", CHANNEL]
+SERVE = [*BUS, "--start-timeout", "600", "--idle-timeout", "3"]
+FW_IDS = {0x100, 0x200, 0x201, 0x208, 0x209, 0x20A, 0x20B}
+
+
+@dataclass
+class Node:
+    name: str
+    proc: subprocess.Popen[bytes]
+    err: Path
+
+    def stderr(self) -> str:
+        return self.err.read_text(errors="replace")
+
+    def wait_for(self, text: str, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if text in self.stderr():
+                return
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.1)
+        pytest.fail(f"{self.name}: no {text!r} (exit {self.proc.poll()}): {self.stderr()}")
+
+    def wait(self, timeout_s: float) -> int:
+        try:
+            return self.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"{self.name} still running after {timeout_s:g} s: {self.stderr()}")
+
+
+class Nodes:
+    """Spawns ``python -m hil.cli <command>`` processes; kills leftovers at the end."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp = tmp
+        self.all: list[Node] = []
+
+    def spawn(self, name: str, *args: str, stdin: bool = False) -> Node:
+        err = self.tmp / f"{name}.err"
+        with open(self.tmp / f"{name}.out", "wb") as out, open(err, "wb") as errf:
+            proc = subprocess.Popen([sys.executable, "-u", "-m", "hil.cli", name, *args],
+                                    stdout=out, stderr=errf, cwd=ROOT,
+                                    stdin=subprocess.PIPE if stdin else subprocess.DEVNULL)
+        node = Node(name, proc, err)
+        self.all.append(node)
+        return node
+
+    def kill_all(self) -> None:
+        for node in self.all:
+            if node.proc.poll() is None:
+                node.proc.kill()
+                node.proc.wait(timeout=30)
+
+
+@pytest.fixture
+def nodes(tmp_path: Path) -> Iterator[Nodes]:
+    require_vcan(CHANNEL)
+    spawned = Nodes(tmp_path)
+    try:
+        yield spawned
+    finally:
+        spawned.kill_all()
+
+
+def _serving(nodes: Nodes, *scenario: str, host: bool = True) -> tuple[Node, Node | None]:
+    fw = nodes.spawn("firmware", *scenario, *SERVE)
+    hs = nodes.spawn("host", *scenario, *SERVE) if host else None
+    fw.wait_for("listening on", START_S)
+    if hs is not None:
+        hs.wait_for("listening on", START_S)
+    return fw, hs
+
+
+class Capture:
+    """A python-can listener on vcan0 in a thread (so the socket never overflows)."""
+
+    def __init__(self) -> None:
+        self.bus = can.Bus(interface="socketcan", channel=CHANNEL)
+        self.frames: list[can.Message] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            msg = self.bus.recv(timeout=0.1)
+            if msg is not None:
+                self.frames.append(msg)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=10)
+        self.bus.shutdown()
+
+
+# -- (a) and (b): one multi-process traverse, captured by candump -------------------------
+
+@pytest.fixture(scope="module")
+def traverse(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
+    require_vcan(CHANNEL)
+    candump = require_tool("candump")
+    tmp = tmp_path_factory.mktemp("traverse")
+    spawned = Nodes(tmp)
+    dump_out: IO[bytes] = open(tmp / "candump.log", "wb")  # noqa: SIM115
+    dump = subprocess.Popen([candump, "-L", CHANNEL], stdout=dump_out,
+                            stderr=subprocess.DEVNULL)
+    try:
+        # all three import at once (slow in the guest) while the reference runs here
+        scenario = ["--network", str(SHORT), "--seed", "5"]
+        fw = spawned.spawn("firmware", *scenario, *SERVE)
+        hs = spawned.spawn("host", *scenario, *SERVE)
+        plant = spawned.spawn("plant", *scenario, *BUS, "--firmware-timeout", "15",
+                              "--host-timeout", "15", "--log", str(tmp / "multi.log"),
+                              "--json", str(tmp / "multi.json"), "-q", "--wait-stdin",
+                              stdin=True)
+        single = run_lockstep(Scenario(network=SHORT, seed=5), log_path=tmp / "single.log")
+        fw.wait_for("listening on", START_S)
+        hs.wait_for("listening on", START_S)
+        plant.wait_for("ready", START_S)
+        t0 = time.monotonic()
+        assert plant.proc.stdin is not None
+        plant.proc.stdin.write(b"go\n")
+        plant.proc.stdin.close()
+        plant_rc = plant.wait(RUN_S)
+        wall = time.monotonic() - t0
+        fw_rc, host_rc = fw.wait(60), hs.wait(60) if hs else None
+        yield {"tmp": tmp, "single": single, "plant": plant, "plant_rc": plant_rc,
+               "fw": fw, "fw_rc": fw_rc, "host": hs, "host_rc": host_rc, "wall": wall}
+    finally:
+        dump.send_signal(signal.SIGINT)
+        try:
+            dump.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            dump.kill()
+            dump.wait()
+        dump_out.close()
+        spawned.kill_all()
+
+
+def test_multiprocess_lockstep_equals_single_process(traverse: dict[str, Any]) -> None:
+    import json
+
+    tmp: Path = traverse["tmp"]
+    assert traverse["plant_rc"] == 0, traverse["plant"].stderr()
+    multi = json.loads((tmp / "multi.json").read_text())
+    single = json.loads(json.dumps(traverse["single"].report))
+    assert multi["outcome"] == "completed"
+    assert (tmp / "multi.log").read_bytes() == (tmp / "single.log").read_bytes()
+    assert {k: v for k, v in multi.items() if k not in WALL} == \
+        {k: v for k, v in single.items() if k not in WALL}
+    # the others end on SYNC silence with one line each, status 0
+    assert traverse["fw_rc"] == 0, traverse["fw"].stderr()
+    assert traverse["host_rc"] == 0, traverse["host"].stderr()
+    assert "SIM_Sync silent for 3 s" in traverse["fw"].stderr()
+    assert "fault SYNC_TIMEOUT" in traverse["fw"].stderr()
+    assert "SIM_Sync silent for 3 s" in traverse["host"].stderr()
+    assert "Traceback" not in traverse["fw"].stderr() + traverse["host"].stderr()
+    print(f"multi-process traverse: {traverse['wall']:.1f} s wall", file=sys.stderr)
+
+
+def test_candump_capture_decodes_with_the_dbc(traverse: dict[str, Any]) -> None:
+    tmp: Path = traverse["tmp"]
+    captured = (tmp / "candump.log").read_text().splitlines()
+    logged = (tmp / "multi.log").read_text().splitlines()
+    frame = [line.split()[2] for line in captured]
+    # every frame the plant recorded went over vcan0 (in arrival order, not canonical);
+    # the only extra one allowed is the firmware's BRAKE command on SYNC loss
+    missing = Counter(line.split()[2] for line in logged) - Counter(frame)
+    extra = Counter(frame) - Counter(line.split()[2] for line in logged)
+    assert not missing
+    assert sum(extra.values()) <= 1 and all(f.startswith("100#") for f in extra)
+    with open(tmp / "candump.log", "rb") as src:
+        done = subprocess.run([sys.executable, "-m", "cantools", "decode", str(DBC)],
+                              stdin=src, capture_output=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr
+    out = done.stdout.decode()
+    assert out.count("SIM_Sync(") == sum(1 for f in frame if f.startswith("010#"))
+    assert "FW_MotorCommand(" in out and "HOST_Command(" in out
+    assert "Unknown frame" not in out
+
+
+# -- (c) cansend injects a host command --------------------------------------------------
+
+def test_cansend_host_command_arms_a_listening_firmware(nodes: Nodes) -> None:
+    cansend = require_tool("cansend")
+    codec = load_codec()
+    fw, _ = _serving(nodes, host=False)
+    arm = codec.message("HOST_Command", {"Request": 1, "TargetSpeed": 0.0}, E2EState())
+    assert codec.choices("HOST_Command", "Request")[1] == "ARM"
+    sync = codec.message("SIM_Sync", {"SimTime": 0.0, "Cycle": 0})
+    capture = Capture()
+    try:
+        for msg in (arm, sync):
+            subprocess.run([cansend, CHANNEL, f"{msg.arbitration_id:03X}#{msg.data.hex()}"],
+                           check=True, timeout=30)
+        heartbeat = codec.info("FW_Heartbeat").frame_id
+        deadline = time.monotonic() + 60
+        states: list[str] = []
+        while time.monotonic() < deadline and not states:
+            states = [codec.choices("FW_Heartbeat", "State")[
+                int(codec.decode(m).signals["State"])]
+                for m in list(capture.frames) if m.arbitration_id == heartbeat]
+            time.sleep(0.1)
+    finally:
+        capture.close()
+    assert states == ["ARMED"], fw.stderr()
+    assert fw.wait(60) == 0  # SYNC silence: SYNC_TIMEOUT latched (ARMED is active)
+    assert "state FAULT, fault SYNC_TIMEOUT" in fw.stderr()
+
+
+# -- (d) canplayer replays a recorded log into listening nodes ---------------------------
+
+def test_canplayer_replays_a_recorded_log_into_the_firmware(
+        traverse: dict[str, Any], nodes: Nodes, tmp_path: Path) -> None:
+    canplayer = require_tool("canplayer")
+    codec = load_codec()
+    rec = traverse["tmp"] / "multi.log"  # the plant's log of the traverse above
+    # the plant's and host's frames of the first 40 cycles (the firmware answers itself)
+    lines: list[str] = []
+    syncs = 0
+    for line in rec.read_text().splitlines():
+        stamp, channel, frame = line.split()[:3]
+        if int(frame.split("#")[0], 16) in FW_IDS:
+            continue
+        syncs += frame.startswith("010#")
+        lines.append(f"{stamp} {channel} {frame}")
+        if syncs == 40:
+            break
+    (tmp_path / "slice.log").write_text("\n".join(lines) + "\n")
+    fw, _ = _serving(nodes, "--network", str(SHORT), host=False)
+    capture = Capture()
+    try:
+        subprocess.run([canplayer, "-t", "-g", "5", "-I", str(tmp_path / "slice.log"),
+                        f"{CHANNEL}=inpipe"], check=True, timeout=120)
+        assert fw.wait(90) == 0, fw.stderr()
+    finally:
+        capture.close()
+    replayed = [m for m in capture.frames if m.arbitration_id not in FW_IDS]
+    assert [f"{m.arbitration_id:03X}#{m.data.hex().upper()}" for m in replayed] == \
+        [line.split()[2] for line in lines]
+    assert all(codec.decode(m).name for m in replayed)
+    commands = [codec.decode(m) for m in capture.frames if m.arbitration_id == 0x100]
+    # one motor command per replayed SYNC, plus the BRAKE on SYNC loss; the replayed
+    # host commands armed it and it drove
+    assert [int(d.signals["SyncCycle"]) for d in commands[:40]] == list(range(40))
+    assert any(int(d.signals["Mode"]) == 1 for d in commands)
+    assert "40 steps" in fw.stderr()
+
+
+# -- (e) a node killed mid-run -------------------------------------------------------------
+
+STRAIGHT = """name = "straight"
+pipe_inner_radius_mm = 137.96
+start_direction = [1.0, 0.0, 0.0]
+start_normal = [0.0, 0.0, -1.0]
+
+[[segment]]
+name = "only"
+kind = "straight"
+length_mm = 360.0
+"""
+
+
+def _start_run(nodes: Nodes, tmp: Path, fw_timeout: str) -> tuple[Node, Node | None, Node]:
+    net = tmp / "straight.toml"
+    net.write_text(STRAIGHT)
+    scenario = ["--network", str(net)]
+    fw, hs = _serving(nodes, *scenario)
+    plant = nodes.spawn("plant", *scenario, *BUS, "--firmware-timeout", fw_timeout,
+                        "--host-timeout", "5", "--json", str(tmp / "report.json"))
+    plant.wait_for("% of travel", RUN_S)  # running: 10 % of the travel done
+    return fw, hs, plant
+
+
+def test_killed_host_firmware_latches_host_timeout(nodes: Nodes, tmp_path: Path) -> None:
+    import json
+
+    fw, hs, plant = _start_run(nodes, tmp_path, "15")
+    assert hs is not None
+    hs.proc.send_signal(signal.SIGKILL)
+    assert plant.wait(RUN_S) == 3, plant.stderr()  # safe_stop
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["outcome"] == "safe_stop"
+    assert report["firmware"]["fault"] == "HOST_TIMEOUT"
+    assert "going on without the host" in plant.stderr()
+    assert fw.wait(60) == 4, fw.stderr()  # exits on SYNC silence, fault latched
+    assert "fault HOST_TIMEOUT" in fw.stderr()
+
+
+def test_killed_firmware_plant_brakes_and_fails(nodes: Nodes, tmp_path: Path) -> None:
+    import json
+
+    fw, hs, plant = _start_run(nodes, tmp_path, "5")
+    assert hs is not None
+    os.kill(fw.proc.pid, signal.SIGKILL)
+    t0 = time.monotonic()
+    assert plant.wait(120) == 1, plant.stderr()
+    waited = time.monotonic() - t0
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["outcome"] == "failed"
+    assert "no FW_MotorCommand for cycle" in report["error"]
+    err = plant.stderr().strip().splitlines()
+    assert err[-1].startswith("inpipe plant: error: lockstep: no FW_MotorCommand"), err
+    assert "Traceback" not in plant.stderr()
+    assert hs.wait(60) == 0, hs.stderr()
+    assert "SIM_Sync silent" in hs.stderr()
+    print(f"plant noticed the dead firmware after {waited:.1f} s", file=sys.stderr)
