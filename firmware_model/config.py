@@ -47,6 +47,11 @@ class FirmwareConfig:
     max_counter_delta: int = 3
     #: Slip/odometry estimator (firmware_model/estimator.py); None: not run.
     estimator: EstimatorConfig | None = None
+    #: Standstill calibration: after an ARM the firmware stays ARMED this long (motor
+    #: braked, the self-locking worm holds the robot) before a nonzero target takes it to
+    #: RUNNING, so the estimator's zero-velocity updates learn the gyro bias. Only when
+    #: the estimator runs (nothing to calibrate otherwise); 0: no hold.
+    calibration_hold_s: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("control_period_s", "host_timeout_s", "sensor_timeout_s",
@@ -55,5 +60,8 @@ class FirmwareConfig:
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0.0:
                 raise ConfigError(f"firmware {name}: must be positive, got {value}")
+        if not math.isfinite(self.calibration_hold_s) or self.calibration_hold_s < 0.0:
+            raise ConfigError("firmware calibration_hold_s: must be >= 0, got "
+                              f"{self.calibration_hold_s}")
         if self.duty_limit > 1.0:
             raise ConfigError("firmware duty_limit: at most 1")

@@ -59,6 +59,7 @@ from numpy.typing import NDArray
 
 from dbc import Codec, Decoded
 from dbc.codec import Value
+from firmware_model.encoder import Encoder
 
 Array = NDArray[np.float64]
 TRACK_NAMES = ("A", "B", "C")
@@ -102,6 +103,9 @@ class EstimatorConfig:
     #: Model error added to the quantisation noise of every speed measurement.
     speed_model_noise_mm_s: float = 0.1
     gyro_noise_rad_s: float = 0.002
+    #: One-sigma of the zero-velocity update at standstill (mm/s): the braked robot is
+    #: held by the self-locking worm; zero counts bound |v| to one count per period.
+    zupt_speed_std_mm_s: float = 0.05
     initial_speed_std_mm_s: float = 1.0
     #: The robot is launched in straight pipe (R > 50 m): with the curvature known at
     #: the start, the first seconds of gyro readings give its bias (see above).
@@ -140,6 +144,10 @@ class Measurements:
     shaft_speed_mm_s: float | None = None
     gyro_yz_rad_s: tuple[float, float] | None = None
     odometer_speed_mm_s: float | None = None
+    #: The encoders show standstill (no count on any sprocket, the input shaft or the
+    #: odometer wheel this period): a zero-velocity update (ZUPT) replaces the speed
+    #: measurements, see :meth:`SlipEstimator.step`.
+    standstill: bool = False
 
 
 @dataclass(frozen=True)
@@ -189,17 +197,19 @@ class SlipEstimator:
         self._dt = 0.02
 
     # -- model -----------------------------------------------------------------------
-    def _predict(self, dt: float) -> None:
+    def _predict(self, dt: float, standstill: bool = False) -> None:
         cfg = self.config
         ekf = self.ekf
         f = np.eye(DIM_X)
         f[_D, _V] = dt
-        decay = math.exp(-dt / cfg.slip_correlation_s)
+        # at standstill the curvature seen from the body cannot change and a slip is not
+        # defined: both are held (no walk, no pull to zero)
+        decay = 1.0 if standstill else math.exp(-dt / cfg.slip_correlation_s)
         for j in range(3):
             f[_S + j, _S + j] = decay
         ekf.F = f
         v = float(ekf.x[_V, 0])
-        q_c = (cfg.curvature_walk_per_mm2 * abs(v) * dt) ** 2 + \
+        q_c = 0.0 if standstill else (cfg.curvature_walk_per_mm2 * abs(v) * dt) ** 2 + \
             cfg.curvature_walk_floor_per_mm ** 2
         q = np.zeros((DIM_X, DIM_X))
         q_v = cfg.speed_walk_mm_s ** 2
@@ -208,7 +218,7 @@ class SlipEstimator:
         q[_V, _V] = q_v
         q[_C1, _C1] = q[_C2, _C2] = q_c
         for j in range(3):
-            q[_S + j, _S + j] = cfg.slip_walk ** 2
+            q[_S + j, _S + j] = 0.0 if standstill else cfg.slip_walk ** 2
         q[_BY, _BY] = q[_BZ, _BZ] = cfg.gyro_bias_walk_rad_s ** 2
         ekf.Q = q
         ekf.predict()
@@ -237,7 +247,14 @@ class SlipEstimator:
             row[_S + j] = k * v * g * g
             track_pred.append(k * v * g)
             track_rows.append(row)
-        if m.track_speed_mm_s is not None:
+        if m.standstill:  # ZUPT: v = 0 instead of the (all zero) encoder speeds
+            row = np.zeros(DIM_X)
+            row[_V] = 1.0
+            rows.append(row)
+            pred.append(v)
+            meas.append(0.0)
+            noise.append(cfg.zupt_speed_std_mm_s ** 2)
+        if m.track_speed_mm_s is not None and not m.standstill:
             sigma = math.hypot(dt_noise * cfg.sprocket_mm_per_count / self._dt,
                                cfg.speed_model_noise_mm_s)
             for j in range(3):
@@ -245,7 +262,7 @@ class SlipEstimator:
                 pred.append(track_pred[j])
                 meas.append(m.track_speed_mm_s[j])
                 noise.append(sigma * sigma)
-        if m.shaft_speed_mm_s is not None:
+        if m.shaft_speed_mm_s is not None and not m.standstill:
             rs = cfg.sprocket_diameter_mm / 2.0
             sigma = math.hypot(dt_noise * cfg.shaft_rad_per_count * rs
                                / cfg.differential_ratio / self._dt,
@@ -264,7 +281,7 @@ class SlipEstimator:
             pred += [-v * c2 + float(x[_BY]), v * c1 + float(x[_BZ])]
             meas += list(m.gyro_yz_rad_s)
             noise += [cfg.gyro_noise_rad_s ** 2] * 2
-        if m.odometer_speed_mm_s is not None:
+        if m.odometer_speed_mm_s is not None and not m.standstill:
             u1, u2 = self._odo_unit
             k = 1.0 - r * (c1 * u1 + c2 * u2)
             row = np.zeros(DIM_X)
@@ -279,9 +296,16 @@ class SlipEstimator:
                 np.vstack(rows) if rows else np.zeros((0, DIM_X)), np.diag(noise))
 
     def step(self, dt: float, m: Measurements) -> None:
-        """Predict over ``dt`` seconds, then update with the measurements given."""
+        """Predict over ``dt`` seconds, then update with the measurements given.
+
+        At standstill (``m.standstill``) this is a zero-velocity update: curvature and
+        slips are held in the prediction, and the measurement ``v = 0`` replaces the
+        encoder speeds; the gyro then reads its bias alone (``g = -v c2 + b``), which
+        makes the bias observable. The firmware's calibration hold after an ARM
+        (``FirmwareConfig.calibration_hold_s``) gives every run such a standstill
+        before it moves; any later standstill is used the same way."""
         self._dt = dt
-        self._predict(dt)
+        self._predict(dt, m.standstill)
         z, hx, h, r = self._model(m)
         if z.shape[0]:
             self._h, self._hx = h, hx
@@ -327,22 +351,6 @@ class SlipEstimator:
 
 
 @dataclass
-class _Unwrap:
-    modulus: int
-    last: int | None = None
-    total: int = 0
-
-    def update(self, raw: int) -> int:
-        if self.last is not None:
-            delta = (raw - self.last) % self.modulus
-            if delta >= self.modulus // 2:
-                delta -= self.modulus
-            self.total += delta
-        self.last = raw
-        return self.total
-
-
-@dataclass
 class _Latest:
     """What arrived since the last step (None: nothing new)."""
 
@@ -371,10 +379,10 @@ class EstimatorFrontEnd:
     def __init__(self, config: EstimatorConfig, codec: Codec) -> None:
         self.config = config
         self.filter = SlipEstimator(config)
-        self._shaft = _Unwrap(codec.wrap_modulus("PLANT_MotorEncoder", "ShaftCount"))
+        self._shaft = Encoder(codec.wrap_modulus("PLANT_MotorEncoder", "ShaftCount"))
         modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
-        self._tracks = (_Unwrap(modulus), _Unwrap(modulus), _Unwrap(modulus))
-        self._odometer = _Unwrap(codec.wrap_modulus("PLANT_Odometer", "OdometerCount"))
+        self._tracks = (Encoder(modulus), Encoder(modulus), Encoder(modulus))
+        self._odometer = Encoder(codec.wrap_modulus("PLANT_Odometer", "OdometerCount"))
         self._new = _Latest()
         self._prev = _Previous()
         self._last_time: float | None = None
@@ -408,11 +416,14 @@ class EstimatorFrontEnd:
         odometer = None
         if new.odometer is not None and prev.odometer is not None:
             odometer = (new.odometer - prev.odometer) * cfg.odometer_mm_per_count / dt
+        standstill = (tracks is not None and all(t == 0.0 for t in tracks)
+                      and shaft in (None, 0.0) and odometer in (None, 0.0))
         return Measurements(
             track_speed_mm_s=None if tracks is None else (tracks[0], tracks[1], tracks[2]),
             shaft_speed_mm_s=shaft,
             gyro_yz_rad_s=new.gyro,
             odometer_speed_mm_s=odometer,
+            standstill=standstill,
         )
 
     def step(self, now: float) -> Estimate:

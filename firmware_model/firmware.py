@@ -7,7 +7,7 @@ the clock (real time) and uses everything received before it.
 
 States (numbers from the DBC's value table)::
 
-    BOOT -> IDLE --ARM--> ARMED --target != 0--> RUNNING
+    BOOT -> IDLE --ARM--> ARMED --target != 0 (after the calibration hold)--> RUNNING
     RUNNING --DISARM--> STOPPING -> IDLE
     any active state --fault--> STOPPING (fault latched) -> FAULT --CLEAR--> IDLE
 """
@@ -25,6 +25,7 @@ from dbc import Codec, Decoded, E2EState, load_codec
 from dbc.codec import COUNTER_MODULO
 from dbc.counter import CounterCheck
 from firmware_model.config import FirmwareConfig
+from firmware_model.encoder import Encoder
 from firmware_model.estimator import ESTIMATOR_INPUTS, Estimate, EstimatorFrontEnd
 from firmware_model.ports import BusPort, Clock
 from firmware_model.safety import SafetyMonitor
@@ -81,24 +82,6 @@ class Counters:
 
 
 @dataclass
-class _Encoder:
-    """Unwraps a wrapping counter signal into a running total."""
-
-    modulus: int
-    last: int | None = None
-    total: int = 0
-
-    def update(self, raw: int) -> int:
-        if self.last is not None:
-            delta = (raw - self.last) % self.modulus
-            if delta >= self.modulus // 2:
-                delta -= self.modulus
-            self.total += delta
-        self.last = raw
-        return self.total
-
-
-@dataclass
 class _Inputs:
     """Latest sensor values, with the firmware time they arrived."""
 
@@ -145,9 +128,9 @@ class Firmware:
         self._shaft_counter: int | None = None
         self._in = _Inputs()
         self._counter_check = CounterCheck(config.max_counter_delta)
-        self._shaft = _Encoder(self.codec.wrap_modulus("PLANT_MotorEncoder", "ShaftCount"))
+        self._shaft = Encoder(self.codec.wrap_modulus("PLANT_MotorEncoder", "ShaftCount"))
         modulus = self.codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
-        self._sprockets = (_Encoder(modulus), _Encoder(modulus), _Encoder(modulus))
+        self._sprockets = (Encoder(modulus), Encoder(modulus), Encoder(modulus))
         self._state_code = {v: k for k, v in self.codec.choices("FW_Heartbeat", "State").items()}
         self._fault_code = {v: k for k, v in self.codec.choices("FW_Heartbeat", "Fault").items()}
         self._request_of = {k: Request(v) for k, v in
@@ -165,6 +148,15 @@ class Firmware:
         }
         self._last_sprocket_totals: tuple[int, int, int] | None = None
         self.measured_speed_mm_s = 0.0
+        #: Slip/odometry estimator: fed every accepted frame, stepped each control period.
+        self.estimator = (None if config.estimator is None
+                          else EstimatorFrontEnd(config.estimator, self.codec))
+        self.estimate: Estimate | None = None
+        #: Firmware time of the last ARM (start of the standstill calibration hold).
+        self._armed_s = -math.inf
+        if self.estimator is not None:
+            for name in ESTIMATOR_INPUTS:
+                self._handlers.setdefault(name, self.estimator.on_frame)
         #: Bus-level checks (babbling, error frames, SYNC plausibility and loss).
         self.safety = SafetyMonitor()
         #: Monotonic clock of a serving loop, used only to notice a SYNC that stops
@@ -172,13 +164,6 @@ class Firmware:
         self.watch_clock: Clock | None = None
         #: Called with every frame that passed all checks and is about to be used.
         self.on_accept: Callable[[can.Message], None] | None = None
-        #: Slip/odometry estimator: fed every accepted frame, stepped each control period.
-        self.estimator = (None if config.estimator is None
-                          else EstimatorFrontEnd(config.estimator, self.codec))
-        self.estimate: Estimate | None = None
-        if self.estimator is not None:
-            for name in ESTIMATOR_INPUTS:
-                self._handlers.setdefault(name, self.estimator.on_frame)
 
     @property
     def fault_latched(self) -> bool:
@@ -309,7 +294,8 @@ class Firmware:
                 self.latch_fault(Fault.HOST_TIMEOUT)
             if now - self._in.shaft_time > cfg.sensor_timeout_s + _TIME_EPS_S:
                 self.latch_fault(Fault.SENSOR_TIMEOUT)
-        if self.state is State.ARMED and self._in.host_target_mm_s != 0.0:
+        if self.state is State.ARMED and self._in.host_target_mm_s != 0.0 and \
+                not self.calibrating(now):
             self.state = State.RUNNING
         # speed reference
         if self.state is State.RUNNING:
@@ -329,10 +315,18 @@ class Firmware:
         self._send_outputs()
         self.steps += 1
 
+    def calibrating(self, now: float) -> bool:
+        """In the standstill calibration hold after an ARM (``calibration_hold_s``, only
+        with the estimator): ARMED, motor braked, the estimator learning the gyro bias
+        from its zero-velocity updates; a nonzero target waits for the hold to end."""
+        hold = self.config.calibration_hold_s if self.estimator is not None else 0.0
+        return self.state is State.ARMED and now - self._armed_s < hold - _TIME_EPS_S
+
     def _apply_requests(self) -> None:
         for request in self._in.requests:
             if request is Request.ARM and self.state is State.IDLE:
                 self.state = State.ARMED
+                self._armed_s = self._time()
             elif request is Request.DISARM and self.state in (State.ARMED, State.RUNNING):
                 self.state = State.STOPPING
             elif request is Request.CLEAR and self.state is State.FAULT:

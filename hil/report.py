@@ -53,6 +53,10 @@ class ReportCollector:
         self._truth: tuple[float, float] | None = None
         self._slip = (0.0, 0.0, 0.0)
         self._springs = (math.nan, math.nan, math.nan)
+        self._sync_time_s: float | None = None
+        #: SimTime of the first cycle the firmware drove the motor (FW_MotorCommand
+        #: Mode = 1): the cycle it entered RUNNING. None: it never drove.
+        self.drive_start_s: float | None = None
 
     def on_message_received(self, msg: can.Message) -> None:
         self.frames += 1
@@ -81,7 +85,12 @@ class ReportCollector:
         elif d.name == "PLANT_Springs":
             self._springs = (float(s["CompressionA"]), float(s["CompressionB"]),
                              float(s["CompressionC"]))
-        elif d.name == "SIM_Sync" and self._truth is not None:
+        elif d.name == "FW_MotorCommand":
+            if self.drive_start_s is None and int(s["Mode"]) == 1:
+                self.drive_start_s = self._sync_time_s
+        elif d.name == "SIM_Sync":
+            self._sync_time_s = float(s["SimTime"])
+        if d.name == "SIM_Sync" and self._truth is not None:
             ser = self.series
             ser.time_s.append(float(s["SimTime"]))
             ser.position_mm.append(self._truth[0])
