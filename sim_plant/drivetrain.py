@@ -113,9 +113,10 @@ class Drivetrain:
         v = state.body_speed_m_s
         i = state.current_a
         v_ref = p.slip_reference_speed_mm_s / 1000.0
-        # tractive forces and their slopes dF/d(slip velocity)
+        # tractive forces and their exact slopes: dF/dv_track and -dF/dv / k
         forces = np.empty(3)
-        slopes = np.empty(3)
+        slopes = np.empty(3)  # grip * phi'(s) / D: dF/dv = -slopes * k
+        track_slopes = np.empty(3)  # dF/dv_track = grip * phi'(s) * (D^2 - dv v_t) / D^3
         total_normal = 0.0
         for j in range(3):
             v_track = rs * w[j + 1]
@@ -125,6 +126,7 @@ class Drivetrain:
             value, slope = traction(dv / denom, p.traction_slip_scale)
             forces[j] = grip * value
             slopes[j] = grip * slope / denom
+            track_slopes[j] = slopes[j] * (1.0 - dv * v_track / (denom * denom))
             total_normal += geo.normal_force_n[j]
         ratio = np.asarray(geo.wall_speed_ratio)
         rolling = p.rolling_resistance * total_normal
@@ -147,13 +149,13 @@ class Drivetrain:
         d_tau_dw = np.empty(4)
         d_tau_dw[0] = (-nw * nw * p.motor_viscous_nm_s
                        - p.worm_friction_nm / w_c * (1.0 - th_w * th_w))
-        d_tau_dw[1:] = -rs * rs * slopes - p.output_viscous_nm_s
+        d_tau_dw[1:] = -rs * rs * track_slopes - p.output_viscous_nm_s
         jac[1:-1, 0] = self.B[0] * nw * kt
         jac[1:-1, 1:-1] = self.B.T @ (d_tau_dw[:, None] * self.B)
         d_tau_dv = np.zeros(4)
         d_tau_dv[1:] = rs * slopes * ratio
         jac[1:-1, -1] = self.B.T @ d_tau_dv
-        jac[-1, 1:-1] = (ratio * slopes * rs) @ self.B[1:]
+        jac[-1, 1:-1] = (ratio * track_slopes * rs) @ self.B[1:]
         jac[-1, -1] = -float(ratio * ratio @ slopes) - rolling / v_roll * (1.0 - th_v * th_v)
         dx = np.linalg.solve(self._A - h * jac, h * g)
         state.current_a = i + float(dx[0])
