@@ -95,3 +95,16 @@ def test_sensors_are_seeded():
         return plant.sense()
     assert readings(3) == readings(3)
     assert readings(3) != readings(4)
+
+
+def test_hard_reverse_kick_in_a_bend_recovers():
+    """A full reverse duty for three periods in the U-bend, then drive again: the tracks
+    return to the bend kinematics (no spurious spinning state of the differential)."""
+    plant = Plant(PAPER_ROBOT, load_network("paper"), 0.0, "three_output",
+                  np.random.default_rng(0))
+    plant.state.position_mm = 1500.0
+    for k in range(300):
+        plant.step(0.02, DriveInput(brake=False, duty=-0.95 if 150 <= k < 153 else 0.45))
+    truth = plant.truth()
+    assert truth.speed_mm_s > 30.0
+    assert max(abs(s) for s in truth.slip) < 0.01
