@@ -12,7 +12,7 @@ from typing import NoReturn
 from inpipe.errors import InpipeError
 
 #: Command modules under hil.cli, in the order ``inpipe --help`` lists them.
-COMMANDS = ("run", "plant", "firmware", "host", "vm", "replay", "decode", "faults")
+COMMANDS = ("run", "plant", "firmware", "host", "vm", "replay", "decode", "monitor", "faults")
 
 
 class OneLineParser(argparse.ArgumentParser):

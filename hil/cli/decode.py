@@ -16,7 +16,7 @@ from typing import Any
 
 import can
 
-from dbc import Codec
+from dbc import Codec, Decoded
 from inpipe.errors import ConfigError, FrameError
 
 #: ``(1.234567) channel 1AB#0011223344 [R|T]`` (classic frames; ``#R`` is a remote frame;
@@ -66,9 +66,14 @@ def decode_lines(lines: Iterator[str], codec: Codec) -> Iterator[tuple[int, str,
         except (ValueError, FrameError) as err:
             yield number, str(err), False
             continue
-        signals = " ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
-                           for k, v in d.signals.items())
-        yield number, f"{msg.timestamp:.6f} {d.name} {signals}", True
+        yield number, format_decoded(msg, d), True
+
+
+def format_decoded(msg: can.Message, d: Decoded) -> str:
+    """``time NAME Signal=value ...``, one line per frame."""
+    signals = " ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
+                       for k, v in d.signals.items())
+    return f"{msg.timestamp:.6f} {d.name} {signals}"
 
 
 def _do_decode(args: argparse.Namespace) -> int:
