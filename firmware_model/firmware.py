@@ -75,6 +75,7 @@ class Counters:
     rejected_counter: int = 0  # repeated alive counter or a jump beyond the allowed gap
     ignored: int = 0  # valid frames not meant for the firmware
     clamped_commands: int = 0
+    send_errors: int = 0  # frames the interface refused to send (bus-off, queue full)
 
     @property
     def rejected(self) -> int:
@@ -244,7 +245,7 @@ class Firmware:
             self.duty = 0.0
             self._integral_rad = 0.0
             self.state = State.FAULT
-            self.bus.send(self.codec.message("FW_MotorCommand", {
+            self._send(self.codec.message("FW_MotorCommand", {
                 "Mode": 0, "Duty": 0.0, "SyncCycle": self.cycle}, self.e2e))
 
     def _on_sync(self, d: Decoded) -> None:
@@ -382,18 +383,27 @@ class Firmware:
             self.measured_speed_mm_s = moved / 3.0 * mm_per_count / dt
         self._last_sprocket_totals = totals
 
+    def _send(self, msg: can.Message) -> None:
+        """Send through the bus port; an interface that refuses (bus-off, a full transmit
+        queue, a driver error) puts the firmware in its safe state with BUS_ERROR."""
+        try:
+            self.bus.send(msg)
+        except can.CanError:
+            self.counters.send_errors += 1
+            self.latch_fault(Fault.BUS_ERROR)
+
     def _send_outputs(self) -> None:
         """Heartbeat and status first, the motor command last: in lockstep the plant
         proceeds on the motor command, so everything else of this cycle precedes it."""
         codec, e2e = self.codec, self.e2e
         drive = self.state in (State.RUNNING, State.STOPPING)
         if self.steps % self._every["FW_Heartbeat"] == 0:
-            self.bus.send(codec.message("FW_Heartbeat", {
+            self._send(codec.message("FW_Heartbeat", {
                 "State": self._state_code[self.state.value],
                 "Fault": self._fault_code[self.fault.value],
             }, e2e))
         if self.steps % self._every["FW_Status"] == 0:
-            self.bus.send(codec.message("FW_Status", {
+            self._send(codec.message("FW_Status", {
                 "Clamped": int(self.clamped),
                 "FaultLatched": int(self.fault_latched),
                 "TargetSpeed": self._in.host_target_mm_s,
@@ -402,8 +412,8 @@ class Firmware:
             }, e2e))
         if self.estimator is not None:
             for name, signals in self.estimator.frame_signals():
-                self.bus.send(codec.message(name, signals, e2e))
-        self.bus.send(codec.message("FW_MotorCommand", {
+                self._send(codec.message(name, signals, e2e))
+        self._send(codec.message("FW_MotorCommand", {
             "Mode": 1 if drive else 0,
             "Duty": self.duty * 100.0,
             "SyncCycle": self.cycle,

@@ -195,3 +195,30 @@ def test_normal_traffic_is_not_babbling(drv):
         drv.host("NONE", 50.0)
         drv.cycle_frames(160)
     assert drv.fw.state is State.RUNNING
+
+
+def test_send_refused_by_the_interface_is_bus_error(codec):
+    """Bus-off reported by ``send`` (python-can raises CanOperationError): the firmware
+    goes to its safe state with BUS_ERROR instead of crashing its loop."""
+    import can as _can
+
+    from firmware_model import Fault, State
+    from tests.fakes import Driver
+
+    drv = Driver(codec)
+    drv.host("ARM", 50.0)
+    for k in range(70):
+        if k % 2 == 0:
+            drv.host("NONE", 50.0)
+        drv.cycle_frames(160)
+    assert drv.fw.state is State.RUNNING
+
+    def refuse(msg, timeout=None):
+        raise _can.CanOperationError("bus-off")
+
+    drv.bus.send = refuse  # type: ignore[method-assign]
+    drv.host("NONE", 50.0)
+    drv.cycle_frames(160)
+    assert drv.fw.fault is Fault.BUS_ERROR
+    assert drv.fw.state in (State.STOPPING, State.FAULT)
+    assert drv.fw.counters.send_errors > 0
