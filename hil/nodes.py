@@ -126,6 +126,7 @@ class PlantNode:
         finally:
             held.sort(key=lambda m: m.arbitration_id not in self._host_ids)  # stable
             for msg in held:
+                msg.is_rx = True  # socketcan marks a local sender's frames as "T"
                 self.recorder.record(self._stamped(msg))
 
     def _take_command(self, msg: can.Message) -> bool:
