@@ -275,7 +275,9 @@ def test_canplayer_replays_a_recorded_log_into_the_firmware(
                                 stderr=subprocess.DEVNULL)
         try:
             time.sleep(2.0)  # candump's socket is bound before the replay starts
-            subprocess.run([canplayer, "-t", "-g", "20", "-I", str(tmp_path / "slice.log"),
+            # 10 ms gaps: a SYNC every ~120 ms, well inside the firmware's 250 ms SYNC-loss
+            # watchdog, and slow enough for the Python firmware in the guest to keep up
+            subprocess.run([canplayer, "-t", "-g", "10", "-I", str(tmp_path / "slice.log"),
                             f"{CHANNEL}=inpipe"], check=True, timeout=300)
             assert fw.wait(120) == 0, fw.stderr()
         finally:
