@@ -66,3 +66,11 @@ def test_unwritable_log(short_network, tmp_path):
     assert out.returncode == 1
     assert "cannot write log" in out.stderr and "Traceback" not in out.stderr
     assert out.stderr.count("\n") == 1
+
+
+@pytest.mark.parametrize("command", ["plant", "firmware", "host"])
+def test_nodes_transmit_on_a_real_bus_only_with_allow_transmit(command, tmp_path):
+    out = inpipe(command, "--interface", "socketcan", "--channel", "can0", cwd=tmp_path)
+    assert out.returncode == 1
+    assert "pass --allow-transmit" in out.stderr and "Traceback" not in out.stderr
+    assert out.stderr.count("\n") == 1

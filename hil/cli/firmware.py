@@ -14,6 +14,7 @@ from typing import Any
 from hil.buses import open_bus
 from hil.cli.options import add_node_bus_options, add_scenario_options, add_serve_options
 from hil.cli.run import scenario_from_args
+from hil.cli.safety_options import check_transmit
 from hil.distributed import ServeTimeouts, serve_firmware
 from hil.lockstep import make_firmware, prepare_run
 
@@ -31,6 +32,7 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def _do_firmware(args: argparse.Namespace) -> int:
+    check_transmit(args.interface, args.allow_transmit)
     scenario = scenario_from_args(args)
     setup = prepare_run(scenario, None, None)
     bus = open_bus(args.interface, args.channel, args.bitrate, receive_own_messages=False)

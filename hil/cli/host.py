@@ -11,6 +11,7 @@ from dbc import load_codec
 from hil.buses import open_bus
 from hil.cli.options import add_node_bus_options, add_scenario_options, add_serve_options
 from hil.cli.run import scenario_from_args
+from hil.cli.safety_options import check_transmit
 from hil.distributed import ServeTimeouts, serve_host
 from hil.nodes import HostNode
 
@@ -28,6 +29,7 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def _do_host(args: argparse.Namespace) -> int:
+    check_transmit(args.interface, args.allow_transmit)
     scenario = scenario_from_args(args)
     scenario.validate()
     codec = load_codec()

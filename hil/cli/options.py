@@ -76,6 +76,8 @@ def add_node_bus_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bitrate", type=int, default=None,
                         help="bit rate in bit/s, for interfaces that set it "
                              "(default: python-can's configuration)")
+    parser.add_argument("--allow-transmit", action="store_true",
+                        help="allow transmitting on a non-virtual interface (a real bus)")
 
 
 def positive_seconds(text: str) -> float:

@@ -18,6 +18,7 @@ from hil.cli.options import (
     positive_seconds,
 )
 from hil.cli.run import check_outputs, scenario_from_args, write_json_atomic
+from hil.cli.safety_options import check_transmit
 from hil.distributed import PlantTimeouts, run_plant
 from hil.report import format_table
 
@@ -53,6 +54,7 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def _do_plant(args: argparse.Namespace) -> int:
+    check_transmit(args.interface, args.allow_transmit)
     check_outputs(args)
     scenario = scenario_from_args(args)
 

@@ -34,7 +34,7 @@ DBC = ROOT / "dbc" / "inpipe.dbc"
 WALL = {"wall_time_s", "real_time_factor"}
 START_S = 400.0  # a node's import and bus opening in the guest, with two others starting
 RUN_S = 400.0  # a whole short traverse, three processes, in the guest
-BUS = ["--interface", "socketcan", "--channel", CHANNEL]
+BUS = ["--interface", "socketcan", "--channel", CHANNEL, "--allow-transmit"]
 SERVE = [*BUS, "--start-timeout", "600", "--idle-timeout", "3"]
 FW_IDS = {0x100, 0x200, 0x201, 0x208, 0x209, 0x20A, 0x20B}
 
