@@ -37,6 +37,7 @@ RUN_S = 400.0  # a whole short traverse, three processes, in the guest
 BUS = ["--interface", "socketcan", "--channel", CHANNEL, "--allow-transmit"]
 SERVE = [*BUS, "--start-timeout", "600", "--idle-timeout", "3"]
 FW_IDS = {0x100, 0x200, 0x201, 0x208, 0x209, 0x20A, 0x20B}
+REPLAY_CYCLES = 80
 
 
 @dataclass
@@ -256,7 +257,8 @@ def test_canplayer_replays_a_recorded_log_into_the_firmware(
     canplayer = require_tool("canplayer")
     codec = load_codec()
     rec = traverse["tmp"] / "multi.log"  # the plant's log of the traverse above
-    # the plant's and host's frames of the first 40 cycles (the firmware answers itself)
+    # the plant's and host's frames of the first 80 cycles (the firmware answers itself;
+    # 80 cycles = 1.6 s simulated, past the firmware's 1 s calibration hold, so it drives)
     lines: list[str] = []
     syncs = 0
     for line in rec.read_text().splitlines():
@@ -265,10 +267,13 @@ def test_canplayer_replays_a_recorded_log_into_the_firmware(
             continue
         syncs += frame.startswith("010#")
         lines.append(f"{stamp} {channel} {frame}")
-        if syncs == 40:
+        if syncs == REPLAY_CYCLES:
             break
     (tmp_path / "slice.log").write_text("\n".join(lines) + "\n")
-    fw, _ = _serving(nodes, "--network", str(SHORT), host=False)
+    # a long idle timeout: the guest can stall a node for seconds (seen: the listening
+    # firmware stopped after 31 replayed cycles on the 3 s default)
+    fw, _ = _serving(nodes, "--network", str(SHORT), host=False,
+                     serve=(*BUS, "--start-timeout", "600", "--idle-timeout", "30"))
     dump_path = tmp_path / "replayed.log"
     with open(dump_path, "wb") as dump_out:
         dump = subprocess.Popen([require_tool("candump"), "-L", CHANNEL], stdout=dump_out,
@@ -279,7 +284,7 @@ def test_canplayer_replays_a_recorded_log_into_the_firmware(
             # watchdog, and slow enough for the Python firmware in the guest to keep up
             subprocess.run([canplayer, "-t", "-g", "10", "-I", str(tmp_path / "slice.log"),
                             f"{CHANNEL}=inpipe"], check=True, timeout=300)
-            assert fw.wait(120) == 0, fw.stderr()
+            assert fw.wait(180) == 0, fw.stderr()
         finally:
             dump.send_signal(signal.SIGINT)
             try:
@@ -298,9 +303,10 @@ def test_canplayer_replays_a_recorded_log_into_the_firmware(
     commands = [codec.decode(m) for m in captured if m.arbitration_id == 0x100]
     # one motor command per replayed SYNC, plus the BRAKE on SYNC loss; the replayed
     # host commands armed it and it drove
-    assert [int(d.signals["SyncCycle"]) for d in commands[:40]] == list(range(40))
+    assert [int(d.signals["SyncCycle"]) for d in commands[:REPLAY_CYCLES]] == \
+        list(range(REPLAY_CYCLES))
     assert any(int(d.signals["Mode"]) == 1 for d in commands)
-    assert "40 steps" in fw.stderr()
+    assert f"{REPLAY_CYCLES} steps" in fw.stderr()
 
 
 # -- (e) a node killed mid-run -------------------------------------------------------------
