@@ -280,10 +280,10 @@ def test_canplayer_replays_a_recorded_log_into_the_firmware(
                                 stderr=subprocess.DEVNULL)
         try:
             time.sleep(2.0)  # candump's socket is bound before the replay starts
-            # 10 ms gaps: a SYNC every ~120 ms, well inside the firmware's 250 ms SYNC-loss
-            # watchdog, and slow enough for the Python firmware in the guest to keep up
-            subprocess.run([canplayer, "-t", "-g", "10", "-I", str(tmp_path / "slice.log"),
-                            f"{CHANNEL}=inpipe"], check=True, timeout=300)
+            # 60 ms gaps (~17 frames/s): the Python firmware in the TCG guest handles about
+            # 50 frames/s; faster, its socket overflows and it loses SYNCs and host commands
+            subprocess.run([canplayer, "-t", "-g", "60", "-I", str(tmp_path / "slice.log"),
+                            f"{CHANNEL}=inpipe"], check=True, timeout=600)
             assert fw.wait(180) == 0, fw.stderr()
         finally:
             dump.send_signal(signal.SIGINT)
