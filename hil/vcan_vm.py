@@ -46,6 +46,7 @@ __all__ = [
     "VCAN_MARKER",
     "VmError",
     "VmResult",
+    "add_vm_options",
     "build_exec_string",
     "build_vng_command",
     "copy_file_to",
@@ -76,6 +77,14 @@ EXIT_NO_RESULT = 91  # the VM started but no exit status came back (timeout, cra
 EXIT_VCAN_FAILED = 92  # the VM started but vcan0 could not be set up
 
 _DEFAULT_BOOT_TIMEOUT_S = 180.0
+#: Guest memory. vng's own default (1 GiB) is tight for three Python nodes with numpy
+#: and scipy plus pytest; page reclaim over the 9p root then stalls them.
+DEFAULT_MEMORY = "2G"
+#: Default and maximum socket receive buffer in the guest, bytes. The stock 208 KiB
+#: holds 278 CAN frames (measured in the guest); the TCG guest can stall a process for
+#: seconds when the host is busy, and a node that falls behind by more than its buffer
+#: loses frames. 8 MiB holds about 11,000, a minute of this project's bus traffic.
+GUEST_RMEM_BYTES = 8 * 1024 * 1024
 _KILL_GRACE_S = 5.0
 _POLL_S = 0.25
 
@@ -183,13 +192,16 @@ def build_exec_string(outdir: Path) -> str:
     """The shell line given to ``vng --exec``.
 
     It writes the boot marker first (so the host can tell "VM did not start" from
-    "vcan failed"), sets up vcan0, runs the command script with its output redirected
+    "vcan failed"), raises the socket receive buffers (:data:`GUEST_RMEM_BYTES`), sets up
+    vcan0, runs the command script with its output redirected
     into *outdir* and finally writes the command's exit status there.
     """
     q = shlex.quote
     out = str(outdir)
     return (
         f"echo booted >{q(out + '/' + BOOTED_MARKER)}; "
+        f"echo {GUEST_RMEM_BYTES} >/proc/sys/net/core/rmem_max; "
+        f"echo {GUEST_RMEM_BYTES} >/proc/sys/net/core/rmem_default; "
         "modprobe vcan && ip link add dev vcan0 type vcan && ip link set up vcan0 && "
         f"echo up >{q(out + '/' + VCAN_MARKER)} && "
         f"{{ sh {q(out + '/' + COMMAND_SCRIPT)} </dev/null "
@@ -358,7 +370,7 @@ def run_in_vm(
     cwd: Path | str | None = None,
     kernel: Path | None = None,
     vng: Path | None = None,
-    memory: str | None = None,
+    memory: str | None = DEFAULT_MEMORY,
     cpus: int | None = None,
 ) -> VmResult:
     """Run *command* inside a VM with ``vcan0`` up; return once it has finished.
@@ -486,6 +498,30 @@ def copy_file_to(path: Path, stream: TextIO) -> None:
         stream.flush()
 
 
+def _memory(text: str) -> str:
+    if re.fullmatch(r"[1-9][0-9]*[MG]", text) is None:
+        raise argparse.ArgumentTypeError(f"expected a size such as 2G or 1536M, got {text!r}")
+    return text
+
+
+def _cpus(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {text!r}")
+    return value
+
+
+def add_vm_options(parser: argparse.ArgumentParser) -> None:
+    """``--memory`` and ``--cpus`` of the guest (``python -m hil.vcan_vm``, ``inpipe vm``)."""
+    parser.add_argument("--memory", type=_memory, default=DEFAULT_MEMORY, metavar="SIZE",
+                        help="guest memory, e.g. 2G (default: %(default)s)")
+    parser.add_argument("--cpus", type=_cpus, default=None, metavar="N",
+                        help="guest CPUs (default: vng's, all of the host's)")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m hil.vcan_vm --outdir DIR --timeout S -- CMD...``"""
     parser = argparse.ArgumentParser(
@@ -497,6 +533,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--boot-timeout", type=float, default=_DEFAULT_BOOT_TIMEOUT_S, help="seconds"
     )
+    add_vm_options(parser)
     parser.add_argument("-q", "--quiet", action="store_true", help="do not echo guest output")
     parser.add_argument("command", nargs=argparse.REMAINDER, help="-- command ...")
     args = parser.parse_args(argv)
@@ -506,7 +543,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="vcan_vm: %(message)s", stream=sys.stderr)
     try:
         result = run_in_vm(
-            command, args.outdir, timeout_s=args.timeout, boot_timeout_s=args.boot_timeout
+            command, args.outdir, timeout_s=args.timeout, boot_timeout_s=args.boot_timeout,
+            memory=args.memory, cpus=args.cpus,
         )
     except VmError as exc:
         sys.stderr.write(f"vcan_vm: error: {exc}\n")

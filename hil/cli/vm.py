@@ -21,7 +21,8 @@ def _do_vm(args: argparse.Namespace) -> int:
         args.outdir if args.outdir is not None else Path(tempfile.mkdtemp(prefix="inpipe-vm-"))
     )
     try:
-        result = vcan_vm.run_in_vm(command, outdir, timeout_s=args.timeout)
+        result = vcan_vm.run_in_vm(command, outdir, timeout_s=args.timeout,
+                                   memory=args.memory, cpus=args.cpus)
     except vcan_vm.VmError as exc:
         sys.stderr.write(f"inpipe vm: error: {exc}\n")
         return vcan_vm.EXIT_VM_ERROR
@@ -56,5 +57,6 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         metavar="DIR",
         help="where the guest writes its output (default: a fresh temp dir)",
     )
+    vcan_vm.add_vm_options(parser)
     parser.add_argument("command", nargs=argparse.REMAINDER, help="the command to run, after '--'")
     parser.set_defaults(func=_do_vm)
