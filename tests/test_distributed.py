@@ -8,10 +8,13 @@ from pathlib import Path
 from typing import Any
 
 import can
+import pytest
 
 from dbc import load_codec
 from firmware_model.firmware import Fault
 from hil.buses import fresh_virtual_channel, open_bus
+from hil.cli import build_parser
+from hil.cli.run import scenario_from_args
 from hil.distributed import PlantTimeouts, ServeTimeouts, run_plant, serve_firmware, serve_host
 from hil.lockstep import Scenario, make_firmware, prepare_run, run_lockstep
 from hil.nodes import HostNode
@@ -53,8 +56,10 @@ def _finish(threads: list[threading.Thread], buses: list[can.BusABC]) -> None:
         bus.shutdown()
 
 
-def test_threads_match_single_process(short_network: Path, tmp_path: Path) -> None:
-    scenario = Scenario(network=short_network, seed=4)
+@pytest.mark.parametrize("odometer", [True, False], ids=["odometer", "no-odometer"])
+def test_threads_match_single_process(short_network: Path, tmp_path: Path,
+                                      odometer: bool) -> None:
+    scenario = Scenario(network=short_network, seed=4, odometer=odometer)
     single = run_lockstep(scenario, log_path=tmp_path / "single.log")
     channel = fresh_virtual_channel()
     threads, out, buses = _start_nodes(scenario, channel)
@@ -70,6 +75,13 @@ def test_threads_match_single_process(short_network: Path, tmp_path: Path) -> No
         {k: v for k, v in single.report.items() if k not in WALL}
     assert out["fw_rc"] == 0 and out["host_rc"] == 0
     assert out["firmware"].fault is Fault.SYNC_TIMEOUT  # SYNC stopped while running
+    assert report["estimation"]["odometer_wheel"] is odometer
+
+
+def test_plant_command_no_odometer_option() -> None:
+    args = build_parser().parse_args(["plant", "--no-odometer", "--seed", "3"])
+    assert scenario_from_args(args).odometer is False
+    assert scenario_from_args(build_parser().parse_args(["plant"])).odometer is True
 
 
 def _host_dying_after(host: HostNode, bus: can.BusABC, syncs: int) -> None:

@@ -51,6 +51,13 @@ def add_scenario_options(parser: argparse.ArgumentParser) -> None:
                         "(see sim_plant/params.py); repeatable")
 
 
+def add_odometer_option(parser: argparse.ArgumentParser) -> None:
+    """``--no-odometer`` of the commands that run the plant (run, plant)."""
+    parser.add_argument("--no-odometer", action="store_true",
+                        help="run without the odometer (idler) wheel: the estimator must then "
+                             "report common-mode slip as not observable")
+
+
 def add_bus_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--interface", default=DEFAULT_INTERFACE,
                         help="python-can interface (default virtual)")

@@ -13,6 +13,7 @@ from typing import Any
 from hil.buses import open_bus
 from hil.cli.options import (
     add_node_bus_options,
+    add_odometer_option,
     add_scenario_options,
     output_path,
     positive_seconds,
@@ -32,6 +33,7 @@ def add_subparser(subparsers: Any) -> None:
                     "firmware's motor command (and the host's command when due), and "
                     "writes the same log and report as 'inpipe run'.")
     add_scenario_options(parser)
+    add_odometer_option(parser)
     add_node_bus_options(parser)
     parser.add_argument("--log", type=output_path, metavar="FILE",
                         help="bus log; the suffix picks the format (.log candump, .asc, .blf)")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import sys
@@ -11,7 +10,12 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from hil.cli.options import add_bus_options, add_scenario_options, output_path
+from hil.cli.options import (
+    add_bus_options,
+    add_odometer_option,
+    add_scenario_options,
+    output_path,
+)
 from hil.cli.safety_options import add_safety_options, apply_safety_options
 from hil.estimation import format_estimation
 from hil.lockstep import Scenario, run_lockstep
@@ -28,9 +32,7 @@ def add_subparser(subparsers: Any) -> None:
     add_scenario_options(parser)
     add_bus_options(parser)
     add_safety_options(parser)
-    parser.add_argument("--no-odometer", action="store_true",
-                        help="run without the odometer (idler) wheel: the estimator must then "
-                             "report common-mode slip as not observable")
+    add_odometer_option(parser)
     parser.add_argument("--log", type=output_path, metavar="FILE",
                         help="bus log; the suffix picks the format (.log candump, .asc, .blf)")
     parser.add_argument("--json", type=output_path, metavar="FILE", help="JSON report")
@@ -64,10 +66,12 @@ def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
-    """The scenario of :func:`add_scenario_options`'s options (shared by run and plant)."""
+    """The scenario of :func:`add_scenario_options`'s options (and
+    :func:`add_odometer_option`'s where the command has it)."""
     params = PAPER_ROBOT.with_overrides(dict(args.param)) if args.param else PAPER_ROBOT
     return Scenario(network=args.network, orientation_deg=args.orientation,
-                    differential=args.differential, seed=args.seed, params=params)
+                    differential=args.differential, seed=args.seed, params=params,
+                    odometer=not getattr(args, "no_odometer", False))
 
 
 def check_outputs(args: argparse.Namespace) -> None:
@@ -81,7 +85,6 @@ def _do_run(args: argparse.Namespace) -> int:
     if args.plot is not None and args.plot.suffix.lower() not in (".png", ".svg", ".pdf"):
         raise ConfigError(f"{args.plot}: plot suffix must be .png, .svg or .pdf")
     scenario = scenario_from_args(args)
-    scenario = dataclasses.replace(scenario, odometer=not args.no_odometer)
     scenario = apply_safety_options(scenario, args)
 
     def progress(done: float, sim_time: float) -> None:
