@@ -44,6 +44,7 @@ from dbc import Codec
 from firmware_model import Firmware
 from firmware_model.firmware import Counters, Fault, State
 from hil.lockstep import (
+    CycleEnd,
     FirmwareOutcome,
     Progress,
     Scenario,
@@ -180,9 +181,9 @@ def run_plant(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = No
     plant = setup.plant
     pacer = _Pacer(setup.period) if realtime else None
     travel, _, max_cycles = run_limits(scenario, plant, setup.period)
+    ends = CycleEnd(plant, travel, progress)
     outcome, error = "timeout", None
     host_alive = True
-    next_progress = 0.1
     wall0 = time.perf_counter()
     try:
         node = make_plant_node(setup, scenario, bus)
@@ -204,17 +205,10 @@ def run_plant(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = No
                 break
             if pacer is not None:
                 pacer.end_cycle(cycle)
-            node.integrate()
-            if plant.finished:
-                outcome = "completed"
+            end = ends.close(node, watch.safe_stopped)
+            if end is not None:
+                outcome = end
                 break
-            if watch.safe_stopped(plant.time_s):
-                outcome = "safe_stop"
-                break
-            done = (plant.state.position_mm - plant.start_mm) / travel
-            if progress is not None and done >= next_progress:
-                progress(done, plant.time_s)
-                next_progress += 0.1
     finally:
         setup.recorder.close()
     wall = time.perf_counter() - wall0

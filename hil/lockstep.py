@@ -79,6 +79,32 @@ class RunResult:
 Progress = Callable[[float, float], None]  # (fraction of travel done, sim time)
 
 
+@dataclass
+class CycleEnd:
+    """The end of every lockstep cycle, for the single-process and the plant-process
+    loops alike: integrate the period, decide whether the run ends, report progress
+    every 10 % of the travel."""
+
+    plant: Plant
+    travel_mm: float
+    progress: Progress | None
+    _next: float = 0.1
+
+    def close(self, node: PlantNode, safe_stopped: Callable[[float], bool]) -> str | None:
+        """Integrate the cycle; the run's outcome if it ends here, else ``None``."""
+        node.integrate()
+        plant = self.plant
+        if plant.finished:
+            return "completed"
+        if safe_stopped(plant.time_s):
+            return "safe_stop"
+        done = (plant.state.position_mm - plant.start_mm) / self.travel_mm
+        if self.progress is not None and done >= self._next:
+            self.progress(done, plant.time_s)
+            self._next += 0.1
+        return None
+
+
 def run_lockstep(
     scenario: Scenario,
     *,
@@ -111,8 +137,8 @@ def run_lockstep(
         if injector is not None:
             firmware.on_accept = plant_node.on_accept = injector.accept_hook
         travel, _, max_cycles = run_limits(scenario, plant, period)
+        ends = CycleEnd(plant, travel, progress)
         outcome = "timeout"
-        next_progress = 0.1
         missed = 0
         for _ in range(max_cycles):
             plant_node.send_cycle()
@@ -127,17 +153,11 @@ def run_lockstep(
                 missed += 1  # the power stage holds the last command, then brakes
                 if missed * period > firmware.config.host_timeout_s:
                     plant_node.drive = DriveInput(brake=True)
-            plant_node.integrate()
-            if plant.finished:
-                outcome = "completed"
+            end = ends.close(plant_node, lambda now: faults is not None
+                             and faults.update(firmware, now))
+            if end is not None:
+                outcome = end
                 break
-            if faults is not None and faults.update(firmware, plant.time_s):
-                outcome = "safe_stop"
-                break
-            done = (plant.state.position_mm - plant.start_mm) / travel
-            if progress is not None and done >= next_progress:
-                progress(done, plant.time_s)
-                next_progress += 0.1
     finally:
         for bus in buses:
             bus.shutdown()
