@@ -134,6 +134,34 @@ class Capture:
 
 # -- (a) and (b): one multi-process traverse, captured by candump -------------------------
 
+def _start_traverse(spawned: Nodes, tmp: Path, *plant_args: str) -> tuple[Node, Node, Node]:
+    """Firmware, host and plant (waiting for 'go' on stdin) of the short traverse."""
+    scenario = ["--network", str(SHORT), "--seed", "5"]
+    fw = spawned.spawn("firmware", *scenario, *SERVE)
+    hs = spawned.spawn("host", *scenario, *SERVE)
+    plant = spawned.spawn("plant", *scenario, *BUS, "--firmware-timeout", "15",
+                          "--host-timeout", "15", "--log", str(tmp / "multi.log"),
+                          "--json", str(tmp / "multi.json"), "-q", "--wait-stdin",
+                          *plant_args, stdin=True)
+    return fw, hs, plant
+
+
+def _go(fw: Node, hs: Node, plant: Node) -> dict[str, Any]:
+    """Start the traverse once all three listen; wait for all three to end."""
+    fw.wait_for("listening on", START_S)
+    hs.wait_for("listening on", START_S)
+    plant.wait_for("ready", START_S)
+    t0 = time.monotonic()
+    assert plant.proc.stdin is not None
+    plant.proc.stdin.write(b"go\n")
+    plant.proc.stdin.close()
+    plant_rc = plant.wait(RUN_S)
+    wall = time.monotonic() - t0
+    fw_rc, host_rc = fw.wait(60), hs.wait(60)
+    return {"plant": plant, "plant_rc": plant_rc, "fw": fw, "fw_rc": fw_rc, "host": hs,
+            "host_rc": host_rc, "wall": wall}
+
+
 @pytest.fixture(scope="module")
 def traverse(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any]]:
     require_vcan(CHANNEL)
@@ -145,30 +173,13 @@ def traverse(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any
                             stderr=subprocess.DEVNULL)
     try:
         # all three import at once (slow in the guest) while the reference runs here
-        scenario = ["--network", str(SHORT), "--seed", "5"]
-        fw = spawned.spawn("firmware", *scenario, *SERVE)
-        hs = spawned.spawn("host", *scenario, *SERVE)
-        plant = spawned.spawn("plant", *scenario, *BUS, "--firmware-timeout", "15",
-                              "--host-timeout", "15", "--log", str(tmp / "multi.log"),
-                              "--json", str(tmp / "multi.json"), "-q", "--wait-stdin",
-                              stdin=True)
+        nodes = _start_traverse(spawned, tmp)
         single = run_lockstep(Scenario(network=SHORT, seed=5), log_path=tmp / "single.log")
-        fw.wait_for("listening on", START_S)
-        hs.wait_for("listening on", START_S)
-        plant.wait_for("ready", START_S)
-        t0 = time.monotonic()
-        assert plant.proc.stdin is not None
-        plant.proc.stdin.write(b"go\n")
-        plant.proc.stdin.close()
-        plant_rc = plant.wait(RUN_S)
-        wall = time.monotonic() - t0
-        fw_rc, host_rc = fw.wait(60), hs.wait(60) if hs else None
-        yield {"tmp": tmp, "single": single, "plant": plant, "plant_rc": plant_rc,
-               "fw": fw, "fw_rc": fw_rc, "host": hs, "host_rc": host_rc, "wall": wall}
+        yield {"tmp": tmp, "single": single, **_go(*nodes)}
     finally:
         dump.send_signal(signal.SIGINT)
         try:
-            dump.wait(timeout=10)
+            dump.wait(timeout=30)
         except subprocess.TimeoutExpired:
             dump.kill()
             dump.wait()
@@ -176,7 +187,8 @@ def traverse(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any
         spawned.kill_all()
 
 
-def test_multiprocess_lockstep_equals_single_process(traverse: dict[str, Any]) -> None:
+def test_multiprocess_lockstep_equals_single_process(traverse: dict[str, Any],
+                                                    record_property: Any) -> None:
     import json
 
     tmp: Path = traverse["tmp"]
@@ -194,7 +206,8 @@ def test_multiprocess_lockstep_equals_single_process(traverse: dict[str, Any]) -
     assert "fault SYNC_TIMEOUT" in traverse["fw"].stderr()
     assert "SIM_Sync silent for 3 s" in traverse["host"].stderr()
     assert "Traceback" not in traverse["fw"].stderr() + traverse["host"].stderr()
-    print(f"multi-process traverse: {traverse['wall']:.1f} s wall", file=sys.stderr)
+    record_property("lockstep_wall_s", round(traverse["wall"], 1))
+    record_property("sim_time_s", multi["sim_time_s"])
 
 
 def test_candump_capture_decodes_with_the_dbc(traverse: dict[str, Any]) -> None:
@@ -216,6 +229,40 @@ def test_candump_capture_decodes_with_the_dbc(traverse: dict[str, Any]) -> None:
     assert out.count("SIM_Sync(") == sum(1 for f in frame if f.startswith("010#"))
     assert "FW_MotorCommand(" in out and "HOST_Command(" in out
     assert "Unknown frame" not in out
+
+
+# -- real-time mode: the plant paces on the wall clock ------------------------------------
+
+def test_realtime_mode_reports_jitter_and_keeps_the_lockstep_result(
+        traverse: dict[str, Any], tmp_path: Path, record_property: Any) -> None:
+    """``inpipe plant --realtime`` on vcan0: the report carries the period jitter and the
+    deadline misses, and pacing changes nothing else (the barrier still waits for every
+    motor command), so log and report equal the single-process run's."""
+    import json
+
+    spawned = Nodes(tmp_path)
+    try:
+        run = _go(*_start_traverse(spawned, tmp_path, "--realtime"))
+    finally:
+        spawned.kill_all()
+    assert run["plant_rc"] == 0, run["plant"].stderr()
+    multi = json.loads((tmp_path / "multi.json").read_text())
+    single = json.loads(json.dumps(traverse["single"].report))
+    assert (tmp_path / "multi.log").read_bytes() == \
+        (traverse["tmp"] / "single.log").read_bytes()
+    assert {k: v for k, v in multi.items() if k not in WALL | {"realtime"}} == \
+        {k: v for k, v in single.items() if k not in WALL}
+    rt = multi["realtime"]
+    jitter = rt["period_jitter_ms"]
+    assert rt["period_ms"] == 20.0
+    assert rt["cycles"] == round(multi["sim_time_s"] / 0.020)
+    assert 0.0 <= jitter["median"] <= jitter["p99"] <= jitter["max"]
+    assert 0 <= rt["deadline_misses"] <= rt["cycles"]
+    for key, value in (("median", jitter["median"]), ("p99", jitter["p99"]),
+                       ("max", jitter["max"])):
+        record_property(f"realtime_jitter_{key}_ms", value)
+    record_property("realtime_deadline_misses", f"{rt['deadline_misses']}/{rt['cycles']}")
+    record_property("realtime_wall_s", round(run["wall"], 1))
 
 
 # -- (c) cansend injects a host command --------------------------------------------------
@@ -252,9 +299,6 @@ def test_cansend_host_command_arms_a_listening_firmware(nodes: Nodes) -> None:
 
 # -- (d) canplayer replays a recorded log into listening nodes ---------------------------
 
-@pytest.mark.skip(reason="not reliable in the TCG guest yet: the listening Python firmware "
-                  "keeps up with only ~50 frames/s (at 10 ms gaps it lost SYNCs; at 60 ms "
-                  "the candump capture came up 149 frames short); see issue 4's note")
 def test_canplayer_replays_a_recorded_log_into_the_firmware(
         traverse: dict[str, Any], nodes: Nodes, tmp_path: Path) -> None:
     canplayer = require_tool("canplayer")
@@ -283,15 +327,17 @@ def test_canplayer_replays_a_recorded_log_into_the_firmware(
                                 stderr=subprocess.DEVNULL)
         try:
             time.sleep(2.0)  # candump's socket is bound before the replay starts
-            # 60 ms gaps (~17 frames/s): the Python firmware in the TCG guest handles about
-            # 50 frames/s; faster, its socket overflows and it loses SYNCs and host commands
-            subprocess.run([canplayer, "-t", "-g", "60", "-I", str(tmp_path / "slice.log"),
+            # 5 ms gaps (200 frames/s; the firmware handles ~1500 frames/s in an idle
+            # guest). A guest stalled by a busy host can fall behind: the VM's 8 MiB
+            # socket buffers (hil.vcan_vm.GUEST_RMEM_BYTES) hold the whole slice, so it
+            # catches up without losing a frame (the stock 208 KiB holds 278 frames).
+            subprocess.run([canplayer, "-t", "-g", "5", "-I", str(tmp_path / "slice.log"),
                             f"{CHANNEL}=inpipe"], check=True, timeout=600)
             assert fw.wait(180) == 0, fw.stderr()
         finally:
             dump.send_signal(signal.SIGINT)
             try:
-                dump.wait(timeout=10)
+                dump.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 dump.kill()
                 dump.wait()
@@ -360,7 +406,8 @@ def test_killed_host_firmware_latches_host_timeout(nodes: Nodes, tmp_path: Path)
     assert f"fault {report['firmware']['fault']}" in fw.stderr()
 
 
-def test_killed_firmware_plant_brakes_and_fails(nodes: Nodes, tmp_path: Path) -> None:
+def test_killed_firmware_plant_brakes_and_fails(nodes: Nodes, tmp_path: Path,
+                                                record_property: Any) -> None:
     import json
 
     fw, hs, plant = _start_run(nodes, tmp_path, "5")
@@ -377,4 +424,4 @@ def test_killed_firmware_plant_brakes_and_fails(nodes: Nodes, tmp_path: Path) ->
     assert "Traceback" not in plant.stderr()
     assert hs.wait(60) == 0, hs.stderr()
     assert "SIM_Sync silent" in hs.stderr()
-    print(f"plant noticed the dead firmware after {waited:.1f} s", file=sys.stderr)
+    record_property("plant_noticed_dead_firmware_after_s", round(waited, 1))
