@@ -23,6 +23,8 @@ jobs:
 
       - name: Bring up vcan0
         run: |
+          # socket buffers as in the project's VM (hil/vcan_vm.py: GUEST_RMEM_BYTES)
+          sudo sysctl -w net.core.rmem_max=8388608 net.core.rmem_default=8388608
           sudo modprobe vcan
           sudo ip link add dev vcan0 type vcan
           sudo ip link set up vcan0
