@@ -7,11 +7,17 @@ State (SI-ish units that keep the numbers near 1)::
 
     x = [d, v, c1, c2, sA, sB, sC, by, bz]
 
-``d`` distance along the pipe since start (mm), ``v`` body speed (mm/s), ``(c1, c2)`` the
-bend curvature vector seen from the body (1/mm; c1 towards track A, c2 towards the body's
-z axis, 90 degrees on from A towards B), ``s_i`` the slip of track i (fraction, as in the
-reference: ``s = (v_t - v_c) / v_t``), ``by, bz`` the gyro's y and z biases (rad/s). All
-but ``d`` are random walks; ``d`` integrates ``v``.
+``d`` distance along the pipe since start (mm), ``v`` body speed (mm/s; the mean over
+the control period just ended, as every speed measurement below is a count difference
+over that period), ``(c1, c2)`` the bend curvature vector seen from the body (1/mm; c1
+towards track A, c2 towards the body's z axis, 90 degrees on from A towards B), ``s_i``
+the slip of track i (fraction, as in the reference: ``s = (v_t - v_c) / v_t``), ``by,
+bz`` the gyro's y and z biases (rad/s). All but ``d`` are random walks; ``d`` integrates
+``v`` over the period: ``d_k = d_(k-1) + v_k dt`` with ``v_k = v_(k-1) + w_k``, so the
+speed's walk ``w`` enters ``d`` over the whole period (``Q_dd = q dt^2``, ``Q_dv = q
+dt``). (Taking ``v`` as the speed at the period's end, ``Q_dd = q dt^2 / 4``, ``Q_dv = q
+dt / 2``, put only half of each speed change into ``d``: the distance lagged by
+``v dt / 2``, 0.5 mm after the start ramp.)
 
 Measurements (each used when its frame arrived this period)::
 
@@ -27,6 +33,15 @@ all tracks trades against ``v``. The odometer wheel (or, in a bend, the gyro's
 the slip covariance only grows, the per-track standard deviations stay above
 ``valid_std`` and the estimates are flagged not valid: the filter says "not observable"
 instead of giving a confident number.
+
+What limits the distance: the odometer wheel is the only common-mode speed reference,
+so its own scale error and slip (about -0.15 % together in the simulated wheel) pass
+into ``d`` in full; no state can learn them, as they trade exactly against the
+common-mode slip (a scale state fitted against the slips' pull to zero drags ``d``
+towards the slipping tracks). In a bend the wheel's wall speed ``k_o v`` also needs the
+curvature, and a gyro-bias error ``b`` gives a curvature error ``b / v``: over the
+bends ``d`` is then off by up to ``r |b| / (k_o v)`` (0.09 % for the 0.0003 rad/s the
+standstill calibration leaves, in the paper's bends), with the sign of the bias error.
 
 What stays weakly observable: at constant speed a gyro bias ``b`` looks like a constant
 curvature offset ``b / v``, and the sprocket encoders cannot tell a curvature offset from
@@ -213,8 +228,9 @@ class SlipEstimator:
             cfg.curvature_walk_floor_per_mm ** 2
         q = np.zeros((DIM_X, DIM_X))
         q_v = cfg.speed_walk_mm_s ** 2
-        q[_D, _D] = q_v * dt * dt / 4.0
-        q[_D, _V] = q[_V, _D] = q_v * dt / 2.0
+        # v is the period-mean speed: d_k = d_(k-1) + (v_(k-1) + w) dt (docstring)
+        q[_D, _D] = q_v * dt * dt
+        q[_D, _V] = q[_V, _D] = q_v * dt
         q[_V, _V] = q_v
         q[_C1, _C1] = q[_C2, _C2] = q_c
         for j in range(3):
