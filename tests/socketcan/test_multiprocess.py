@@ -7,6 +7,7 @@ and nothing checks speed; every subprocess is killed at the end of its test.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -17,7 +18,7 @@ from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import can
 import pytest
@@ -110,6 +111,24 @@ def _serving(nodes: Nodes, *scenario: str, host: bool = True,
     return fw, hs
 
 
+@contextlib.contextmanager
+def candump_to(candump: str, path: Path) -> Iterator[None]:
+    """``candump -L vcan0 > path`` while the block runs; stopped with SIGINT (it then
+    flushes its output), killed if it does not end within 30 s."""
+    with open(path, "wb") as out:
+        dump = subprocess.Popen([candump, "-L", CHANNEL], stdout=out,
+                                stderr=subprocess.DEVNULL)
+        try:
+            yield
+        finally:
+            dump.send_signal(signal.SIGINT)
+            try:
+                dump.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                dump.kill()
+                dump.wait()
+
+
 class Capture:
     """A python-can listener on vcan0 in a thread (so the socket never overflows)."""
 
@@ -168,22 +187,15 @@ def traverse(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any
     candump = require_tool("candump")
     tmp = tmp_path_factory.mktemp("traverse")
     spawned = Nodes(tmp)
-    dump_out: IO[bytes] = open(tmp / "candump.log", "wb")  # noqa: SIM115
-    dump = subprocess.Popen([candump, "-L", CHANNEL], stdout=dump_out,
-                            stderr=subprocess.DEVNULL)
     try:
-        # all three import at once (slow in the guest) while the reference runs here
-        nodes = _start_traverse(spawned, tmp)
-        single = run_lockstep(Scenario(network=SHORT, seed=5), log_path=tmp / "single.log")
-        yield {"tmp": tmp, "single": single, **_go(*nodes)}
+        with candump_to(candump, tmp / "candump.log"):
+            # all three import at once (slow in the guest) while the reference runs here
+            nodes = _start_traverse(spawned, tmp)
+            single = run_lockstep(Scenario(network=SHORT, seed=5),
+                                  log_path=tmp / "single.log")
+            run = _go(*nodes)
+        yield {"tmp": tmp, "single": single, **run}
     finally:
-        dump.send_signal(signal.SIGINT)
-        try:
-            dump.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            dump.kill()
-            dump.wait()
-        dump_out.close()
         spawned.kill_all()
 
 
@@ -322,25 +334,15 @@ def test_canplayer_replays_a_recorded_log_into_the_firmware(
     fw, _ = _serving(nodes, "--network", str(SHORT), host=False,
                      serve=(*BUS, "--start-timeout", "600", "--idle-timeout", "30"))
     dump_path = tmp_path / "replayed.log"
-    with open(dump_path, "wb") as dump_out:
-        dump = subprocess.Popen([require_tool("candump"), "-L", CHANNEL], stdout=dump_out,
-                                stderr=subprocess.DEVNULL)
-        try:
-            time.sleep(2.0)  # candump's socket is bound before the replay starts
-            # 5 ms gaps (200 frames/s; the firmware handles ~1500 frames/s in an idle
-            # guest). A guest stalled by a busy host can fall behind: the VM's 8 MiB
-            # socket buffers (hil.vcan_vm.GUEST_RMEM_BYTES) hold the whole slice, so it
-            # catches up without losing a frame (the stock 208 KiB holds 278 frames).
-            subprocess.run([canplayer, "-t", "-g", "5", "-I", str(tmp_path / "slice.log"),
-                            f"{CHANNEL}=inpipe"], check=True, timeout=600)
-            assert fw.wait(180) == 0, fw.stderr()
-        finally:
-            dump.send_signal(signal.SIGINT)
-            try:
-                dump.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                dump.kill()
-                dump.wait()
+    with candump_to(require_tool("candump"), dump_path):
+        time.sleep(2.0)  # candump's socket is bound before the replay starts
+        # 5 ms gaps (200 frames/s; the firmware handles ~1500 frames/s in an idle
+        # guest). A guest stalled by a busy host can fall behind: the VM's 8 MiB
+        # socket buffers (hil.vcan_vm.GUEST_RMEM_BYTES) hold the whole slice, so it
+        # catches up without losing a frame (the stock 208 KiB holds 278 frames).
+        subprocess.run([canplayer, "-t", "-g", "5", "-I", str(tmp_path / "slice.log"),
+                        f"{CHANNEL}=inpipe"], check=True, timeout=600)
+        assert fw.wait(180) == 0, fw.stderr()
     from hil.cli.decode import parse_line
 
     captured = [parse_line(line) for line in dump_path.read_text().splitlines()
