@@ -50,8 +50,10 @@ class FirmwareConfig:
     #: Standstill calibration: after an ARM the firmware stays ARMED this long (motor
     #: braked, the self-locking worm holds the robot) before a nonzero target takes it to
     #: RUNNING, so the estimator's zero-velocity updates learn the gyro bias. Only when
-    #: the estimator runs (nothing to calibrate otherwise); 0: no hold.
-    calibration_hold_s: float = 1.0
+    #: the estimator runs (nothing to calibrate otherwise); 0: no hold. 3 s (150
+    #: samples) leave about 0.00016 rad/s of gyro bias (1 s left 0.0003, which put
+    #: the no-slip slip RMSE at 0.52-0.54 points for some seeds; scripts/estimation_table.py).
+    calibration_hold_s: float = 3.0
 
     def __post_init__(self) -> None:
         for name in ("control_period_s", "host_timeout_s", "sensor_timeout_s",

@@ -25,6 +25,7 @@ import can
 import numpy as np
 
 from dbc import Codec
+from firmware_model.config import FirmwareConfig
 from inpipe.errors import ConfigError
 
 KINDS = ("drop", "delay", "duplicate", "reorder", "bitflip", "freeze_counter", "replay",
@@ -182,8 +183,9 @@ def load_plan(name_or_path: str | Path, codec: Codec) -> FaultPlan:
 
 
 # -- built-in plans ----------------------------------------------------------------------
-#: When the single-event plans begin, in simulated seconds (well into steady running).
-FAULT_START_S = 5.0
+#: When the single-event plans begin, in simulated seconds: 4 s after the firmware
+#: starts driving (after its standstill calibration hold), well into steady running.
+FAULT_START_S = FirmwareConfig.calibration_hold_s + 4.0
 SENSOR_MESSAGES = ("PLANT_MotorEncoder", "PLANT_TrackEncoders", "PLANT_ImuGyro",
                    "PLANT_ImuAccel", "PLANT_Springs")
 

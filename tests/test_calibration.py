@@ -75,9 +75,10 @@ def _arm_and_run(drv, cycles: int) -> list[tuple[State, int]]:
 
 def test_firmware_holds_armed_and_braked_for_the_calibration_time(codec):
     drv = _driver(codec)
-    assert drv.fw.config.calibration_hold_s == pytest.approx(1.0)
-    seen = _arm_and_run(drv, 60)
-    hold_cycles = round(1.0 / drv.period)
+    hold_s = drv.fw.config.calibration_hold_s
+    assert hold_s == pytest.approx(3.0)
+    hold_cycles = round(hold_s / drv.period)
+    seen = _arm_and_run(drv, hold_cycles + 10)
     assert all(s is State.ARMED and mode == 0 for s, mode in seen[:hold_cycles])
     assert seen[hold_cycles] == (State.RUNNING, 1)
 

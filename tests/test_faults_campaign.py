@@ -6,18 +6,22 @@ import json
 
 import pytest
 
+from firmware_model.config import FirmwareConfig
 from hil.campaign import COLUMNS
 from tests.test_cli import inpipe
 
 pytestmark = pytest.mark.slow
+
+#: Faults begin 1 s into the drive on the short network (after the calibration hold).
+START_S = FirmwareConfig.calibration_hold_s + 1.0
 
 
 @pytest.fixture(scope="module")
 def rows(short_network, tmp_path_factory):
     out_file = tmp_path_factory.mktemp("campaign") / "rows.json"
     out = inpipe("faults", "none", "drop5-flip1", "host-silence", "sensor-silence",
-                 "babbling", "--network", str(short_network), "--start", "2", "--seed", "2",
-                 "--json", str(out_file), "-q")
+                 "babbling", "--network", str(short_network), "--start", str(START_S),
+                 "--seed", "2", "--json", str(out_file), "-q")
     assert out.returncode == 0, out.stderr
     assert "drop5-flip1" in out.stdout and "outcome" in out.stdout
     return {r["plan"]: r for r in json.loads(out_file.read_text())}

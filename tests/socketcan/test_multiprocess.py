@@ -24,6 +24,7 @@ import can
 import pytest
 
 from dbc import E2EState, load_codec
+from firmware_model.config import FirmwareConfig
 from hil.lockstep import Scenario, run_lockstep
 from tests.socketcan.conftest import CHANNEL, require_tool, require_vcan
 
@@ -38,7 +39,9 @@ RUN_S = 400.0  # a whole short traverse, three processes, in the guest
 BUS = ["--interface", "socketcan", "--channel", CHANNEL, "--allow-transmit"]
 SERVE = [*BUS, "--start-timeout", "600", "--idle-timeout", "3"]
 FW_IDS = {0x100, 0x200, 0x201, 0x208, 0x209, 0x20A, 0x20B}
-REPLAY_CYCLES = 80
+#: Cycles the canplayer test replays: past the firmware's standstill calibration hold
+#: (ARMED, braked), so the replayed host commands make it drive.
+REPLAY_CYCLES = round(FirmwareConfig.calibration_hold_s / 0.020) + 30
 
 
 @dataclass
@@ -316,8 +319,8 @@ def test_canplayer_replays_a_recorded_log_into_the_firmware(
     canplayer = require_tool("canplayer")
     codec = load_codec()
     rec = traverse["tmp"] / "multi.log"  # the plant's log of the traverse above
-    # the plant's and host's frames of the first 80 cycles (the firmware answers itself;
-    # 80 cycles = 1.6 s simulated, past the firmware's 1 s calibration hold, so it drives)
+    # the plant's and host's frames of the first REPLAY_CYCLES cycles (the firmware
+    # answers itself)
     lines: list[str] = []
     syncs = 0
     for line in rec.read_text().splitlines():
