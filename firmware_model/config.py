@@ -33,7 +33,12 @@ class FirmwareConfig:
     calibration: RobotCalibration
     control_period_s: float = 0.02
     host_timeout_s: float = 0.1
-    sensor_timeout_s: float = 0.1
+    #: Input-shaft encoder silence that latches SENSOR_TIMEOUT. A run of n lost frames
+    #: costs n + 1 samples when n >= 3 (the next frame jumps the alive counter by more
+    #: than max_counter_delta and is rejected), so at 5 % loss + 1 % CRC failures a
+    #: 0.1 s limit (5 samples) tripped in some runs; 0.15 s keeps the stop within the
+    #: 200 ms that sensor silence allows.
+    sensor_timeout_s: float = 0.15
     max_speed_mm_s: float = 100.0  # host targets beyond this are clamped and reported
     accel_limit_mm_s2: float = 100.0  # ramp limit of the speed reference
     stop_decel_mm_s2: float = 200.0  # ramp used for controlled stops
