@@ -15,14 +15,15 @@ import time
 
 import numpy as np
 
-from firmware_model.estimator import EstimatorConfig, Measurements, SlipEstimator
+from firmware_model.estimator import Measurements, SlipEstimator
+from hil.estimation import estimator_config_for
+from sim_plant import PAPER_ROBOT
+from sim_plant.network import load_network
 
 
 def bench(steps: int, seed: int = 7) -> list[float]:
     rng = np.random.default_rng(seed)
-    cfg = EstimatorConfig(pipe_inner_radius_mm=137.96, sprocket_diameter_mm=80.0,
-                          sprocket_encoder_cpr=16384, shaft_encoder_cpr=4096,
-                          differential_ratio=10.0)
+    cfg = estimator_config_for(PAPER_ROBOT, load_network("paper"), "three_output")
     est = SlipEstimator(cfg)
     kappa = 1.0 / 418.79
     times: list[float] = []

@@ -98,11 +98,13 @@ class EstimatorConfig:
     sprocket_encoder_cpr: int
     shaft_encoder_cpr: int
     differential_ratio: float
+    odometer_wheel_diameter_mm: float
+    odometer_encoder_cpr: int
+    odometer_roll_deg: float
+    #: White noise of one gyro sample, 1 sigma (the IMU's data sheet figure).
+    gyro_noise_rad_s: float
     #: Speed-law weights of the outputs (input / G = sum w_i * output_i).
     differential_weights: tuple[float, float, float] = (1 / 3, 1 / 3, 1 / 3)
-    odometer_wheel_diameter_mm: float = 40.0
-    odometer_encoder_cpr: int = 8192
-    odometer_roll_deg: float = 60.0
     # -- tuning (per control period unless stated) ---------------------------------------
     speed_walk_mm_s: float = 2.0
     #: Curvature change per mm travelled, 1/mm^2: about the steepest bend entry, 1/R
@@ -117,7 +119,6 @@ class EstimatorConfig:
     gyro_bias_walk_rad_s: float = 2.0e-6
     #: Model error added to the quantisation noise of every speed measurement.
     speed_model_noise_mm_s: float = 0.1
-    gyro_noise_rad_s: float = 0.002
     #: One-sigma of the zero-velocity update at standstill (mm/s): the braked robot is
     #: held by the self-locking worm; zero counts bound |v| to one count per period.
     zupt_speed_std_mm_s: float = 0.05

@@ -8,15 +8,14 @@ import pytest
 
 from firmware_model import State
 from firmware_model.encoder import Encoder
-from firmware_model.estimator import EstimatorConfig, Measurements, SlipEstimator
+from firmware_model.estimator import Measurements, SlipEstimator
 from hil.estimation import estimator_config_for
 from sim_plant import PAPER_ROBOT
 from sim_plant.network import load_network
 from tests.fakes import Driver
 
-CONFIG = EstimatorConfig(pipe_inner_radius_mm=137.96, sprocket_diameter_mm=80.0,
-                         sprocket_encoder_cpr=16384, shaft_encoder_cpr=4096,
-                         differential_ratio=10.0)
+#: The paper robot's calibration, as a run configures the firmware.
+CONFIG = estimator_config_for(PAPER_ROBOT, load_network("paper"), "three_output")
 DT = 0.02
 _S, _C = slice(4, 7), slice(2, 4)
 _B = slice(7, 9)

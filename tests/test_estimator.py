@@ -12,16 +12,17 @@ from dbc import Codec, E2EState
 from firmware_model.estimator import (
     ESTIMATE_FRAMES,
     Estimate,
-    EstimatorConfig,
     Measurements,
     SlipEstimator,
     estimate_signals,
 )
+from hil.estimation import estimator_config_for
+from sim_plant import PAPER_ROBOT
+from sim_plant.network import load_network
 
-R_PIPE = 137.96
-CONFIG = EstimatorConfig(pipe_inner_radius_mm=R_PIPE, sprocket_diameter_mm=80.0,
-                         sprocket_encoder_cpr=16384, shaft_encoder_cpr=4096,
-                         differential_ratio=10.0)
+#: The paper robot's calibration, as a run configures the firmware.
+CONFIG = estimator_config_for(PAPER_ROBOT, load_network("paper"), "three_output")
+R_PIPE = CONFIG.pipe_inner_radius_mm
 DT = 0.02
 
 
