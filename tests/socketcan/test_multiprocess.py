@@ -26,6 +26,7 @@ import pytest
 from dbc import E2EState, load_codec
 from firmware_model.config import FirmwareConfig
 from hil.lockstep import Scenario, run_lockstep
+from hil.wiring import control_period_s
 from tests.socketcan.conftest import CHANNEL, require_tool, require_vcan
 
 pytestmark = pytest.mark.socketcan
@@ -41,7 +42,8 @@ SERVE = [*BUS, "--start-timeout", "600", "--idle-timeout", "3"]
 FW_IDS = {0x100, 0x200, 0x201, 0x208, 0x209, 0x20A, 0x20B}
 #: Cycles the canplayer test replays: past the firmware's standstill calibration hold
 #: (ARMED, braked), so the replayed host commands make it drive.
-REPLAY_CYCLES = round(FirmwareConfig.calibration_hold_s / 0.020) + 30
+PERIOD_S = control_period_s(load_codec())  # from the DBC (FW_MotorCommand's cycle time)
+REPLAY_CYCLES = round(FirmwareConfig.calibration_hold_s / PERIOD_S) + 30
 
 
 @dataclass
@@ -269,8 +271,8 @@ def test_realtime_mode_reports_jitter_and_keeps_the_lockstep_result(
         {k: v for k, v in single.items() if k not in WALL}
     rt = multi["realtime"]
     jitter = rt["period_jitter_ms"]
-    assert rt["period_ms"] == 20.0
-    assert rt["cycles"] == round(multi["sim_time_s"] / 0.020)
+    assert rt["period_ms"] == pytest.approx(PERIOD_S * 1000.0)
+    assert rt["cycles"] == round(multi["sim_time_s"] / PERIOD_S)
     assert 0.0 <= jitter["median"] <= jitter["p99"] <= jitter["max"]
     assert 0 <= rt["deadline_misses"] <= rt["cycles"]
     for key, value in (("median", jitter["median"]), ("p99", jitter["p99"]),
