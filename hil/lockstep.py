@@ -138,6 +138,10 @@ def run_lockstep(
             firmware.on_accept = plant_node.on_accept = injector.accept_hook
         travel, _, max_cycles = run_limits(scenario, plant, period)
         ends = CycleEnd(plant, travel, progress)
+
+        def safe_stopped(now: float) -> bool:
+            return faults is not None and faults.update(firmware, now)
+
         outcome = "timeout"
         missed = 0
         for _ in range(max_cycles):
@@ -153,8 +157,7 @@ def run_lockstep(
                 missed += 1  # the power stage holds the last command, then brakes
                 if missed * period > firmware.config.host_timeout_s:
                     plant_node.drive = DriveInput(brake=True)
-            end = ends.close(plant_node, lambda now: faults is not None
-                             and faults.update(firmware, now))
+            end = ends.close(plant_node, safe_stopped)
             if end is not None:
                 outcome = end
                 break
