@@ -40,8 +40,9 @@ into ``d`` in full; no state can learn them, as they trade exactly against the
 common-mode slip (a scale state fitted against the slips' pull to zero drags ``d``
 towards the slipping tracks). In a bend the wheel's wall speed ``k_o v`` also needs the
 curvature, and a gyro-bias error ``b`` gives a curvature error ``b / v``: over the
-bends ``d`` is then off by up to ``r |b| / (k_o v)`` (0.09 % for the 0.0003 rad/s the
-standstill calibration leaves, in the paper's bends), with the sign of the bias error.
+bends ``d`` is then off by up to ``r |b| / (k_o v)`` (0.09 % for a 0.0003 rad/s bias
+error, what a 1 s standstill calibration leaves, in the paper's bends; about half that
+with the default 3 s hold), with the sign of the bias error.
 
 What stays weakly observable: at constant speed a gyro bias ``b`` looks like a constant
 curvature offset ``b / v``, and the sprocket encoders cannot tell a curvature offset from
