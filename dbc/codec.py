@@ -224,11 +224,14 @@ class Codec:
     # -- decoding ----------------------------------------------------------------------
     def decode(self, msg: can.Message) -> Decoded:
         """Decode a received frame; raises :class:`FrameError` for anything not ours or
-        not intact (unknown/extended ID, remote or error frame, wrong length, bad CRC)."""
+        not intact (unknown/extended ID, remote, error or CAN FD frame, wrong length,
+        bad CRC)."""
         if msg.is_error_frame:
             raise FrameError("error frame")
         if msg.is_remote_frame:
             raise FrameError(f"remote frame 0x{msg.arbitration_id:X}")
+        if msg.is_fd or msg.bitrate_switch or msg.error_state_indicator:
+            raise FrameError(f"CAN FD frame 0x{msg.arbitration_id:X} on a classic CAN bus")
         message = None if msg.is_extended_id else self._by_id.get(msg.arbitration_id)
         if message is None:
             raise FrameError(f"unknown frame ID 0x{msg.arbitration_id:X}")

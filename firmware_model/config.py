@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from firmware_model.estimator import EstimatorConfig
+from firmware_model.plausibility import PlausibilityConfig
 from inpipe.errors import ConfigError
 
 
@@ -21,6 +22,10 @@ class RobotCalibration:
     #: used for the feed-forward term.
     shaft_rad_s_per_volt: float
     supply_voltage_v: float
+    #: Speed-law weights of the outputs: input / G = sum w_i * output_i.
+    differential_weights: tuple[float, float, float] = (1 / 3, 1 / 3, 1 / 3)
+    #: Body travel per odometer-wheel count (None: no wheel fitted).
+    odometer_mm_per_count: float | None = None
 
     def shaft_rad_s_for(self, body_speed_mm_s: float) -> float:
         return body_speed_mm_s / (self.sprocket_diameter_mm / 2.0) * self.differential_ratio
@@ -33,11 +38,7 @@ class FirmwareConfig:
     calibration: RobotCalibration
     control_period_s: float = 0.02
     host_timeout_s: float = 0.1
-    #: Input-shaft encoder silence that latches SENSOR_TIMEOUT. A run of n lost frames
-    #: costs n + 1 samples when n >= 3 (the next frame jumps the alive counter by more
-    #: than max_counter_delta and is rejected), so at 5 % loss + 1 % CRC failures a
-    #: 0.1 s limit (5 samples) tripped in some runs; 0.15 s keeps the stop within the
-    #: 200 ms that sensor silence allows.
+    #: Input-shaft encoder silence that latches SENSOR_TIMEOUT (docs/safety-checks.md).
     sensor_timeout_s: float = 0.15
     max_speed_mm_s: float = 100.0  # host targets beyond this are clamped and reported
     accel_limit_mm_s2: float = 100.0  # ramp limit of the speed reference
@@ -48,8 +49,6 @@ class FirmwareConfig:
     duty_limit: float = 0.95
     #: Below this reference speed a stopping robot is considered stopped.
     stopped_speed_mm_s: float = 0.5
-    #: Largest allowed alive-counter step between two accepted frames (E2E P01).
-    max_counter_delta: int = 3
     #: Slip/odometry estimator (firmware_model/estimator.py); None: not run.
     estimator: EstimatorConfig | None = None
     #: Standstill calibration: after an ARM the firmware stays ARMED this long (motor
@@ -59,6 +58,11 @@ class FirmwareConfig:
     #: samples) leave about 0.00016 rad/s of gyro bias (1 s left 0.0003, which put
     #: the no-slip slip RMSE at 0.52-0.54 points for some seeds; scripts/estimation_table.py).
     calibration_hold_s: float = 3.0
+    #: Seed of the ARM-token generator (the simulation's stand-in for the MCU's
+    #: hardware random source; fixed, so a replayed log re-arms the same way).
+    arm_token_seed: int = 0
+    #: Physics checks of the sensor values (firmware_model/plausibility.py).
+    plausibility: PlausibilityConfig = field(default_factory=PlausibilityConfig)
 
     def __post_init__(self) -> None:
         for name in ("control_period_s", "host_timeout_s", "sensor_timeout_s",

@@ -17,11 +17,16 @@ class Encoder:
     last: int | None = None
     total: int = 0
 
+    def peek(self, raw: int) -> int:
+        """The total that :meth:`update` would give for ``raw``, changing nothing."""
+        if self.last is None:
+            return self.total
+        delta = (raw - self.last) % self.modulus
+        if delta >= self.modulus // 2:
+            delta -= self.modulus
+        return self.total + delta
+
     def update(self, raw: int) -> int:
-        if self.last is not None:
-            delta = (raw - self.last) % self.modulus
-            if delta >= self.modulus // 2:
-                delta -= self.modulus
-            self.total += delta
+        self.total = self.peek(raw)
         self.last = raw
         return self.total

@@ -7,9 +7,16 @@ the clock (real time) and uses everything received before it.
 
 States (numbers from the DBC's value table)::
 
-    BOOT -> IDLE --ARM--> ARMED --target != 0 (after the calibration hold)--> RUNNING
+    BOOT -> IDLE --ARM + token--> ARMED --target != 0 (after the calibration hold)--> RUNNING
     RUNNING --DISARM--> STOPPING -> IDLE
     any active state --fault--> STOPPING (fault latched) -> FAULT --CLEAR--> IDLE
+
+A protected frame is used only when it is fresh (``dbc.counter.FreshnessCheck``: its
+alive counter judged against the time since the last one) and its content is plausible
+(an ARM carries the token on offer; an encoder sample does not jump further than the
+robot can accelerate, ``firmware_model.plausibility``). A frame a healthy bus cannot
+produce (stale) latches STALE_DATA. Operator requests are levels: the host repeats
+DISARM until the heartbeat acknowledges it, so a lost frame does not lose a DISARM.
 """
 
 from __future__ import annotations
@@ -20,13 +27,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import can
+import numpy as np
 
 from dbc import Codec, Decoded, E2EState, load_codec
 from dbc.codec import COUNTER_MODULO
-from dbc.counter import CounterCheck
+from dbc.counter import FreshnessCheck, Verdict
 from firmware_model.config import FirmwareConfig
 from firmware_model.encoder import Encoder
 from firmware_model.estimator import ESTIMATOR_INPUTS, Estimate, EstimatorFrontEnd
+from firmware_model.plausibility import Plausibility
 from firmware_model.ports import BusPort, Clock
 from firmware_model.safety import SafetyMonitor
 from inpipe.errors import FrameError
@@ -50,6 +59,12 @@ class Fault(enum.Enum):
     BABBLING = "BABBLING"
     E2E = "E2E"
     BUS_ERROR = "BUS_ERROR"
+    STALE_DATA = "STALE_DATA"
+    SENSOR_MISMATCH = "SENSOR_MISMATCH"
+    STUCK_SENSOR = "STUCK_SENSOR"
+    OVERSPEED = "OVERSPEED"
+    REVERSE_MOTION = "REVERSE_MOTION"
+    SLIDING = "SLIDING"
 
 
 class Request(enum.Enum):
@@ -71,15 +86,16 @@ class Counters:
     """Frame accounting; ``rejected_*`` frames were never used."""
 
     received: int = 0
-    rejected_decode: int = 0  # unknown ID, bad length, bad CRC
-    rejected_counter: int = 0  # repeated alive counter or a jump beyond the allowed gap
+    rejected_decode: int = 0  # unknown ID, bad length, bad CRC, CAN FD
+    rejected_counter: int = 0  # duplicate, late or reordered (alive counter)
+    rejected_stale: int = 0  # stale: a counter or content a healthy bus cannot produce
     ignored: int = 0  # valid frames not meant for the firmware
     clamped_commands: int = 0
     send_errors: int = 0  # frames the interface refused to send (bus-off, queue full)
 
     @property
     def rejected(self) -> int:
-        return self.rejected_decode + self.rejected_counter
+        return self.rejected_decode + self.rejected_counter + self.rejected_stale
 
 
 @dataclass
@@ -93,6 +109,7 @@ class _Inputs:
     host_time: float = -math.inf
     host_target_mm_s: float = 0.0
     requests: list[Request] = field(default_factory=list)
+    span_s: float = 0.0  # time the frame being handled covers (its counter step)
 
 
 class Firmware:
@@ -128,7 +145,20 @@ class Firmware:
         self._shaft_periods = 0
         self._shaft_counter: int | None = None
         self._in = _Inputs()
-        self._counter_check = CounterCheck(config.max_counter_delta)
+        self._fresh = FreshnessCheck()
+        period = config.control_period_s
+        self._cycle_s = {m.name: m.cycle_time_s or period for m in self.codec.messages}
+        #: ARM tokens (FW_Heartbeat.ArmToken): drawn from a generator seeded with
+        #: ``config.arm_token_seed`` (on the robot: a hardware random source at boot),
+        #: a new one after every accepted ARM.
+        self._rng = np.random.default_rng([config.arm_token_seed, 0x41524D])
+        self.arm_token = self._new_token()
+        self._used_token: int | None = None
+        self.acknowledged = Request.NONE
+        self.plausibility = Plausibility(config.calibration, config.plausibility,
+                                         config.max_speed_mm_s, period)
+        self._odometer = Encoder(self.codec.wrap_modulus("PLANT_Odometer", "OdometerCount"))
+        self._driving = False  # the motor command last sent was DRIVE
         self._shaft = Encoder(self.codec.wrap_modulus("PLANT_MotorEncoder", "ShaftCount"))
         modulus = self.codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
         self._sprockets = (Encoder(modulus), Encoder(modulus), Encoder(modulus))
@@ -136,7 +166,8 @@ class Firmware:
         self._fault_code = {v: k for k, v in self.codec.choices("FW_Heartbeat", "Fault").items()}
         self._request_of = {k: Request(v) for k, v in
                             self.codec.choices("HOST_Command", "Request").items()}
-        period = config.control_period_s
+        self._ack_code = {v: k for k, v in self.codec.choices("FW_Heartbeat",
+                                                              "AckRequest").items()}
         self._every = {
             name: max(1, round((self.codec.info(name).cycle_time_s or period) / period))
             for name in ("FW_Heartbeat", "FW_Status")
@@ -146,6 +177,8 @@ class Firmware:
             "SIM_Sync": self._on_sync,
             "PLANT_MotorEncoder": self._on_motor_encoder,
             "PLANT_TrackEncoders": self._on_track_encoders,
+            "PLANT_Odometer": self._on_odometer,
+            "PLANT_ImuAccel": self._on_accel,
         }
         self._last_sprocket_totals: tuple[int, int, int] | None = None
         self.measured_speed_mm_s = 0.0
@@ -159,7 +192,11 @@ class Firmware:
             for name in ESTIMATOR_INPUTS:
                 self._handlers.setdefault(name, self.estimator.on_frame)
         #: Bus-level checks (babbling, error frames, SYNC plausibility and loss).
-        self.safety = SafetyMonitor()
+        self.safety = SafetyMonitor(expected_frames_per_period=sum(
+            period / (m.cycle_time_s or period) for m in self.codec.messages
+            if "FW" not in m.senders))
+        #: Why the last stale frame was refused (for logs and tests).
+        self.last_stale: str | None = None
         #: Monotonic clock of a serving loop, used only to notice a SYNC that stops
         #: coming in lockstep (see :meth:`check_timeouts`); never for control.
         self.watch_clock: Clock | None = None
@@ -202,8 +239,7 @@ class Firmware:
         if handler is None:
             self.counters.ignored += 1
             return
-        if decoded.counter is not None and not self._counter_ok(decoded.name, decoded.counter):
-            self.counters.rejected_counter += 1
+        if decoded.counter is not None and not self._fresh_and_plausible(msg, decoded):
             return
         if decoded.name == "SIM_Sync" and not self.safety.sync_ok(
                 float(decoded.signals["SimTime"]), int(decoded.signals["Cycle"]),
@@ -216,8 +252,53 @@ class Firmware:
         if self.estimator is not None and handler != self.estimator.on_frame:
             self.estimator.on_frame(decoded)
 
-    def _counter_ok(self, name: str, counter: int) -> bool:
-        return self._counter_check.ok(name, counter)
+    def _fresh_and_plausible(self, msg: can.Message, d: Decoded) -> bool:
+        """Freshness (alive counter against time) and content (physics, ARM token) of a
+        protected frame; commits it as its message's reference when both hold."""
+        assert d.counter is not None
+        now, payload = self._time(), bytes(msg.data)
+        verdict = self._fresh.check(d.name, d.counter, payload, now, self._cycle_s[d.name])
+        if verdict is Verdict.FRESH:
+            self._in.span_s = self._fresh.span_cycles * self._cycle_s[d.name]
+            problem = self._implausible(d)
+            if problem is None:
+                self._fresh.commit(d.name, d.counter, payload, now)
+                return True
+            verdict = Verdict.STALE
+        else:
+            problem = f"{d.name}: {verdict.value} alive counter {d.counter}"
+        if verdict.evidence:
+            self.counters.rejected_stale += 1
+            self.last_stale = problem
+            self.latch_fault(Fault.STALE_DATA)
+        else:
+            self.counters.rejected_counter += 1
+        return False
+
+    def _implausible(self, d: Decoded) -> str | None:
+        """Why the content of a fresh-looking frame cannot be true (None: it can)."""
+        span, plaus, sig = self._in.span_s, self.plausibility, d.signals
+        if d.name == "HOST_Command":
+            request = self._request_of.get(int(sig["Request"]), Request.NONE)
+            token = int(sig.get("ArmToken", 0))
+            if request is Request.ARM and token != self.arm_token and \
+                    not (token == self._used_token and self.state is not State.IDLE):
+                return f"HOST_Command: ARM with token {token}, {self.arm_token} on offer"
+        elif d.name == "PLANT_MotorEncoder":
+            if not plaus.shaft_ok(self._shaft.peek(int(sig["ShaftCount"])), span):
+                return "PLANT_MotorEncoder: shaft count jumps beyond the robot's acceleration"
+        elif d.name == "PLANT_TrackEncoders":
+            totals = tuple(e.peek(int(sig[f"Count{t}"]))
+                           for e, t in zip(self._sprockets, "ABC", strict=True))
+            if not plaus.tracks_ok((totals[0], totals[1], totals[2]), span):
+                return "PLANT_TrackEncoders: a count jumps beyond the robot's acceleration"
+        elif d.name == "PLANT_Odometer" and \
+                not plaus.odometer_ok(self._odometer.peek(int(sig["OdometerCount"])), span):
+            return "PLANT_Odometer: count jumps beyond the robot's acceleration"
+        return None
+
+    def _new_token(self) -> int:
+        return int(self._rng.integers(1, 256))
 
     def _time(self) -> float:
         return self.clock.now() if self.clock is not None else self.now
@@ -232,6 +313,8 @@ class Firmware:
             target = math.copysign(limit, target)
         self._in.host_target_mm_s = target
         request = self._request_of.get(int(d.signals["Request"]), Request.NONE)
+        if request is Request.ARM and int(d.signals.get("ArmToken", 0)) != self.arm_token:
+            return  # a repeat of the ARM already honoured (token used): nothing to do
         if request is not Request.NONE:
             self._in.requests.append(request)
 
@@ -262,6 +345,8 @@ class Firmware:
         self._shaft_periods += 1 if last is None or d.counter is None else \
             (d.counter - last) % COUNTER_MODULO
         self._in.motor_current_a = float(d.signals["MotorCurrent"])
+        self.plausibility.on_shaft(self._in.shaft_total, self._in.span_s,
+                                   self._in.motor_current_a)
 
     def _on_track_encoders(self, d: Decoded) -> None:
         self._in.sprocket_totals = (
@@ -269,6 +354,16 @@ class Firmware:
             self._sprockets[1].update(int(d.signals["CountB"])),
             self._sprockets[2].update(int(d.signals["CountC"])),
         )
+        self.plausibility.on_tracks(self._in.sprocket_totals, self._in.span_s)
+
+    def _on_odometer(self, d: Decoded) -> None:
+        self.plausibility.on_odometer(self._odometer.update(int(d.signals["OdometerCount"])),
+                                      self._in.span_s)
+
+    def _on_accel(self, d: Decoded) -> None:
+        if self.plausibility.on_accel(float(d.signals["AccelX"]), float(d.signals["AccelY"]),
+                                      float(d.signals["AccelZ"])):
+            self.latch_fault(Fault.SLIDING)
 
     # -- control step ------------------------------------------------------------------
     def latch_fault(self, fault: Fault) -> None:
@@ -290,6 +385,11 @@ class Firmware:
         self._apply_requests()
         if self.safety.end_period():
             self.latch_fault(Fault.BABBLING)
+        direction = math.copysign(1.0, self._in.host_target_mm_s) \
+            if self._in.host_target_mm_s != 0.0 else 0.0
+        implausible = self.plausibility.step(now, self._driving, direction, self.duty)
+        if implausible is not None:
+            self.latch_fault(Fault[implausible])
         if self.state in _ACTIVE:
             if now - self._in.host_time > cfg.host_timeout_s + _TIME_EPS_S:
                 self.latch_fault(Fault.HOST_TIMEOUT)
@@ -328,11 +428,16 @@ class Firmware:
             if request is Request.ARM and self.state is State.IDLE:
                 self.state = State.ARMED
                 self._armed_s = self._time()
-            elif request is Request.DISARM and self.state in (State.ARMED, State.RUNNING):
-                self.state = State.STOPPING
+                self._used_token, self.arm_token = self.arm_token, self._new_token()
+                self.acknowledged = request
+            elif request is Request.DISARM:
+                if self.state in (State.ARMED, State.RUNNING):
+                    self.state = State.STOPPING
+                self.acknowledged = request
             elif request is Request.CLEAR and self.state is State.FAULT:
                 self.fault = Fault.NONE
                 self.state = State.IDLE
+                self.acknowledged = request
         self._in.requests.clear()
 
     def _control(self, dt: float) -> None:
@@ -401,6 +506,8 @@ class Firmware:
             self._send(codec.message("FW_Heartbeat", {
                 "State": self._state_code[self.state.value],
                 "Fault": self._fault_code[self.fault.value],
+                "AckRequest": self._ack_code[self.acknowledged.value],
+                "ArmToken": self.arm_token,
             }, e2e))
         if self.steps % self._every["FW_Status"] == 0:
             self._send(codec.message("FW_Status", {
@@ -413,6 +520,7 @@ class Firmware:
         if self.estimator is not None:
             for name, signals in self.estimator.frame_signals():
                 self._send(codec.message(name, signals, e2e))
+        self._driving = drive
         self._send(codec.message("FW_MotorCommand", {
             "Mode": 1 if drive else 0,
             "Duty": self.duty * 100.0,

@@ -1,5 +1,5 @@
 """Bus-level safety checks of the firmware: babbling node, error frames / bus-off,
-SIM_Sync plausibility and SYNC loss.
+SIM_Sync plausibility (the next cycles only) and SYNC loss.
 
 Kept apart from the control code; :class:`~firmware_model.firmware.Firmware` calls into a
 :class:`SafetyMonitor` from its receive path and its control step. Nothing here sends a
@@ -23,10 +23,13 @@ CAN_ERR_BUSOFF = 0x40
 class SafetyConfig:
     """Thresholds of the bus-level checks. Times in seconds."""
 
-    #: More frames than this received within one control period is a flood ...
-    babble_frames_per_period: int = 40
-    #: ... and this many flooded periods in a row is a babbling node.
-    babble_periods: int = 2
+    #: Babbling node: more than ``babble_rate_factor`` times the expected frame rate
+    #: (from the DBC's cycle times) over the last ``babble_window_periods`` control
+    #: periods. A sliding window, so floods that come and go add up.
+    babble_window_periods: int = 10
+    babble_rate_factor: float = 2.5
+    #: SIM_Sync is accepted only for the next cycles: at most this far ahead.
+    sync_window_cycles: int = 3
     #: This many error frames within ``error_window_s`` is a bus error.
     error_frames_limit: int = 5
     error_window_s: float = 1.0
@@ -37,8 +40,10 @@ class SafetyConfig:
     sync_time_tolerance_s: float = 4e-6
 
     def __post_init__(self) -> None:
-        if self.babble_frames_per_period < 1 or self.babble_periods < 1:
-            raise ValueError("babble thresholds must be >= 1")
+        if self.babble_window_periods < 1 or not self.babble_rate_factor > 1.0:
+            raise ValueError("babble window must be >= 1 period and the factor > 1")
+        if self.sync_window_cycles < 1:
+            raise ValueError("sync window must be >= 1 cycle")
         if self.error_frames_limit < 1 or self.error_window_s <= 0.0:
             raise ValueError("error-frame thresholds must be positive")
         if not self.sync_timeout_s > 0.0:
@@ -50,8 +55,10 @@ class SafetyMonitor:
     """State of the bus-level checks; ``None`` from a check means "no fault"."""
 
     config: SafetyConfig = field(default_factory=SafetyConfig)
+    #: Frames per control period a healthy bus brings (set from the DBC by the firmware).
+    expected_frames_per_period: float = 10.0
     frames_this_period: int = 0
-    flooded_periods: int = 0
+    _window: deque[int] = field(default_factory=deque)
     error_frames: int = 0
     rejected_sync: int = 0
     last_sync_cycle: int | None = None
@@ -61,12 +68,21 @@ class SafetyMonitor:
     def on_frame(self) -> None:
         self.frames_this_period += 1
 
+    @property
+    def babble_limit(self) -> float:
+        """Frames over the window beyond which the bus is flooded."""
+        cfg = self.config
+        return cfg.babble_rate_factor * self.expected_frames_per_period * \
+            cfg.babble_window_periods
+
     def end_period(self) -> bool:
         """Close one control period; True when a babbling node is detected."""
-        flooded = self.frames_this_period > self.config.babble_frames_per_period
-        self.flooded_periods = self.flooded_periods + 1 if flooded else 0
+        window = self._window
+        window.append(self.frames_this_period)
+        if len(window) > self.config.babble_window_periods:
+            window.popleft()
         self.frames_this_period = 0
-        return self.flooded_periods >= self.config.babble_periods
+        return sum(window) > self.babble_limit
 
     def on_error_frame(self, msg: can.Message, now: float) -> bool:
         """An error frame reported by the interface; True when it means a bus error
@@ -81,13 +97,13 @@ class SafetyMonitor:
 
     def sync_ok(self, sim_time: float, cycle: int, period_s: float) -> bool:
         """Plausibility of an (unprotected) SIM_Sync: SimTime = Cycle x period, and the
-        cycle moves forward (a single flipped bit breaks one or the other). A rejected
-        SYNC is counted."""
+        cycle moves forward by 1..``sync_window_cycles`` (a single flipped bit breaks one
+        or the other; a forged far-ahead cycle is refused). A rejected SYNC is counted."""
         ok = math.isfinite(sim_time) and abs(sim_time - cycle * period_s) <= \
             self.config.sync_time_tolerance_s
         last = self.last_sync_cycle
         if ok and last is not None:
-            ok = cycle > last
+            ok = last < cycle <= last + self.config.sync_window_cycles
         if ok:
             self.last_sync_cycle = cycle
         else:

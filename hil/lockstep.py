@@ -230,7 +230,8 @@ def make_firmware(scenario: Scenario, params: RobotParams, network: Network, cod
     """The firmware as a run configures it (calibration and estimator from the plant's
     parameters and network)."""
     estimator = estimator_config_for(params, network, scenario.differential)
-    return Firmware(fw_bus, firmware_config_from(params, codec, estimator=estimator), codec)
+    return Firmware(fw_bus, firmware_config_from(
+        params, codec, scenario.differential, scenario.odometer, estimator=estimator), codec)
 
 
 def run_limits(scenario: Scenario, plant: Plant, period: float) -> tuple[float, float, int]:

@@ -14,7 +14,7 @@ from collections.abc import Callable
 import can
 
 from dbc import Codec, E2EState, frame_bits_worst_case
-from dbc.counter import CounterCheck
+from dbc.counter import FreshnessCheck, Verdict
 from hil.recorder import Recorder
 from inpipe.errors import FrameError, WaitTimeoutError
 from sim_plant import DriveInput, Plant
@@ -35,8 +35,16 @@ class PlantNode:
         self.cycle = 0
         self.drive = DriveInput(brake=True)
         self.rejected = 0
-        #: E2E alive-counter check of the motor commands (rejections add to ``rejected``).
-        self.counter_check = CounterCheck()
+        #: Motor commands whose Mode the power stage does not know (it brakes on them).
+        self.unknown_modes = 0
+        #: E2E alive-counter freshness of the motor commands (rejections add to
+        #: ``rejected``), judged on the plant's clock.
+        self.freshness = FreshnessCheck()
+        self._command_cycle_s = codec.info("FW_MotorCommand").cycle_time_s or period_s
+        self._drive_mode = {v: k for k, v in codec.choices("FW_MotorCommand", "Mode").items()
+                            }["DRIVE"]
+        #: Called with every received frame the checks refused.
+        self.on_reject: Callable[[can.Message], None] | None = None
         #: Called with every motor command that passed all checks and is about to be used.
         self.on_accept: Callable[[can.Message], None] | None = None
         self._stamp = 0.0
@@ -136,18 +144,30 @@ class PlantNode:
         try:
             d = self.codec.decode(msg)
         except FrameError:
-            self.rejected += 1
-            return False
-        if d.counter is not None and not self.counter_check.ok(d.name, d.counter):
-            self.rejected += 1
-            return False
+            return self._refuse(msg)
+        if d.counter is not None:
+            if self.freshness.check(d.name, d.counter, bytes(msg.data), self.time_s,
+                                    self._command_cycle_s) is not Verdict.FRESH:
+                return self._refuse(msg)
+            self.freshness.commit(d.name, d.counter, bytes(msg.data), self.time_s)
         if int(d.signals["SyncCycle"]) != self.cycle & self._sync_mask:
             return False
         if self.on_accept is not None:
             self.on_accept(msg)
-        self.drive = DriveInput(brake=int(d.signals["Mode"]) == 0,
+        mode = int(d.signals["Mode"])
+        if mode != self._drive_mode and mode not in self.codec.choices("FW_MotorCommand",
+                                                                       "Mode"):
+            self.unknown_modes += 1
+        # the power stage drives only on DRIVE: BRAKE and any mode it does not know brake
+        self.drive = DriveInput(brake=mode != self._drive_mode,
                                 duty=float(d.signals["Duty"]) / 100.0)
         return True
+
+    def _refuse(self, msg: can.Message) -> bool:
+        self.rejected += 1
+        if self.on_reject is not None:
+            self.on_reject(msg)
+        return False
 
     def integrate(self) -> None:
         self.plant.step(self.period_s, self.drive)
@@ -155,18 +175,31 @@ class PlantNode:
 
 
 class HostNode:
-    """Operator: arms the firmware and commands a target speed, paced by SIM_Sync."""
+    """Operator: arms the firmware and commands a target speed, paced by SIM_Sync.
 
-    def __init__(self, bus: can.BusABC, codec: Codec, target_mm_s: float) -> None:
+    Requests are levels, sent with every command while they stand: ARM (with the token
+    the firmware's heartbeat offers) while the firmware is IDLE and the operator wants it
+    armed; DISARM on every command from ``disarm_at_s`` on (the operator's stop), so a
+    lost or refused frame delays the DISARM by one period, never loses it.
+    """
+
+    def __init__(self, bus: can.BusABC, codec: Codec, target_mm_s: float,
+                 disarm_at_s: float | None = None) -> None:
         self.bus = bus
         self.codec = codec
         self.target_mm_s = target_mm_s
+        self.disarm_at_s = disarm_at_s
         self.e2e = E2EState()
         self.fw_state: str | None = None
+        self.fw_ack: str | None = None
+        self.arm_token: int | None = None
         self.first_command_s: float | None = None
+        #: The operator's actions: (time, "ARM" | "DISARM"), each when first sent.
+        self.actions: list[tuple[float, str]] = []
         self._period = codec.info("HOST_Command").cycle_time_s or 0.04
         self._next_s = 0.0
         self._states = codec.choices("FW_Heartbeat", "State")
+        self._acks = codec.choices("FW_Heartbeat", "AckRequest")
         self._requests = {v: k for k, v in codec.choices("HOST_Command", "Request").items()}
 
     def poll(self) -> None:
@@ -180,6 +213,8 @@ class HostNode:
             return
         if d.name == "FW_Heartbeat":
             self.fw_state = self._states.get(int(d.signals["State"]))
+            self.fw_ack = self._acks.get(int(d.signals["AckRequest"]))
+            self.arm_token = int(d.signals["ArmToken"])
         elif d.name == "SIM_Sync":
             self.on_time(float(d.signals["SimTime"]))
 
@@ -187,8 +222,18 @@ class HostNode:
         if now_s + 1e-9 < self._next_s:
             return
         self._next_s += self._period
-        request = "ARM" if self.fw_state not in ("ARMED", "RUNNING") else "NONE"
+        disarmed = self.disarm_at_s is not None and now_s + 1e-9 >= self.disarm_at_s
+        target = 0.0 if disarmed else self.target_mm_s
+        if disarmed:
+            request = "DISARM"
+        elif self.fw_state == "IDLE" and self.arm_token is not None:
+            request = "ARM"
+        else:
+            request = "NONE"
+        if request != "NONE" and (not self.actions or self.actions[-1][1] != request):
+            self.actions.append((now_s, request))
         self.bus.send(self.codec.message("HOST_Command", {
-            "Request": self._requests[request], "TargetSpeed": self.target_mm_s}, self.e2e))
-        if self.first_command_s is None and self.target_mm_s != 0.0:
+            "Request": self._requests[request], "TargetSpeed": target,
+            "ArmToken": (self.arm_token or 0) if request == "ARM" else 0}, self.e2e))
+        if self.first_command_s is None and target != 0.0:
             self.first_command_s = now_s

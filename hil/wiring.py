@@ -6,14 +6,18 @@ taken from the one parameters module (``sim_plant.params``) and the DBC's cycle 
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from dbc import Codec
 from firmware_model import FirmwareConfig, RobotCalibration
+from sim_plant import DIFFERENTIALS
 from sim_plant.params import RobotParams
 
 
-def calibration_from(params: RobotParams) -> RobotCalibration:
+def calibration_from(params: RobotParams, differential: str = "three_output",
+                     odometer: bool = True) -> RobotCalibration:
+    weights = DIFFERENTIALS.get(differential) or (1 / 3, 1 / 3, 1 / 3)
     return RobotCalibration(
         differential_ratio=params.differential_ratio,
         sprocket_diameter_mm=params.sprocket_diameter_mm,
@@ -21,6 +25,9 @@ def calibration_from(params: RobotParams) -> RobotCalibration:
         sprocket_encoder_cpr=params.sprocket_encoder_cpr,
         shaft_rad_s_per_volt=1.0 / (params.worm_ratio * params.motor_torque_constant_nm_per_a),
         supply_voltage_v=params.supply_voltage_v,
+        differential_weights=weights,
+        odometer_mm_per_count=math.pi * params.odometer_wheel_diameter_mm /
+        params.odometer_encoder_cpr if odometer else None,
     )
 
 
@@ -32,6 +39,7 @@ def control_period_s(codec: Codec) -> float:
     return period
 
 
-def firmware_config_from(params: RobotParams, codec: Codec, **overrides: Any) -> FirmwareConfig:
-    return FirmwareConfig(calibration=calibration_from(params),
+def firmware_config_from(params: RobotParams, codec: Codec, differential: str = "three_output",
+                         odometer: bool = True, **overrides: Any) -> FirmwareConfig:
+    return FirmwareConfig(calibration=calibration_from(params, differential, odometer),
                           control_period_s=control_period_s(codec), **overrides)

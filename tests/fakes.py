@@ -12,6 +12,11 @@ from hil.wiring import firmware_config_from
 from sim_plant import PAPER_ROBOT
 
 
+#: Largest change of the fake shaft's counts per cycle from one cycle to the next (40
+#: counts = 12 mm/s per period, well inside the firmware's jump limit).
+MAX_STEP_CHANGE = 40
+
+
 class ListBus:
     """Minimal BusPort: frames to deliver in ``inbox``, frames sent in ``sent``."""
 
@@ -37,18 +42,25 @@ class Driver:
         self.host_e2e = E2EState()
         self.cycle = 0
         self.shaft = 0
+        self.shaft_step = 0  # counts per cycle now: it follows the asked step gradually
         self.period = self.fw.config.control_period_s
 
     def host(self, request: str = "NONE", target: float = 50.0) -> can.Message:
         codes = {v: k for k, v in self.codec.choices("HOST_Command", "Request").items()}
+        token = self.fw.arm_token if request == "ARM" else 0
         msg = self.codec.message("HOST_Command", {"Request": codes[request],
-                                                  "TargetSpeed": target}, self.host_e2e)
+                                                  "TargetSpeed": target,
+                                                  "ArmToken": token}, self.host_e2e)
         self.bus.inbox.append(msg)
         return msg
 
     def cycle_frames(self, shaft_step: int = 0, sensors: bool = True) -> list[can.Message]:
-        """Plant's frames for one cycle, then SYNC; returns what the firmware sent."""
-        self.shaft += shaft_step
+        """Plant's frames for one cycle, then SYNC; returns what the firmware sent. The
+        shaft's speed follows ``shaft_step`` (counts per cycle) by at most
+        ``MAX_STEP_CHANGE`` a cycle, as a real drivetrain accelerates."""
+        change = max(-MAX_STEP_CHANGE, min(MAX_STEP_CHANGE, shaft_step - self.shaft_step))
+        self.shaft_step += change
+        self.shaft += self.shaft_step
         if sensors:
             self.bus.inbox.append(self.codec.message(
                 "PLANT_MotorEncoder", {"ShaftCount": self.shaft, "MotorCurrent": 0.5,

@@ -51,7 +51,7 @@ def test_signals_fit_and_do_not_overlap(codec: Codec):
 
 def test_signals_have_ranges_and_units_or_choices(codec: Codec):
     unitless = {"CRC", "AliveCounter", "Cycle", "Segment", "SyncCycle", "SlipA", "SlipB",
-                "SlipC", "Clamped", "FaultLatched"}
+                "SlipC", "Clamped", "FaultLatched", "ArmToken"}
     for message in codec.db.messages:
         for sig in message.signals:
             assert sig.minimum is not None and sig.maximum is not None, sig.name
@@ -85,7 +85,7 @@ def test_round_trip_and_counter(codec: Codec):
     e2e = E2EState()
     counters = []
     for k in range(20):
-        msg = codec.message("HOST_Command", {"Request": 1, "TargetSpeed": 50.27}, e2e)
+        msg = codec.message("HOST_Command", {"Request": 1, "TargetSpeed": 50.27, "ArmToken": 0}, e2e)
         d = codec.decode(msg)
         assert d.signals["TargetSpeed"] == pytest.approx(50.27)
         counters.append(d.counter)

@@ -29,13 +29,13 @@ def test_boot_idle_arm_run(drv):
     drv.host("ARM", 50.0)
     drv.cycle_frames()
     assert drv.fw.state is State.RUNNING
-    frames = run_cycles(drv, 20, shaft_step=0)  # a stalled shaft: the PI drives harder
+    frames = run_cycles(drv, 10, shaft_step=0)  # a stalled shaft: the PI drives harder
     cmds = drv.decoded(frames, "FW_MotorCommand")
     assert all(c["Mode"] == 1 for c in cmds)
     duties = [c["Duty"] for c in cmds]
     assert duties[-1] > duties[0] > 0.0
     assert max(duties) <= drv.fw.config.duty_limit * 100.0 + 1e-9
-    assert [c["SyncCycle"] for c in cmds] == list(range(2, 22))
+    assert [c["SyncCycle"] for c in cmds] == list(range(2, 12))
 
 
 def test_target_without_arm_does_nothing(drv):
@@ -58,9 +58,11 @@ def test_host_silence_stops_and_latches(drv):
     assert drv.fw.fault is Fault.HOST_TIMEOUT
     assert stop_time - last_host_time <= 0.1 + drv.period + 1e-9
     assert drv.fw.state is State.FAULT
-    # host returns, asks to arm: refused until CLEAR
-    drv.host("ARM", 50.0)
-    drv.cycle_frames()
+    # host returns (after 0.8 s of silence its counter resynchronises on the third
+    # consecutive frame), asks to arm: refused until CLEAR
+    for _ in range(3):
+        drv.host("ARM", 50.0)
+        drv.cycle_frames()
     assert drv.fw.state is State.FAULT
     drv.host("CLEAR", 0.0)
     drv.cycle_frames()

@@ -95,7 +95,8 @@ def _foreign_traffic(drv, codec):
         can.Message(arbitration_id=bad.arbitration_id, is_extended_id=True, data=bad.data),
         can.Message(arbitration_id=bad.arbitration_id, is_remote_frame=True,
                     is_extended_id=False, dlc=4),
-        codec.message("FW_Heartbeat", {"State": 3, "Fault": 0}, drv.plant_e2e),
+        codec.message("FW_Heartbeat", {"State": 3, "Fault": 0, "AckRequest": 0,
+                                        "ArmToken": 1}, drv.plant_e2e),
     ])
 
 
@@ -177,7 +178,7 @@ def test_babbling_detected_stops_recovers_only_on_clear(drv):
         drv.cycle_frames(160)
         if stop is None and drv.fw.state is not State.RUNNING:
             stop = drv.fw.now
-    assert stop is not None and stop - t0 <= 0.06 + 1e-9
+    assert stop is not None and stop - t0 <= 0.1 + 1e-9  # 4 periods fill the window
     assert drv.fw.fault is Fault.BABBLING and drv.fw.state is State.FAULT
     for _ in range(20):  # flood over, host asks to arm: still latched
         drv.host("ARM", 50.0)

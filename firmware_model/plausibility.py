@@ -1,0 +1,321 @@
+"""Physics checks of the sensor values: a value that passed E2E is not yet a true value.
+
+The firmware feeds every accepted sensor sample in (:meth:`Plausibility.on_shaft` and
+friends, which also judge a sample's jump against the last one before it is used) and
+calls :meth:`Plausibility.step` once per control period with what it commands. Each
+check names the fault it latches (the DBC's ``FwFault`` choices):
+
+- ``SENSOR_MISMATCH``: the differential's speed law, integrated: the input shaft turns
+  G times the weighted mean of the three sprockets at every instant (gears do not slip),
+  so shaft and sprocket counts of the same cycle satisfy ``shaft / G = sum w_i track_i``
+  up to quantisation, whatever the tracks' slip;
+- ``STUCK_SENSOR``: one encoder does not move while the others do, or none moves while
+  the motor is driven hard (a driven motor that does not turn draws stall current);
+- ``OVERSPEED``: a measured speed beyond the firmware's clamp;
+- ``REVERSE_MOTION``: the body (odometer wheel) or the tracks move against the command;
+- ``SLIDING``: motion while braked (the worm self-locks: a braked robot that moves is
+  sliding down the pipe), the body making no headway while the tracks run (traction
+  lost), or free fall (specific force far below g);
+- ``OVERCURRENT``: the motor current beyond its limit;
+- ``STALE_DATA`` (through :meth:`jump_ok`): a sample whose implied speed jumps further
+  from the last one than the robot can accelerate: an old frame replayed with a counter
+  that happens to look fresh.
+
+Nothing here sends a frame or reads a clock. Distances are mm along the pipe (track
+surface), speeds mm/s; tuning history is in docs/safety-checks.md.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # config.py imports this module for PlausibilityConfig
+    from firmware_model.config import RobotCalibration
+
+STANDARD_GRAVITY_M_S2 = 9.80665
+#: Samples further apart than this are not judged for a jump (after a long gap).
+MAX_JUDGED_SPAN_S = 0.2
+
+
+@dataclass(frozen=True)
+class PlausibilityConfig:
+    """Thresholds of the physics checks."""
+
+    #: Speed-law residual allowed beyond quantisation: this fraction of one period's
+    #: motion (frames of two adjacent cycles, when one was delayed and the next lost).
+    identity_motion_fraction: float = 0.5
+    identity_tolerance_mm: float = 0.1
+    #: Consecutive periods in violation that latch.
+    identity_periods: int = 2
+    #: Largest change of a speed between two consecutive samples, mm/s (the robot
+    #: accelerates at a few hundred mm/s^2; a replayed frame jumps by its age x speed).
+    jump_limit_mm_s: float = 25.0
+    #: A sensor is stuck when its last ``stuck_samples`` samples are equal while the
+    #: others moved at least ``stuck_motion_mm`` over the same samples.
+    stuck_samples: int = 4
+    stuck_motion_mm: float = 1.0
+    #: No encoder moving for this long while |duty| >= ``stuck_duty`` is a stuck set.
+    stuck_drive_s: float = 0.12
+    stuck_duty: float = 0.3
+    #: Measured speed above max_speed x (1 + margin) for ``overspeed_periods``.
+    overspeed_margin: float = 0.05
+    overspeed_periods: int = 2
+    #: Motion against the command beyond this (from the furthest point reached).
+    reverse_limit_mm: float = 2.0
+    #: Braked: reference taken this long after the brake is applied; motion beyond
+    #: ``braked_motion_mm`` from it is sliding.
+    braked_settle_s: float = 0.06
+    braked_motion_mm: float = 1.0
+    #: Traction lost: the odometer wheel makes less than this fraction of the tracks'
+    #: travel over ``headway_window_s`` while the tracks run at least ``headway_min_mm``.
+    headway_fraction: float = 0.5
+    headway_window_s: float = 0.2
+    headway_min_mm: float = 2.0
+    #: Free fall: |specific force| below this fraction of g for ``free_fall_samples``.
+    free_fall_fraction: float = 0.5
+    free_fall_samples: int = 3
+    #: Motor current limit, A, for ``overcurrent_samples`` consecutive samples.
+    overcurrent_a: float = 6.0
+    overcurrent_samples: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("identity_periods", "stuck_samples", "overspeed_periods",
+                     "free_fall_samples", "overcurrent_samples"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"plausibility {name}: must be >= 1")
+        for name in ("jump_limit_mm_s", "stuck_motion_mm", "stuck_drive_s",
+                     "reverse_limit_mm", "braked_motion_mm", "headway_window_s",
+                     "overcurrent_a"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value <= 0.0:
+                raise ValueError(f"plausibility {name}: must be positive, got {value}")
+
+
+@dataclass
+class _Sensor:
+    """The accepted samples of one distance sensor (mm) and its last speed (mm/s)."""
+
+    mm_per_count: float
+    history: deque[float] = field(default_factory=lambda: deque(maxlen=8))
+    total_mm: float | None = None
+    speed_mm_s: float = 0.0
+    fresh: bool = False  # a sample arrived since the last control step
+
+    def jump(self, total_mm: float, span_s: float) -> float:
+        """|change of speed| the sample would imply (0 for the first sample, and after a
+        gap too long to judge: the speed is then taken afresh)."""
+        if self.total_mm is None or span_s <= 0.0 or span_s > MAX_JUDGED_SPAN_S:
+            return 0.0
+        return abs((total_mm - self.total_mm) / span_s - self.speed_mm_s)
+
+    def take(self, total_mm: float, span_s: float) -> None:
+        if self.total_mm is not None and span_s > 0.0:
+            self.speed_mm_s = (total_mm - self.total_mm) / span_s
+        self.total_mm = total_mm
+        self.history.append(total_mm)
+        self.fresh = True
+
+    def moved(self, samples: int) -> float | None:
+        """Distance over the last ``samples`` sample intervals (None: too few)."""
+        if len(self.history) <= samples:
+            return None
+        return self.history[-1] - self.history[-1 - samples]
+
+
+class Plausibility:
+    """State of the physics checks; the returned strings are ``FwFault`` names."""
+
+    def __init__(self, calibration: RobotCalibration, config: PlausibilityConfig,
+                 max_speed_mm_s: float, period_s: float) -> None:
+        cal = calibration
+        self.config = config
+        self.max_speed_mm_s = max_speed_mm_s
+        self.period_s = period_s
+        track_mm = math.pi * cal.sprocket_diameter_mm / cal.sprocket_encoder_cpr
+        self.shaft = _Sensor(math.pi * cal.sprocket_diameter_mm /
+                             (cal.differential_ratio * cal.shaft_encoder_cpr))
+        self.tracks = tuple(_Sensor(track_mm) for _ in range(3))
+        self.weights = cal.differential_weights
+        self.odometer = None if cal.odometer_mm_per_count is None else \
+            _Sensor(cal.odometer_mm_per_count)
+        self.current_a = 0.0
+        self._identity_ref: float | None = None
+        self._identity_bad = 0
+        self._overspeed = 0
+        self._overcurrent = 0
+        self._free_fall = 0
+        self._still_since: float | None = None
+        self._braked_since: float | None = None
+        self._braked_ref: dict[str, float] | None = None
+        self._peak: dict[str, float] = {}
+        self._headway: deque[tuple[float, float, float]] = deque()
+
+    # -- samples -----------------------------------------------------------------------
+    def jump_ok(self, sensors: tuple[_Sensor, ...], counts: tuple[int, ...],
+                span_s: float) -> bool:
+        limit = self.config.jump_limit_mm_s
+        return all(s.jump(c * s.mm_per_count, span_s) <= limit
+                   for s, c in zip(sensors, counts, strict=True))
+
+    def shaft_ok(self, total: int, span_s: float) -> bool:
+        return self.jump_ok((self.shaft,), (total,), span_s)
+
+    def tracks_ok(self, totals: tuple[int, int, int], span_s: float) -> bool:
+        return self.jump_ok(self.tracks, totals, span_s)
+
+    def odometer_ok(self, total: int, span_s: float) -> bool:
+        return self.odometer is None or self.jump_ok((self.odometer,), (total,), span_s)
+
+    def on_shaft(self, total: int, span_s: float, current_a: float) -> None:
+        self.shaft.take(total * self.shaft.mm_per_count, span_s)
+        self.current_a = current_a
+
+    def on_tracks(self, totals: tuple[int, int, int], span_s: float) -> None:
+        for sensor, count in zip(self.tracks, totals, strict=True):
+            sensor.take(count * sensor.mm_per_count, span_s)
+
+    def on_odometer(self, total: int, span_s: float) -> None:
+        if self.odometer is not None:
+            self.odometer.take(total * self.odometer.mm_per_count, span_s)
+
+    def on_accel(self, ax: float, ay: float, az: float) -> bool:
+        """An accelerometer sample; True when it shows free fall for long enough."""
+        low = math.sqrt(ax * ax + ay * ay + az * az) < \
+            self.config.free_fall_fraction * STANDARD_GRAVITY_M_S2
+        self._free_fall = self._free_fall + 1 if low else 0
+        return self._free_fall >= self.config.free_fall_samples
+
+    # -- the control step --------------------------------------------------------------
+    def step(self, now: float, driving: bool, direction: float, duty: float) -> str | None:
+        """Run the checks for one period. ``driving``: the motor command is DRIVE;
+        ``direction``: the sign of the commanded speed (0: none)."""
+        fault = (self._current() or self._identity() or self._overspeed_check()
+                 or self._stuck_under_drive(now, driving, duty))
+        fault = fault or (self._against_command(now, direction) if driving
+                          else self._while_braked(now))
+        if not driving:
+            self._peak.clear()
+            self._headway.clear()
+        for sensor in (self.shaft, *self.tracks, *self._odometer()):
+            sensor.fresh = False
+        return fault
+
+    def _odometer(self) -> tuple[_Sensor, ...]:
+        return () if self.odometer is None else (self.odometer,)
+
+    def _current(self) -> str | None:
+        high = abs(self.current_a) > self.config.overcurrent_a
+        self._overcurrent = self._overcurrent + 1 if high and self.shaft.fresh else \
+            (self._overcurrent if high else 0)
+        return "OVERCURRENT" if self._overcurrent >= self.config.overcurrent_samples else None
+
+    def _track_mean_mm(self) -> float | None:
+        totals = [t.total_mm for t in self.tracks]
+        if any(t is None for t in totals):
+            return None
+        return sum(w * (t or 0.0) for w, t in zip(self.weights, totals, strict=True))
+
+    def _identity(self) -> str | None:
+        cfg = self.config
+        tracks = self._track_mean_mm()
+        if tracks is None or self.shaft.total_mm is None or not self.shaft.fresh or \
+                not all(t.fresh for t in self.tracks):
+            return None
+        residual = self.shaft.total_mm - tracks
+        if self._identity_ref is None:
+            self._identity_ref = residual
+            return None
+        allowed = cfg.identity_tolerance_mm + cfg.identity_motion_fraction * \
+            abs(self.shaft.speed_mm_s) * self.period_s
+        if abs(residual - self._identity_ref) <= allowed:
+            self._identity_bad = 0
+            return None
+        self._identity_bad += 1
+        if self._identity_bad < cfg.identity_periods:
+            return None
+        return "STUCK_SENSOR" if self._stuck_one() else "SENSOR_MISMATCH"
+
+    def _stuck_one(self) -> bool:
+        """One of the four encoders has not moved while the others did."""
+        n, motion = self.config.stuck_samples, self.config.stuck_motion_mm
+        moved = [s.moved(n) for s in (self.shaft, *self.tracks)]
+        if any(m is None for m in moved):
+            return False
+        still = [abs(m or 0.0) == 0.0 for m in moved]
+        return any(still) and not all(still) and \
+            max(abs(m or 0.0) for m in moved) >= motion
+
+    def _overspeed_check(self) -> str | None:
+        limit = self.max_speed_mm_s * (1.0 + self.config.overspeed_margin)
+        track = sum(w * t.speed_mm_s for w, t in zip(self.weights, self.tracks, strict=True))
+        fast = max(abs(self.shaft.speed_mm_s), abs(track)) > limit
+        self._overspeed = self._overspeed + 1 if fast else 0
+        return "OVERSPEED" if self._overspeed >= self.config.overspeed_periods else None
+
+    def _stuck_under_drive(self, now: float, driving: bool, duty: float) -> str | None:
+        moving = any(abs(s.speed_mm_s) > 0.0 for s in (self.shaft, *self.tracks))
+        if not driving or abs(duty) < self.config.stuck_duty or moving:
+            self._still_since = None
+            return None
+        if self._still_since is None:
+            self._still_since = now
+        return "STUCK_SENSOR" if now - self._still_since >= \
+            self.config.stuck_drive_s - 1e-9 else None
+
+    def _positions(self) -> dict[str, float]:
+        out: dict[str, float] = {}
+        tracks = self._track_mean_mm()
+        if tracks is not None:
+            out["tracks"] = tracks
+        if self.odometer is not None and self.odometer.total_mm is not None:
+            out["odometer"] = self.odometer.total_mm
+        return out
+
+    def _against_command(self, now: float, direction: float) -> str | None:
+        self._braked_since = None
+        self._braked_ref = None
+        if direction == 0.0:
+            return None
+        positions = self._positions()
+        for name, pos in positions.items():
+            peak = max(self._peak.get(name, pos * direction), pos * direction)
+            self._peak[name] = peak
+            if peak - pos * direction > self.config.reverse_limit_mm:
+                return "REVERSE_MOTION"
+        return self._headway_check(now, positions)
+
+    def _headway_check(self, now: float, positions: dict[str, float]) -> str | None:
+        cfg = self.config
+        if "odometer" not in positions or "tracks" not in positions:
+            return None
+        window = self._headway
+        window.append((now, positions["tracks"], positions["odometer"]))
+        while len(window) > 1 and now - window[1][0] >= cfg.headway_window_s - 1e-9:
+            window.popleft()
+        t0, tracks0, odo0 = window[0]
+        if now - t0 < cfg.headway_window_s - 1e-9:
+            return None
+        track_run = abs(positions["tracks"] - tracks0)
+        headway = (positions["odometer"] - odo0) * math.copysign(
+            1.0, positions["tracks"] - tracks0)
+        if track_run >= cfg.headway_min_mm and headway < cfg.headway_fraction * track_run:
+            return "SLIDING"
+        return None
+
+    def _while_braked(self, now: float) -> str | None:
+        if self._braked_since is None:
+            self._braked_since = now
+        if now - self._braked_since < self.config.braked_settle_s - 1e-9:
+            return None
+        positions = self._positions()
+        if self._braked_ref is None:
+            self._braked_ref = positions
+            return None
+        for name, pos in positions.items():
+            ref = self._braked_ref.setdefault(name, pos)
+            if abs(pos - ref) > self.config.braked_motion_mm:
+                return "SLIDING"
+        return None
