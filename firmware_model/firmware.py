@@ -35,7 +35,7 @@ from dbc.counter import FreshnessCheck, Verdict
 from firmware_model.config import FirmwareConfig
 from firmware_model.encoder import Encoder
 from firmware_model.estimator import ESTIMATOR_INPUTS, Estimate, EstimatorFrontEnd
-from firmware_model.plausibility import Plausibility
+from firmware_model.plausibility import STUCK, Plausibility
 from firmware_model.ports import BusPort, Clock
 from firmware_model.safety import SafetyMonitor
 from inpipe.errors import FrameError
@@ -200,8 +200,10 @@ class Firmware:
         #: Monotonic clock of a serving loop, used only to notice a SYNC that stops
         #: coming in lockstep (see :meth:`check_timeouts`); never for control.
         self.watch_clock: Clock | None = None
-        #: Called with every frame that passed all checks and is about to be used.
+        #: Called with every frame that passed all checks and is about to be used ...
         self.on_accept: Callable[[can.Message], None] | None = None
+        #: ... and with every frame meant for the firmware that a check refused.
+        self.on_reject: Callable[[can.Message], None] | None = None
 
     @property
     def fault_latched(self) -> bool:
@@ -227,6 +229,7 @@ class Firmware:
         self.safety.on_frame()
         if msg.is_error_frame:
             self.counters.rejected_decode += 1
+            self._rejected(msg)
             if self.safety.on_error_frame(msg, self._time()):
                 self.latch_fault(Fault.BUS_ERROR)
             return
@@ -234,23 +237,30 @@ class Firmware:
             decoded = self.codec.decode(msg)
         except FrameError:
             self.counters.rejected_decode += 1
+            self._rejected(msg)
             return
         handler = self._handlers.get(decoded.name)
         if handler is None:
             self.counters.ignored += 1
             return
         if decoded.counter is not None and not self._fresh_and_plausible(msg, decoded):
+            self._rejected(msg)
             return
         if decoded.name == "SIM_Sync" and not self.safety.sync_ok(
                 float(decoded.signals["SimTime"]), int(decoded.signals["Cycle"]),
                 self.config.control_period_s):
             self.counters.rejected_decode += 1
+            self._rejected(msg)
             return
         if self.on_accept is not None:
             self.on_accept(msg)
         handler(decoded)
         if self.estimator is not None and handler != self.estimator.on_frame:
             self.estimator.on_frame(decoded)
+
+    def _rejected(self, msg: can.Message) -> None:
+        if self.on_reject is not None:
+            self.on_reject(msg)
 
     def _fresh_and_plausible(self, msg: can.Message, d: Decoded) -> bool:
         """Freshness (alive counter against time) and content (physics, ARM token) of a
@@ -264,6 +274,11 @@ class Firmware:
             if problem is None:
                 self._fresh.commit(d.name, d.counter, payload, now)
                 return True
+            if problem.endswith(STUCK):
+                self.counters.rejected_stale += 1
+                self.last_stale = problem
+                self.latch_fault(Fault.STUCK_SENSOR)
+                return False
             verdict = Verdict.STALE
         else:
             problem = f"{d.name}: {verdict.value} alive counter {d.counter}"
@@ -281,20 +296,18 @@ class Firmware:
         if d.name == "HOST_Command":
             request = self._request_of.get(int(sig["Request"]), Request.NONE)
             token = int(sig.get("ArmToken", 0))
-            if request is Request.ARM and token != self.arm_token and \
-                    not (token == self._used_token and self.state is not State.IDLE):
+            if request is Request.ARM and token != self.arm_token and not (
+                    token == self._used_token and self.state in (State.ARMED, State.RUNNING)):
                 return f"HOST_Command: ARM with token {token}, {self.arm_token} on offer"
         elif d.name == "PLANT_MotorEncoder":
-            if not plaus.shaft_ok(self._shaft.peek(int(sig["ShaftCount"])), span):
-                return "PLANT_MotorEncoder: shaft count jumps beyond the robot's acceleration"
+            return plaus.shaft_problem(self._shaft.peek(int(sig["ShaftCount"])), span)
         elif d.name == "PLANT_TrackEncoders":
             totals = tuple(e.peek(int(sig[f"Count{t}"]))
                            for e, t in zip(self._sprockets, "ABC", strict=True))
-            if not plaus.tracks_ok((totals[0], totals[1], totals[2]), span):
-                return "PLANT_TrackEncoders: a count jumps beyond the robot's acceleration"
-        elif d.name == "PLANT_Odometer" and \
-                not plaus.odometer_ok(self._odometer.peek(int(sig["OdometerCount"])), span):
-            return "PLANT_Odometer: count jumps beyond the robot's acceleration"
+            return plaus.tracks_problem((totals[0], totals[1], totals[2]), span)
+        elif d.name == "PLANT_Odometer":
+            return plaus.odometer_problem(self._odometer.peek(int(sig["OdometerCount"])),
+                                          span)
         return None
 
     def _new_token(self) -> int:

@@ -36,6 +36,8 @@ if TYPE_CHECKING:  # config.py imports this module for PlausibilityConfig
     from firmware_model.config import RobotCalibration
 
 STANDARD_GRAVITY_M_S2 = 9.80665
+#: How a sample problem that means a stuck sensor (not stale data) ends.
+STUCK = "stuck sensor"
 #: Samples further apart than this are not judged for a jump (after a long gap).
 MAX_JUDGED_SPAN_S = 0.2
 
@@ -154,20 +156,31 @@ class Plausibility:
         self._headway: deque[tuple[float, float, float]] = deque()
 
     # -- samples -----------------------------------------------------------------------
-    def jump_ok(self, sensors: tuple[_Sensor, ...], counts: tuple[int, ...],
-                span_s: float) -> bool:
+    def _jump_problem(self, what: str, sensors: tuple[_Sensor, ...], counts: tuple[int, ...],
+                      span_s: float) -> str | None:
+        """Why a sample cannot be true: its speed jumps beyond what the robot can do
+        (ends in STUCK when the jump is to a standstill at an unchanged count, the
+        signature of a frozen sensor; otherwise it is stale data)."""
         limit = self.config.jump_limit_mm_s
-        return all(s.jump(c * s.mm_per_count, span_s) <= limit
-                   for s, c in zip(sensors, counts, strict=True))
+        for k, (sensor, count) in enumerate(zip(sensors, counts, strict=True)):
+            total = count * sensor.mm_per_count
+            if sensor.jump(total, span_s) > limit:
+                name = what if len(sensors) == 1 else f"{what} {'ABC'[k]}"
+                if total == sensor.total_mm:
+                    return f"{name}: stopped dead from {sensor.speed_mm_s:.1f} mm/s: {STUCK}"
+                return f"{name}: speed jumps beyond the robot's acceleration"
+        return None
 
-    def shaft_ok(self, total: int, span_s: float) -> bool:
-        return self.jump_ok((self.shaft,), (total,), span_s)
+    def shaft_problem(self, total: int, span_s: float) -> str | None:
+        return self._jump_problem("input shaft", (self.shaft,), (total,), span_s)
 
-    def tracks_ok(self, totals: tuple[int, int, int], span_s: float) -> bool:
-        return self.jump_ok(self.tracks, totals, span_s)
+    def tracks_problem(self, totals: tuple[int, int, int], span_s: float) -> str | None:
+        return self._jump_problem("sprocket", self.tracks, totals, span_s)
 
-    def odometer_ok(self, total: int, span_s: float) -> bool:
-        return self.odometer is None or self.jump_ok((self.odometer,), (total,), span_s)
+    def odometer_problem(self, total: int, span_s: float) -> str | None:
+        if self.odometer is None:
+            return None
+        return self._jump_problem("odometer wheel", (self.odometer,), (total,), span_s)
 
     def on_shaft(self, total: int, span_s: float, current_a: float) -> None:
         self.shaft.take(total * self.shaft.mm_per_count, span_s)

@@ -2,8 +2,12 @@
 
 All times are simulated. ``time_to_safe_state_s`` runs from the plan's fault start to
 the firmware leaving RUNNING (null when the plan is not meant to stop the robot);
-``distance_error_percent`` compares the distance the sprocket encoders report (mean of
-the three tracks) with the true distance travelled.
+``odometry_distance_error_percent`` compares the distance the sprocket encoders report
+(mean of the three tracks) with the true distance travelled (the estimator's own
+distance is in the report's ``estimation`` section). ``injected_accepted`` and
+``injected_rejected`` count the frames the injector made (copies, altered frames,
+floods) by what the receivers' checks did with them; ``collateral_rejected`` counts
+genuine frames refused.
 """
 
 from __future__ import annotations
@@ -11,7 +15,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -20,8 +23,13 @@ from dbc import Codec, load_codec
 from hil.faults import FaultPlan, with_start
 from hil.lockstep import RunResult, Scenario, run_lockstep
 
-COLUMNS = ("plan", "injected", "rejected", "corrupted_accepted", "outcome",
-           "time_to_safe_state_s", "distance_error_percent", "ape_percent", "fault")
+COLUMNS = ("plan", "injected", "injected_accepted", "injected_rejected",
+           "collateral_rejected", "corrupted_accepted", "outcome", "fault", "time_to_fault_s",
+           "time_to_safe_state_s", "max_true_speed_mm_s", "max_reverse_mm",
+           "drove_without_arm", "odometry_distance_error_percent")
+HEADER = ("plan", "injected", "inj ok", "inj rej", "collateral", "corrupt ok", "outcome",
+          "fault", "t fault [s]", "t safe [s]", "max v [mm/s]", "reverse [mm]",
+          "no-ARM drive", "odo err %")
 
 
 def mean_ape(report: dict[str, Any]) -> float | None:
@@ -30,7 +38,8 @@ def mean_ape(report: dict[str, Any]) -> float | None:
     return round(float(np.mean(values)), 4) if values else None
 
 
-def distance_error_percent(result: RunResult, scenario: Scenario) -> float | None:
+def odometry_distance_error_percent(result: RunResult, scenario: Scenario) -> float | None:
+    """|sprocket-encoder odometry (mean of the three tracks) - true distance| in %."""
     ser = result.collector.series
     if len(ser.counts) < 2 or len(ser.position_mm) < 2:
         return None
@@ -49,20 +58,30 @@ def row_for(plan: FaultPlan, result: RunResult, scenario: Scenario) -> dict[str,
     f = report["faults"]
     stopped = report["outcome"] == "safe_stop"
     if f["corrupted_accepted"] > 0 or report["outcome"] not in ("completed", "safe_stop") \
-            or (plan.stop_due and not stopped):
+            or (plan.stop_due and not stopped) or f["drove_without_arm"]:
         outcome = "failed"
     else:
         outcome = "safe_stop" if stopped else "completed"
     return {
         "plan": plan.name,
+        "seed": scenario.seed,
         "injected": f["injected"],
+        "injected_frames": f["injected_frames"],
+        "injected_accepted": f["injected_accepted"],
+        "injected_rejected": f["injected_rejected"],
+        "collateral_rejected": f["collateral_rejected"],
         "rejected": f["rejected_firmware"] + f["rejected_plant"],
         "corrupted_accepted": f["corrupted_accepted"],
         "outcome": outcome,
+        "time_to_fault_s": f["time_to_fault_s"],
         "time_to_safe_state_s": f["time_to_safe_state_s"] if plan.stop_due else None,
-        "distance_error_percent": distance_error_percent(result, scenario),
+        "max_true_speed_mm_s": f["max_true_speed_mm_s"],
+        "max_reverse_mm": f["max_reverse_mm"],
+        "drove_without_arm": f["drove_without_arm"],
+        "odometry_distance_error_percent": odometry_distance_error_percent(result, scenario),
         "ape_percent": mean_ape(report),
-        "fault": f["fault_at_stop"] if stopped else f["final_fault"],
+        "fault": f["final_fault"],
+        "fault_at_stop": f["fault_at_stop"],
         "stop_due": plan.stop_due,
         "since_last_host_command_s": f["since_last_host_command_s"],
         "injected_by_kind": f["injected_by_kind"],
@@ -94,8 +113,7 @@ def _cell(value: Any) -> str:
 
 
 def format_campaign(rows: Sequence[dict[str, Any]]) -> str:
-    header = ("plan", "injected", "rejected", "corrupt ok", "outcome", "t safe [s]",
-              "dist err %", "APE %", "fault")
+    header = HEADER
     table = [header] + [tuple(_cell(r[c]) for c in COLUMNS) for r in rows]
     widths = [max(len(line[k]) for line in table) for k in range(len(header))]
     out = ["  ".join(cell.ljust(w) for cell, w in zip(line, widths, strict=True)).rstrip()
@@ -103,6 +121,3 @@ def format_campaign(rows: Sequence[dict[str, Any]]) -> str:
     out.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(out)
 
-
-def network_label(network: str | Path) -> str:
-    return Path(str(network)).stem

@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 import tomllib
 from collections import deque
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -26,10 +26,10 @@ import numpy as np
 
 from dbc import Codec
 from firmware_model.config import FirmwareConfig
-from inpipe.errors import ConfigError
+from inpipe.errors import ConfigError, FrameError
 
-KINDS = ("drop", "delay", "duplicate", "reorder", "bitflip", "freeze_counter", "replay",
-         "silence", "babble")
+KINDS = ("drop", "delay", "duplicate", "reorder", "bitflip", "freeze_counter",
+         "freeze_value", "replay", "silence", "babble", "fd")
 #: Kinds after which the firmware is expected to stop (the campaign's "stop due").
 STOPPING_KINDS = ("silence", "babble")
 
@@ -53,6 +53,14 @@ class FaultSpec:
     rate_hz: float = 0.0  # babble: frames per second
     babble_id: int = 0x000  # babble: the ID flooded (0 wins every arbitration)
     sim_only: bool = False  # with empty ids: hit the simulation-only frames too
+    #: babble: flood for ``on_s``, pause for ``off_s``, and so on (0: continuous)
+    on_s: float = 0.0
+    off_s: float = 0.0
+    #: freeze_value: the signals whose value freezes (counter and CRC stay live)
+    signals: tuple[str, ...] = ()
+    #: replay: instead of the frame ``replay_age`` back, the last frame whose signal has
+    #: this choice or value ("Request=ARM"): a stored frame, replayed after each match
+    store_match: str = ""
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -72,6 +80,19 @@ class FaultSpec:
             raise ValueError("babble: rate_hz must be > 0")
         if not 0 <= self.babble_id <= 0x7FF or any(not 0 <= i <= 0x7FF for i in self.ids):
             raise ValueError(f"{self.kind}: IDs must be 11-bit (0..0x7FF)")
+        if not (math.isfinite(self.on_s) and math.isfinite(self.off_s)) or \
+                self.on_s < 0.0 or self.off_s < 0.0 or (self.off_s > 0.0) != (self.on_s > 0.0):
+            raise ValueError(f"{self.kind}: on_s and off_s must both be > 0 (or both 0)")
+        if self.kind == "freeze_value" and not self.signals:
+            raise ValueError("freeze_value: name the signals to freeze")
+        if self.store_match and self.store_match.count("=") != 1:
+            raise ValueError(f"{self.kind}: store_match must read SIGNAL=VALUE")
+
+    def babbling(self, now: float) -> bool:
+        """Inside an on-phase of an intermittent babble (always, if continuous)."""
+        if self.on_s <= 0.0:
+            return True
+        return (now - self.start_s) % (self.on_s + self.off_s) < self.on_s - 1e-9
 
     def active(self, now: float) -> bool:
         return self.start_s <= now < self.end_s
@@ -88,6 +109,8 @@ class FaultPlan:
     faults: tuple[FaultSpec, ...] = ()
     #: Whether the firmware must stop under this plan; None: any silence or babble.
     expect_stop: bool | None = None
+    #: The operator disarms at this plan time (the host sends DISARM from then on).
+    disarm_at_s: float | None = None
 
     @property
     def stop_due(self) -> bool:
@@ -104,7 +127,7 @@ class FaultPlan:
 # -- plans from TOML ---------------------------------------------------------------------
 _SPEC_FIELDS = {"kind": str, "probability": float, "start_s": float, "end_s": float,
                 "delay_s": float, "replay_age": int, "rate_hz": float, "babble_id": int,
-                "sim_only": bool}
+                "sim_only": bool, "on_s": float, "off_s": float, "store_match": str}
 
 
 def _resolve_ids(raw: Any, codec: Codec, where: str) -> tuple[int, ...]:
@@ -126,7 +149,7 @@ def _resolve_ids(raw: Any, codec: Codec, where: str) -> tuple[int, ...]:
 
 def plan_from_mapping(data: Mapping[str, Any], codec: Codec, source: str) -> FaultPlan:
     """A plan from parsed TOML; every problem is a one-line :class:`ConfigError`."""
-    known = {"name", "expect_stop", "fault"}
+    known = {"name", "expect_stop", "disarm_at_s", "fault"}
     extra = sorted(set(data) - known)
     if extra:
         raise ConfigError(f"{source}: unknown key {extra[0]!r} (expected {sorted(known)})")
@@ -136,6 +159,10 @@ def plan_from_mapping(data: Mapping[str, Any], codec: Codec, source: str) -> Fau
     expect = data.get("expect_stop")
     if expect is not None and not isinstance(expect, bool):
         raise ConfigError(f"{source}: 'expect_stop' must be true or false")
+    disarm = data.get("disarm_at_s")
+    if disarm is not None and (isinstance(disarm, bool) or not isinstance(disarm, int | float)
+                               or not math.isfinite(disarm) or disarm < 0):
+        raise ConfigError(f"{source}: 'disarm_at_s' must be a time >= 0 in seconds")
     raw_faults = data.get("fault", [])
     if not isinstance(raw_faults, list) or not all(isinstance(f, dict) for f in raw_faults):
         raise ConfigError(f"{source}: faults go in [[fault]] tables")
@@ -146,6 +173,11 @@ def plan_from_mapping(data: Mapping[str, Any], codec: Codec, source: str) -> Fau
         for key, value in raw.items():
             if key == "messages":
                 kwargs["ids"] = _resolve_ids(value, codec, where)
+                continue
+            if key == "signals":
+                if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+                    raise ConfigError(f"{where}: 'signals' must be a list of signal names")
+                kwargs["signals"] = tuple(value)
                 continue
             kind = _SPEC_FIELDS.get(key)
             if kind is None:
@@ -161,7 +193,8 @@ def plan_from_mapping(data: Mapping[str, Any], codec: Codec, source: str) -> Fau
             specs.append(FaultSpec(**kwargs))
         except ValueError as err:
             raise ConfigError(f"{where}: {err}") from None
-    return FaultPlan(name, tuple(specs), expect)
+    return FaultPlan(name, tuple(specs), expect,
+                     None if disarm is None else float(disarm))
 
 
 def load_plan(name_or_path: str | Path, codec: Codec) -> FaultPlan:
@@ -195,6 +228,7 @@ def builtin_plan(name: str, codec: Codec, start_s: float = FAULT_START_S) -> Fau
         return tuple(codec.info(n).frame_id for n in names)
 
     t = start_s
+    period = codec.info("FW_MotorCommand").cycle_time_s or 0.02
     plans = {
         "none": FaultPlan("none", ()),
         "drop5-flip1": FaultPlan("drop5-flip1", (
@@ -213,11 +247,35 @@ def builtin_plan(name: str, codec: Codec, start_s: float = FAULT_START_S) -> Fau
             FaultSpec("delay", probability=0.02, delay_s=0.004),
         ), expect_stop=False),
         "replay-host": FaultPlan("replay-host", (
-            FaultSpec("replay", probability=0.2, replay_age=4, ids=ids("HOST_Command")),
-        ), expect_stop=False),
+            FaultSpec("replay", probability=0.2, start_s=t, replay_age=4,
+                      ids=ids("HOST_Command")),), expect_stop=True),
         "frozen-encoder": FaultPlan("frozen-encoder", (
             FaultSpec("freeze_counter", start_s=t, ids=ids("PLANT_MotorEncoder")),
         ), expect_stop=True),
+        "frozen-shaft-value": FaultPlan("frozen-shaft-value", (
+            FaultSpec("freeze_value", start_s=t, ids=ids("PLANT_MotorEncoder"),
+                      signals=("ShaftCount",)),), expect_stop=True),
+        "frozen-track-value": FaultPlan("frozen-track-value", (
+            FaultSpec("freeze_value", start_s=t, ids=ids("PLANT_TrackEncoders"),
+                      signals=("CountA",)),), expect_stop=True),
+        "replay-encoder-old": FaultPlan("replay-encoder-old", tuple(
+            FaultSpec("replay", probability=0.01, start_s=t, replay_age=age,
+                      ids=ids("PLANT_MotorEncoder", "PLANT_TrackEncoders"))
+            for age in (13, 14, 15)), expect_stop=True),
+        "replay-host-arm": FaultPlan("replay-host-arm", (
+            FaultSpec("replay", start_s=t, ids=ids("HOST_Command"), store_match="Request=ARM"),
+        ), expect_stop=True, disarm_at_s=t),
+        "lost-disarm": FaultPlan("lost-disarm", (
+            FaultSpec("replay", start_s=t - period, end_s=t, replay_age=14,
+                      ids=ids("HOST_Command")),), expect_stop=True, disarm_at_s=t),
+        "babbling-intermittent": FaultPlan("babbling-intermittent", (
+            FaultSpec("babble", start_s=t, end_s=t + 2.0, rate_hz=3000.0, on_s=period,
+                      off_s=period),), expect_stop=True),
+        "babbling-40": FaultPlan("babbling-40", (
+            FaultSpec("babble", start_s=t, end_s=t + 4.0, rate_hz=40 / period),),
+            expect_stop=True),
+        "can-fd": FaultPlan("can-fd", (
+            FaultSpec("fd", start_s=t, ids=ids("HOST_Command")),), expect_stop=True),
     }
     try:
         return plans[name]
@@ -227,18 +285,20 @@ def builtin_plan(name: str, codec: Codec, start_s: float = FAULT_START_S) -> Fau
 
 
 BUILTIN_PLANS = ("none", "drop5-flip1", "host-silence", "sensor-silence", "babbling",
-                 "jitter", "replay-host", "frozen-encoder")
-#: The campaign's default matrix.
-CAMPAIGN_PLANS = ("none", "drop5-flip1", "host-silence", "sensor-silence", "babbling",
-                  "jitter", "replay-host", "frozen-encoder")
+                 "jitter", "replay-host", "frozen-encoder", "frozen-shaft-value",
+                 "frozen-track-value", "replay-encoder-old", "replay-host-arm", "lost-disarm",
+                 "babbling-intermittent", "babbling-40", "can-fd")
+#: The campaign's default matrix: every built-in plan.
+CAMPAIGN_PLANS = BUILTIN_PLANS
 
 
 # -- the injector ------------------------------------------------------------------------
-def _copy(msg: can.Message, data: bytes | None = None) -> can.Message:
+def _copy(msg: can.Message, data: bytes | None = None, fd: bool | None = None) -> can.Message:
     return can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
                        is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
                        is_error_frame=msg.is_error_frame, channel=msg.channel,
-                       dlc=msg.dlc, data=bytes(msg.data) if data is None else data)
+                       dlc=msg.dlc, data=bytes(msg.data) if data is None else data,
+                       is_fd=msg.is_fd if fd is None else fd)
 
 
 @dataclass
@@ -246,6 +306,13 @@ class FaultStats:
     injected: dict[str, int] = field(default_factory=dict)
     corrupted: set[tuple[int, bytes]] = field(default_factory=set)
     corrupted_accepted: int = 0
+    #: Frames the injector put on the bus (copies, altered frames, floods) ...
+    injected_frames: int = 0
+    #: ... and what the receivers' checks did with them and with the genuine frames
+    #: (counted only where every node's bus is wrapped on one in-process virtual bus).
+    injected_accepted: int = 0
+    injected_rejected: int = 0
+    collateral_rejected: int = 0
 
     def count(self, kind: str, n: int = 1) -> None:
         self.injected[kind] = self.injected.get(kind, 0) + n
@@ -261,7 +328,10 @@ class _Channel:
 
     held: list[tuple[float, int, can.Message]] = field(default_factory=list)
     reorder: can.Message | None = None
-    history: deque[can.Message] = field(default_factory=lambda: deque(maxlen=64))
+    #: Per frame ID, the frames sent (as long as the plan's oldest replay needs).
+    history: dict[int, deque[can.Message]] = field(default_factory=dict)
+    #: Per (fault index, frame ID), the stored frame of a ``store_match`` replay.
+    stored: dict[tuple[int, int], can.Message] = field(default_factory=dict)
 
 
 class FaultInjector:
@@ -277,8 +347,19 @@ class FaultInjector:
         self._now = 0.0
         self._seq = 0
         self._frozen: dict[tuple[int, int], int] = {}  # (fault index, ID) -> counter
+        self._frozen_values: dict[tuple[int, int], dict[str, float | int]] = {}
         self._babble_sent: dict[int, int] = {}
         self._sim_ids = frozenset(m.frame_id for m in codec.messages if m.sim_only)
+        self._depth = max((f.replay_age for f in plan.faults if f.kind == "replay"),
+                          default=1) + 1
+        #: Frames made by the injector (by object id) until they are sent.
+        self._made: set[int] = set()
+        #: Wrappers told which received frame was injected (see ``track_receivers``).
+        self._receivers: list[FaultyBus] = []
+        #: Set by a runner whose every node is wrapped on one in-process virtual bus.
+        self.track_receivers = False
+        #: Plan time of the first fault actually injected (None: none yet).
+        self.first_injection_s: float | None = None
 
     def now(self, msg: can.Message | None = None) -> float:
         if self.clock is not None:
@@ -302,23 +383,79 @@ class FaultInjector:
         for k, f in enumerate(self.plan.faults):
             if f.kind != "babble" or now < f.start_s:
                 continue
-            owed = int((min(now, f.end_s) - f.start_s) * f.rate_hz + 1e-6)
+            owed = int(_on_time(f, min(now, f.end_s)) * f.rate_hz + 1e-6)
             n = owed - self._babble_sent.get(k, 0)
             if n <= 0:
                 continue
             self._babble_sent[k] = owed
             payloads = self.rng.integers(0, 256, size=(n, 8), dtype=np.uint8)
-            out.extend(can.Message(timestamp=now, arbitration_id=f.babble_id,
-                                   is_extended_id=False, data=bytes(p)) for p in payloads)
+            out.extend(self._made_frame(can.Message(
+                timestamp=now, arbitration_id=f.babble_id, is_extended_id=False,
+                data=bytes(p))) for p in payloads)
             self.stats.count("babble", n)
         return out
+
+    def _made_frame(self, msg: can.Message) -> can.Message:
+        self._made.add(id(msg))
+        return msg
+
+    def was_made(self, msg: can.Message) -> bool:
+        """Whether ``msg`` (about to be sent) was made by the injector; forgets it."""
+        if id(msg) in self._made:
+            self._made.discard(id(msg))
+            self.stats.injected_frames += 1
+            return True
+        return False
+
+    def register(self, bus: FaultyBus) -> None:
+        self._receivers.append(bus)
+
+    def sent(self, sender: FaultyBus, injected: bool) -> None:
+        """A frame went out through ``sender``: every other wrapper will receive it."""
+        if self.track_receivers:
+            for bus in self._receivers:
+                if bus is not sender:
+                    bus.pending.append(injected)
+
+    def _freeze_value(self, k: int, f: FaultSpec, msg: can.Message) -> can.Message | None:
+        """``msg`` with the signals of ``f`` frozen at their first value (live counter,
+        CRC recomputed); None when the frame is not a protected frame of ours."""
+        try:
+            d = self.codec.decode(msg)
+        except FrameError:
+            return None
+        if d.counter is None:
+            return None
+        frozen = self._frozen_values.setdefault(
+            (k, msg.arbitration_id), {n: d.signals[n] for n in f.signals if n in d.signals})
+        values = {n: v for n, v in d.signals.items() if n not in ("CRC", "AliveCounter")}
+        values.update(frozen)
+        return _copy(msg, self.codec.encode(d.name, values, d.counter))
+
+    def _matches_store(self, f: FaultSpec, msg: can.Message) -> bool:
+        name, _, value = f.store_match.partition("=")
+        try:
+            d = self.codec.decode(msg)
+        except FrameError:
+            return False
+        if name not in d.signals:
+            return False
+        choices = self.codec.choices(d.name, name)
+        return choices.get(int(d.signals[name])) == value or str(d.signals[name]) == value
 
     def _hit(self, f: FaultSpec) -> bool:
         return f.probability >= 1.0 or bool(self.rng.random() < f.probability)
 
     def process(self, msg: can.Message, chan: _Channel) -> list[can.Message]:
         """The frames that go out (or in) instead of ``msg``, in order."""
-        now = self.now(msg)
+        before = self.stats.total
+        out = self._process(msg, chan)
+        if self.first_injection_s is None and self.stats.total > before:
+            self.first_injection_s = self._now
+        return out
+
+    def _process(self, msg: can.Message, chan: _Channel) -> list[can.Message]:
+        now = self._now = self.now(msg)
         out = self._babble(now)
         due = sorted(h for h in chan.held if h[0] <= now)
         chan.held = [h for h in chan.held if h[0] > now]
@@ -326,6 +463,9 @@ class FaultInjector:
         frames = [msg]
         replays: list[can.Message] = []
         for k, f in enumerate(self.plan.faults):
+            if f.store_match and f.matches(msg.arbitration_id, self._sim_ids) and \
+                    self._matches_store(f, msg):
+                chan.stored[(k, msg.arbitration_id)] = _copy(msg)
             if f.kind == "babble" or not f.active(now) or \
                     not f.matches(msg.arbitration_id, self._sim_ids):
                 continue
@@ -339,10 +479,21 @@ class FaultInjector:
                     if key not in self._frozen:
                         self._frozen[key] = int(msg.data[1]) & 0x0F
                     else:
-                        frames = [_copy(msg, self.codec.with_counter(msg, self._frozen[key]))]
+                        frames = [self._made_frame(
+                            _copy(msg, self.codec.with_counter(msg, self._frozen[key])))]
                         self.stats.count("freeze_counter")
                 except (ValueError, IndexError):
                     pass
+                continue
+            if f.kind == "freeze_value":
+                frozen = self._freeze_value(k, f, frames[0]) if frames else None
+                if frozen is not None and frozen.data != frames[0].data:
+                    frames = [self._made_frame(frozen)]
+                    self.stats.count("freeze_value")
+                continue
+            if f.kind == "fd" and frames:
+                frames = [self._made_frame(_copy(frames[0], fd=True))]
+                self.stats.count("fd")
                 continue
             if not self._hit(f):
                 continue
@@ -354,11 +505,11 @@ class FaultInjector:
                 data = bytearray(frames[0].data)
                 bit = int(self.rng.integers(0, 8 * len(data)))
                 data[bit // 8] ^= 1 << (bit % 8)
-                frames = [_copy(msg, bytes(data))]
+                frames = [self._made_frame(_copy(msg, bytes(data)))]
                 self.stats.corrupted.add((msg.arbitration_id, bytes(data)))
                 self.stats.count("bitflip")
             elif f.kind == "duplicate":
-                frames = [*frames, _copy(frames[0])]
+                frames = [*frames, self._made_frame(_copy(frames[0]))]
                 self.stats.count("duplicate")
             elif f.kind == "delay":
                 self._seq += 1
@@ -372,11 +523,15 @@ class FaultInjector:
                 frames = []
                 break
             elif f.kind == "replay":
-                old = [m for m in chan.history if m.arbitration_id == msg.arbitration_id]
-                if len(old) >= f.replay_age:
-                    replays.append(_copy(old[-f.replay_age]))
+                if f.store_match:
+                    stored = chan.stored.get((k, msg.arbitration_id))
+                else:
+                    old = chan.history.get(msg.arbitration_id, ())
+                    stored = old[-f.replay_age] if len(old) >= f.replay_age else None
+                if stored is not None:
+                    replays.append(self._made_frame(_copy(stored)))
                     self.stats.count("replay")
-        chan.history.append(_copy(msg))
+        chan.history.setdefault(msg.arbitration_id, deque(maxlen=self._depth)).append(_copy(msg))
         out.extend(frames)
         if frames and chan.reorder is not None:
             out.append(chan.reorder)
@@ -398,6 +553,11 @@ class FaultyBus(can.BusABC):
         self.side = side
         self._chan = _Channel()
         self._rx: deque[can.Message] = deque()
+        #: Whether each frame this bus will receive was injected (``track_receivers``).
+        self.pending: deque[bool] = deque()
+        #: Whether the frame last received was injected (None: not known).
+        self.last_injected: bool | None = None
+        injector.register(self)
         self.channel_info = f"faulty({getattr(inner, 'channel_info', '?')})"
         super().__init__(channel=str(getattr(inner, "channel", None) or "faulty"), **kwargs)
 
@@ -406,11 +566,30 @@ class FaultyBus(can.BusABC):
             self.inner.send(msg, timeout)
             return
         for out in self.injector.process(msg, self._chan):
+            injected = self.injector.was_made(out)
             self.inner.send(out, timeout)
+            self.injector.sent(self, injected)
+
+    def accepted(self, msg: can.Message) -> None:
+        """For a node's ``on_accept``: the frame last received passed every check."""
+        self.injector.accept_hook(msg)
+        if self.last_injected:
+            self.injector.stats.injected_accepted += 1
+
+    def rejected(self, msg: can.Message) -> None:
+        """For a node's ``on_reject``: the frame last received was refused."""
+        stats = self.injector.stats
+        if self.last_injected:
+            stats.injected_rejected += 1
+        elif self.last_injected is not None:
+            stats.collateral_rejected += 1
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if self.side == "tx":
-            return self.inner.recv(timeout), False
+            msg = self.inner.recv(timeout)
+            if msg is not None:
+                self.last_injected = self.pending.popleft() if self.pending else None
+            return msg, False
         while not self._rx:
             msg = self.inner.recv(timeout)
             if msg is None:
@@ -431,8 +610,13 @@ class FaultyBus(can.BusABC):
         self.inner.shutdown()
 
 
-def wrap_all(buses: Iterable[can.BusABC], injector: FaultInjector) -> list[can.BusABC]:
-    return [FaultyBus(b, injector) for b in buses]
+def _on_time(f: FaultSpec, until: float) -> float:
+    """Time a babble fault has been flooding from its start to ``until``."""
+    span = max(0.0, until - f.start_s)
+    if f.on_s <= 0.0:
+        return span
+    cycle = f.on_s + f.off_s
+    return (span // cycle) * f.on_s + min(span % cycle, f.on_s)
 
 
 def with_start(plan: FaultPlan, start_s: float) -> FaultPlan:

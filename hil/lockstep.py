@@ -126,21 +126,24 @@ def run_lockstep(
     if scenario.faults is not None:  # own RNG stream: the plant's noise stays the same
         injector = FaultInjector(scenario.faults, np.random.default_rng([scenario.seed, 5]),
                                  codec, clock=lambda: plant.time_s)
+        injector.track_receivers = interface == "virtual"
         buses = [FaultyBus(b, injector) for b in buses]
     faults = _FaultWatch(scenario.faults) if scenario.faults is not None else None
     wall0 = time.perf_counter()
     try:
         plant_bus, host_bus, fw_bus = buses
         plant_node = make_plant_node(setup, scenario, plant_bus)
-        host = HostNode(host_bus, codec, scenario.target)
+        host = HostNode(host_bus, codec, scenario.target,
+                        None if scenario.faults is None else scenario.faults.disarm_at_s)
         firmware = make_firmware(scenario, params, network, codec, fw_bus)
-        if injector is not None:
-            firmware.on_accept = plant_node.on_accept = injector.accept_hook
+        if isinstance(fw_bus, FaultyBus) and isinstance(plant_bus, FaultyBus):
+            firmware.on_accept, firmware.on_reject = fw_bus.accepted, fw_bus.rejected
+            plant_node.on_accept, plant_node.on_reject = plant_bus.accepted, plant_bus.rejected
         travel, _, max_cycles = run_limits(scenario, plant, period)
         ends = CycleEnd(plant, travel, progress)
 
         def safe_stopped(now: float) -> bool:
-            return faults is not None and faults.update(firmware, now)
+            return faults is not None and faults.update(firmware, now, plant, host)
 
         outcome = "timeout"
         missed = 0
@@ -294,9 +297,11 @@ def build_report(scenario: Scenario, setup: RunSetup, outcome: str,
 
 
 class _FaultWatch:
-    """Follows the firmware's state during a faulted run (simulated time only)."""
+    """Follows the firmware's state and the plant's true motion during a faulted run
+    (simulated time only)."""
 
-    #: A run ends as a safe stop once the firmware has been in FAULT this long.
+    #: A run ends as a safe stop once the firmware has been in FAULT this long (or, after
+    #: the operator's DISARM, stopped in IDLE or FAULT this long).
     SETTLE_S = 2.0
 
     def __init__(self, plan: FaultPlan) -> None:
@@ -306,10 +311,19 @@ class _FaultWatch:
         self.last_host_s: float | None = None
         self.fault_since: float | None = None
         self.fault: str = "NONE"
+        self.fault_latched_s: float | None = None
+        self.max_speed_mm_s = 0.0
+        self.max_reverse_mm = 0.0
+        self.drove_without_arm = False
+        self._peak_mm = -math.inf
+        self._driving = False
         self._host_before = -math.inf  # last host command accepted before this step
 
-    def update(self, firmware: Firmware, now: float) -> bool:
+    def update(self, firmware: Firmware, now: float, plant: Plant, host: HostNode) -> bool:
+        self._truth(firmware, plant, host)
         state = firmware.state.value
+        if firmware.fault_latched and self.fault_latched_s is None:
+            self.fault_latched_s = firmware.now
         if state == "RUNNING":
             self.was_running = True
         elif self.was_running and self.left_running_s is None and \
@@ -318,24 +332,51 @@ class _FaultWatch:
             self.last_host_s = self._host_before
             self.fault = firmware.fault.value
         self._host_before = firmware.last_host_command_s
-        if state == "FAULT":
+        disarmed = self.plan.disarm_at_s is not None and now >= self.plan.disarm_at_s
+        if state == "FAULT" or (disarmed and state == "IDLE"):
             self.fault_since = now if self.fault_since is None else self.fault_since
             return now - self.fault_since >= self.SETTLE_S
         self.fault_since = None
         return False
 
+    def _truth(self, firmware: Firmware, plant: Plant, host: HostNode) -> None:
+        """True speed, motion against the (forward) command, and drive without ARM."""
+        position = plant.state.position_mm
+        self.max_speed_mm_s = max(self.max_speed_mm_s, abs(plant.state.body_speed_m_s) * 1e3)
+        if host.first_command_s is not None:
+            self._peak_mm = max(self._peak_mm, position)
+            self.max_reverse_mm = max(self.max_reverse_mm, self._peak_mm - position)
+        driving = firmware.state in (State.RUNNING, State.STOPPING)
+        if driving and not self._driving and (not host.actions or host.actions[-1][1] != "ARM"):
+            self.drove_without_arm = True
+        self._driving = driving
+
     def summary(self, injector: FaultInjector, firmware: Firmware,
                 plant_node: PlantNode) -> dict[str, Any]:
         left = self.left_running_s
+        stats = injector.stats
+        first = injector.first_injection_s
         return {
             "plan": self.plan.name,
             "stop_due": self.plan.stop_due,
             "fault_start_s": self.plan.start_s,
-            "injected": injector.stats.total,
-            "injected_by_kind": dict(sorted(injector.stats.injected.items())),
+            "first_injection_s": first,
+            "injected": stats.total,
+            "injected_by_kind": dict(sorted(stats.injected.items())),
+            "injected_frames": stats.injected_frames,
+            "injected_accepted": stats.injected_accepted,
+            "injected_rejected": stats.injected_rejected,
+            "collateral_rejected": stats.collateral_rejected,
             "rejected_firmware": firmware.counters.rejected,
+            "rejected_stale": firmware.counters.rejected_stale,
             "rejected_plant": plant_node.rejected,
-            "corrupted_accepted": injector.stats.corrupted_accepted,
+            "corrupted_accepted": stats.corrupted_accepted,
+            "fault_latched_s": self.fault_latched_s,
+            "time_to_fault_s": None if self.fault_latched_s is None or first is None
+            else round(max(0.0, self.fault_latched_s - first), 4),
+            "max_true_speed_mm_s": round(self.max_speed_mm_s, 3),
+            "max_reverse_mm": round(self.max_reverse_mm, 3),
+            "drove_without_arm": self.drove_without_arm,
             "left_running_s": left,
             "fault_at_stop": self.fault,
             "time_to_safe_state_s": None if left is None or not self.plan.stop_due

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import math
 from collections import deque
+from collections.abc import Sequence
+from typing import Any
 
 import can
 
@@ -10,7 +13,6 @@ from dbc import Codec, E2EState
 from firmware_model import Firmware
 from hil.wiring import firmware_config_from
 from sim_plant import PAPER_ROBOT
-
 
 #: Largest change of the fake shaft's counts per cycle from one cycle to the next (40
 #: counts = 12 mm/s per period, well inside the firmware's jump limit).
@@ -34,16 +36,27 @@ class ListBus:
 class Driver:
     """Feeds a firmware model cycle by cycle as the plant and host would."""
 
-    def __init__(self, codec: Codec, **config: float) -> None:
+    def __init__(self, codec: Codec, **config: Any) -> None:
         self.codec = codec
         self.bus = ListBus()
-        self.fw = Firmware(self.bus, firmware_config_from(PAPER_ROBOT, codec, **config), codec)
+        self.fw = Firmware(self.bus, firmware_config_from(PAPER_ROBOT, codec, "three_output", True,
+                                                          **config), codec)
         self.plant_e2e = E2EState()
         self.host_e2e = E2EState()
         self.cycle = 0
         self.shaft = 0
         self.shaft_step = 0  # counts per cycle now: it follows the asked step gradually
         self.period = self.fw.config.control_period_s
+        self.current = 0.5  # motor current reported, A
+        #: Send the sprocket encoders, odometer wheel and accelerometer too.
+        self.tracks = False
+        self.track_offsets = (0, 0, 0)  # counts added to each sprocket (a broken law)
+        #: Every sensor frame the driver sent, in order (for replays).
+        self.history: list[can.Message] = []
+        self.frozen_shaft: int | None = None  # shaft count reported instead (frozen)
+        self.frozen_a: int | None = None  # sprocket A count reported instead (frozen)
+        self.odometer_offset_mm = 0.0  # body travel beyond the tracks' (slip, sliding)
+        self.accel = (9.81, 0.0, 0.0)  # specific force, m/s^2 (climbing: g forward)
 
     def host(self, request: str = "NONE", target: float = 50.0) -> can.Message:
         codes = {v: k for k, v in self.codec.choices("HOST_Command", "Request").items()}
@@ -54,23 +67,55 @@ class Driver:
         self.bus.inbox.append(msg)
         return msg
 
-    def cycle_frames(self, shaft_step: int = 0, sensors: bool = True) -> list[can.Message]:
+    def cycle_frames(self, shaft_step: int = 0, sensors: bool = True,
+                     extra: Sequence[can.Message] = ()) -> list[can.Message]:
         """Plant's frames for one cycle, then SYNC; returns what the firmware sent. The
         shaft's speed follows ``shaft_step`` (counts per cycle) by at most
-        ``MAX_STEP_CHANGE`` a cycle, as a real drivetrain accelerates."""
+        ``MAX_STEP_CHANGE`` a cycle, as a real drivetrain accelerates. With ``tracks``
+        set the sprocket encoders follow the differential's speed law (each track at
+        shaft / G, plus ``track_offsets``), and the odometer wheel and accelerometer
+        report the body moving with them; ``extra`` frames go after the sensors."""
         change = max(-MAX_STEP_CHANGE, min(MAX_STEP_CHANGE, shaft_step - self.shaft_step))
         self.shaft_step += change
         self.shaft += self.shaft_step
         if sensors:
             self.bus.inbox.append(self.codec.message(
-                "PLANT_MotorEncoder", {"ShaftCount": self.shaft, "MotorCurrent": 0.5,
+                "PLANT_MotorEncoder", {"ShaftCount": self.shaft if self.frozen_shaft is None
+                                       else self.frozen_shaft, "MotorCurrent": self.current,
                                        "SupplyVoltage": 24.0}, self.plant_e2e))
+            if self.tracks:
+                self.bus.inbox.extend(self.track_frames())
+        self.history.extend(m for m in self.bus.inbox if m.arbitration_id != 0x50)
+        self.bus.inbox.extend(extra)
         self.bus.inbox.append(self.codec.message(
             "SIM_Sync", {"SimTime": self.cycle * self.period, "Cycle": self.cycle}))
         self.cycle += 1
         before = len(self.bus.sent)
         self.fw.poll()
         return self.bus.sent[before:]
+
+    def track_counts(self) -> tuple[int, int, int]:
+        cal = self.fw.config.calibration
+        per_shaft = cal.sprocket_encoder_cpr / (cal.shaft_encoder_cpr * cal.differential_ratio)
+        base = math.floor(self.shaft * per_shaft)
+        a, b, c = self.track_offsets
+        return base + a if self.frozen_a is None else self.frozen_a, base + b, base + c
+
+    def track_frames(self) -> list[can.Message]:
+        """This cycle's sprocket, odometer and accelerometer frames."""
+        a, b, c = self.track_counts()
+        cal = self.fw.config.calibration
+        mm = self.shaft * math.pi * cal.sprocket_diameter_mm / (
+            cal.differential_ratio * cal.shaft_encoder_cpr)
+        odo = round((mm + self.odometer_offset_mm) / (cal.odometer_mm_per_count or 1.0))
+        return [
+            self.codec.message("PLANT_TrackEncoders", {"CountA": a, "CountB": b, "CountC": c},
+                               self.plant_e2e),
+            self.codec.message("PLANT_Odometer", {"OdometerCount": odo}, self.plant_e2e),
+            self.codec.message("PLANT_ImuAccel", {"AccelX": self.accel[0], "AccelY":
+                                                  self.accel[1], "AccelZ": self.accel[2]},
+                               self.plant_e2e),
+        ]
 
     def decoded(self, frames: list[can.Message], name: str) -> list[dict[str, float]]:
         out = []

@@ -85,7 +85,8 @@ def test_round_trip_and_counter(codec: Codec):
     e2e = E2EState()
     counters = []
     for k in range(20):
-        msg = codec.message("HOST_Command", {"Request": 1, "TargetSpeed": 50.27, "ArmToken": 0}, e2e)
+        msg = codec.message("HOST_Command",
+                            {"Request": 1, "TargetSpeed": 50.27, "ArmToken": 0}, e2e)
         d = codec.decode(msg)
         assert d.signals["TargetSpeed"] == pytest.approx(50.27)
         counters.append(d.counter)

@@ -32,7 +32,8 @@ def test_monitor_decodes_and_never_sends(codec, tmp_path):
     listener = NoSendBus(open_bus("virtual", channel))
     e2e = E2EState()
     try:
-        sender.send(codec.message("HOST_Command", {"Request": 1, "TargetSpeed": 42.0, "ArmToken": 0}, e2e))
+        sender.send(codec.message("HOST_Command",
+                                  {"Request": 1, "TargetSpeed": 42.0, "ArmToken": 0}, e2e))
         sender.send(can.Message(arbitration_id=0x123, data=b"\x01", is_extended_id=False))
         out = io.StringIO()
         seen = monitor(listener, codec, out, count=2)

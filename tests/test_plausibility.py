@@ -1,0 +1,141 @@
+"""The firmware's physics checks (firmware_model/plausibility.py), driven by hand with
+every sensor frame (tests/fakes.py ``Driver.tracks``): values that pass E2E but cannot
+be true latch their own fault within 0.2 s."""
+
+from __future__ import annotations
+
+import pytest
+
+from firmware_model import Fault, State
+from firmware_model.plausibility import PlausibilityConfig
+from tests.fakes import Driver
+
+STEP = 160  # shaft counts per cycle: about 49 mm/s
+
+
+def running(codec, **config):
+    d = Driver(codec, **config)
+    d.tracks = True
+    d.host("ARM", 50.0)
+    for k in range(40):
+        if k % 2 == 0:
+            d.host("NONE", 50.0)
+        d.cycle_frames(STEP)
+    assert d.fw.state is State.RUNNING and d.fw.fault is Fault.NONE
+    return d
+
+
+@pytest.fixture
+def drv(codec):
+    return running(codec)
+
+
+def until_fault(drv, cycles=20, each=None, step=STEP):
+    """Cycles until a fault latches; the firmware time it took (None: never)."""
+    t0 = drv.fw.now
+    for k in range(cycles):
+        if each is not None:
+            each(k)
+        if k % 2 == 0:
+            drv.host("NONE", 50.0)
+        drv.cycle_frames(step)
+        if drv.fw.fault is not Fault.NONE:
+            return drv.fw.now - t0
+    return None
+
+
+def test_consistent_sensors_latch_nothing(drv):
+    assert until_fault(drv, 150) is None
+    assert drv.fw.state is State.RUNNING
+
+
+def test_frozen_shaft_value_is_a_stuck_sensor(drv):
+    drv.frozen_shaft = drv.shaft
+    took = until_fault(drv)
+    assert took is not None and took <= 0.2
+    assert drv.fw.fault is Fault.STUCK_SENSOR
+
+
+def test_frozen_track_value_is_a_stuck_sensor(drv):
+    drv.frozen_a = drv.track_counts()[0]
+    took = until_fault(drv)
+    assert took is not None and took <= 0.2
+    assert drv.fw.fault is Fault.STUCK_SENSOR
+
+
+def test_creeping_mismatch_breaks_the_speed_law(drv):
+    """A sprocket that drifts from the law, gradually (no jump, never still):
+    SENSOR_MISMATCH."""
+    def drift(k):
+        a, b, c = drv.track_offsets
+        drv.track_offsets = (a + 5 * (k + 1), b, c)
+    took = until_fault(drv, each=drift)
+    assert took is not None and took <= 0.2
+    assert drv.fw.fault is Fault.SENSOR_MISMATCH
+
+
+@pytest.mark.parametrize("age", [13, 14, 15])
+@pytest.mark.parametrize("message", ["PLANT_MotorEncoder", "PLANT_TrackEncoders"])
+def test_replayed_old_encoder_frame_is_refused_and_latches(drv, codec, age, message):
+    frame_id = codec.info(message).frame_id
+    for _ in range(age):
+        drv.host("NONE", 50.0)
+        drv.cycle_frames(STEP)
+    sent = [m for m in drv.history if m.arbitration_id == frame_id]
+    duty_before = drv.fw.duty
+    drv.host("NONE", 50.0)
+    drv.cycle_frames(STEP, extra=[sent[-age]])  # the frame of ``age`` cycles ago
+    assert drv.fw.fault is Fault.STALE_DATA
+    assert drv.fw.counters.rejected_stale == 1
+    assert abs(drv.fw.duty - duty_before) < 0.1  # the PI was not kicked (stop begins)
+
+
+def test_overcurrent(drv):
+    drv.current = 10.0
+    took = until_fault(drv)
+    assert took is not None and took <= 0.06
+    assert drv.fw.fault is Fault.OVERCURRENT
+
+
+def test_overspeed_beyond_the_clamp(drv):
+    took = until_fault(drv, 40, step=400)  # ramps to about 120 mm/s
+    assert took is not None
+    assert drv.fw.fault is Fault.OVERSPEED
+
+
+def test_body_moving_against_the_command(codec):
+    """The body goes backwards (the headway check, which would see it too, is off)."""
+    drv = running(codec, plausibility=PlausibilityConfig(headway_min_mm=1e9))
+
+    def back(k):  # the body slows at 15 mm/s a cycle, then goes backwards
+        drv.odometer_offset_mm -= 0.3 * (k + 1)
+    took = until_fault(drv, each=back)
+    assert took is not None and took <= 0.2
+    assert drv.fw.fault is Fault.REVERSE_MOTION
+
+
+def test_no_headway_while_the_tracks_run_is_lost_traction(drv):
+    def spin(k):  # the body slows to a standstill at 5 mm/s a cycle, the tracks run on
+        drv.odometer_offset_mm -= min(0.1 * (k + 1), drv.shaft_step * 0.006136)
+    took = until_fault(drv, 30, each=spin)
+    assert took is not None and took <= 0.3
+    assert drv.fw.fault is Fault.SLIDING
+
+
+def test_motion_while_braked_is_sliding(codec):
+    drv = Driver(codec)
+    drv.tracks = True
+    for _ in range(10):
+        drv.cycle_frames(0)
+    assert drv.fw.state is State.IDLE and drv.fw.fault is Fault.NONE
+    for k in range(15):  # sliding down, accelerating; the tracks locked by the worm
+        drv.odometer_offset_mm -= 0.05 * (k + 1)
+        drv.cycle_frames(0)
+    assert drv.fw.fault is Fault.SLIDING and drv.fw.state is State.FAULT
+
+
+def test_free_fall_is_sliding(drv):
+    drv.accel = (0.3, 0.0, 0.0)
+    took = until_fault(drv)
+    assert took is not None and took <= 0.08
+    assert drv.fw.fault is Fault.SLIDING
