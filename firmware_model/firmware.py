@@ -75,6 +75,10 @@ class Request(enum.Enum):
 
 
 _ACTIVE = (State.ARMED, State.RUNNING, State.STOPPING)
+#: Faults that brake at once instead of ramping down under speed control: the speed
+#: measurement is wrong, the motor is overloaded, or the robot is losing its grip.
+BRAKE_AT_ONCE = frozenset({Fault.SENSOR_MISMATCH, Fault.STUCK_SENSOR, Fault.OVERSPEED,
+                           Fault.REVERSE_MOTION, Fault.SLIDING, Fault.OVERCURRENT})
 #: Float slack of the timeout comparisons: a gap of exactly the timeout is not beyond it.
 _TIME_EPS_S = 1e-9
 #: Longest gap between two encoder samples the PI integrates over (lost frames).
@@ -380,10 +384,18 @@ class Firmware:
 
     # -- control step ------------------------------------------------------------------
     def latch_fault(self, fault: Fault) -> None:
-        """Begin a controlled stop and latch ``fault`` until an explicit CLEAR."""
+        """Latch ``fault`` until an explicit CLEAR and stop: a controlled stop (the
+        reference ramps down under speed control), or, for a fault that says the speed
+        measurement or the grip cannot be trusted (``BRAKE_AT_ONCE``), the brake at once
+        (the self-locking worm holds the robot)."""
         if self.fault is Fault.NONE:
             self.fault = fault
-        if self.state in (State.ARMED, State.RUNNING):
+        if fault in BRAKE_AT_ONCE and self.state in _ACTIVE:
+            self.state = State.FAULT
+            self.speed_ref_mm_s = 0.0
+            self._integral_rad = 0.0
+            self.duty = 0.0
+        elif self.state in (State.ARMED, State.RUNNING):
             self.state = State.STOPPING
         elif self.state in (State.BOOT, State.IDLE):
             self.state = State.FAULT

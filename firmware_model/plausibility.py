@@ -55,6 +55,9 @@ class PlausibilityConfig:
     #: Largest change of a speed between two consecutive samples, mm/s (the robot
     #: accelerates at a few hundred mm/s^2; a replayed frame jumps by its age x speed).
     jump_limit_mm_s: float = 25.0
+    #: The same for the odometer wheel, which follows the body: a sliding body can
+    #: accelerate at up to g (1.5 g x 20 ms = 300 mm/s a sample).
+    odometer_jump_limit_mm_s: float = 300.0
     #: A sensor is stuck when its last ``stuck_samples`` samples are equal while the
     #: others moved at least ``stuck_motion_mm`` over the same samples.
     stuck_samples: int = 4
@@ -88,7 +91,7 @@ class PlausibilityConfig:
                      "free_fall_samples", "overcurrent_samples"):
             if getattr(self, name) < 1:
                 raise ValueError(f"plausibility {name}: must be >= 1")
-        for name in ("jump_limit_mm_s", "stuck_motion_mm", "stuck_drive_s",
+        for name in ("jump_limit_mm_s", "odometer_jump_limit_mm_s", "stuck_motion_mm", "stuck_drive_s",
                      "reverse_limit_mm", "braked_motion_mm", "headway_window_s",
                      "overcurrent_a"):
             value = getattr(self, name)
@@ -157,11 +160,10 @@ class Plausibility:
 
     # -- samples -----------------------------------------------------------------------
     def _jump_problem(self, what: str, sensors: tuple[_Sensor, ...], counts: tuple[int, ...],
-                      span_s: float) -> str | None:
+                      span_s: float, limit: float) -> str | None:
         """Why a sample cannot be true: its speed jumps beyond what the robot can do
         (ends in STUCK when the jump is to a standstill at an unchanged count, the
         signature of a frozen sensor; otherwise it is stale data)."""
-        limit = self.config.jump_limit_mm_s
         for k, (sensor, count) in enumerate(zip(sensors, counts, strict=True)):
             total = count * sensor.mm_per_count
             if sensor.jump(total, span_s) > limit:
@@ -172,15 +174,18 @@ class Plausibility:
         return None
 
     def shaft_problem(self, total: int, span_s: float) -> str | None:
-        return self._jump_problem("input shaft", (self.shaft,), (total,), span_s)
+        return self._jump_problem("input shaft", (self.shaft,), (total,), span_s,
+                                  self.config.jump_limit_mm_s)
 
     def tracks_problem(self, totals: tuple[int, int, int], span_s: float) -> str | None:
-        return self._jump_problem("sprocket", self.tracks, totals, span_s)
+        return self._jump_problem("sprocket", self.tracks, totals, span_s,
+                                  self.config.jump_limit_mm_s)
 
     def odometer_problem(self, total: int, span_s: float) -> str | None:
         if self.odometer is None:
             return None
-        return self._jump_problem("odometer wheel", (self.odometer,), (total,), span_s)
+        return self._jump_problem("odometer wheel", (self.odometer,), (total,), span_s,
+                                  self.config.odometer_jump_limit_mm_s)
 
     def on_shaft(self, total: int, span_s: float, current_a: float) -> None:
         self.shaft.take(total * self.shaft.mm_per_count, span_s)

@@ -88,12 +88,6 @@ class FaultSpec:
         if self.store_match and self.store_match.count("=") != 1:
             raise ValueError(f"{self.kind}: store_match must read SIGNAL=VALUE")
 
-    def babbling(self, now: float) -> bool:
-        """Inside an on-phase of an intermittent babble (always, if continuous)."""
-        if self.on_s <= 0.0:
-            return True
-        return (now - self.start_s) % (self.on_s + self.off_s) < self.on_s - 1e-9
-
     def active(self, now: float) -> bool:
         return self.start_s <= now < self.end_s
 

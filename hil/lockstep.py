@@ -128,7 +128,8 @@ def run_lockstep(
                                  codec, clock=lambda: plant.time_s)
         injector.track_receivers = interface == "virtual"
         buses = [FaultyBus(b, injector) for b in buses]
-    faults = _FaultWatch(scenario.faults) if scenario.faults is not None else None
+    #: The safe-stop rule and the truth-side safety figures, in every run.
+    watch = _FaultWatch(scenario.faults or FaultPlan("none"))
     wall0 = time.perf_counter()
     try:
         plant_bus, host_bus, fw_bus = buses
@@ -143,7 +144,7 @@ def run_lockstep(
         ends = CycleEnd(plant, travel, progress)
 
         def safe_stopped(now: float) -> bool:
-            return faults is not None and faults.update(firmware, now, plant, host)
+            return watch.update(firmware, now, plant, host)
 
         outcome = "timeout"
         missed = 0
@@ -155,7 +156,7 @@ def run_lockstep(
                 plant_node.wait_command(timeout_s=0.0 if interface == "virtual" else 1.0)
                 missed = 0
             except WaitTimeoutError:
-                if faults is None:
+                if scenario.faults is None:
                     raise
                 missed += 1  # the power stage holds the last command, then brakes
                 if missed * period > firmware.config.host_timeout_s:
@@ -171,8 +172,9 @@ def run_lockstep(
     wall = time.perf_counter() - wall0
     report = build_report(scenario, setup, outcome, host.first_command_s, firmware, wall)
     extra: dict[str, Any] = {}
-    if faults is not None and injector is not None:
-        extra = faults.summary(injector, firmware, plant_node)
+    report["safety"] = watch.safety()
+    if injector is not None:
+        extra = watch.summary(injector, firmware, plant_node)
         report["faults"] = extra
     return RunResult(report, collector, network, firmware, extra)
 
@@ -350,6 +352,15 @@ class _FaultWatch:
         if driving and not self._driving and (not host.actions or host.actions[-1][1] != "ARM"):
             self.drove_without_arm = True
         self._driving = driving
+
+    def safety(self) -> dict[str, Any]:
+        """The run's safety figures from the plant's true motion."""
+        return {
+            "fault_latched_s": self.fault_latched_s,
+            "max_true_speed_mm_s": round(self.max_speed_mm_s, 3),
+            "max_reverse_mm": round(self.max_reverse_mm, 3),
+            "drove_without_arm": self.drove_without_arm,
+        }
 
     def summary(self, injector: FaultInjector, firmware: Firmware,
                 plant_node: PlantNode) -> dict[str, Any]:

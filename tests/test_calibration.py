@@ -58,7 +58,7 @@ def test_moving_without_zupt_learns_the_bias_less():
 def _driver(codec, hold_s: float | None = None):
     estimator = estimator_config_for(PAPER_ROBOT, load_network("paper"), "three_output")
     extra = {} if hold_s is None else {"calibration_hold_s": hold_s}
-    return Driver(codec, estimator=estimator, **extra)  # type: ignore[arg-type]
+    return Driver(codec, estimator=estimator, **extra)
 
 
 def _arm_and_run(drv, cycles: int) -> list[tuple[State, int]]:

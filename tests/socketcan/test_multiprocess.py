@@ -285,31 +285,47 @@ def test_realtime_mode_reports_jitter_and_keeps_the_lockstep_result(
 # -- (c) cansend injects a host command --------------------------------------------------
 
 def test_cansend_host_command_arms_a_listening_firmware(nodes: Nodes) -> None:
+    """As an engineer would with can-utils: a SYNC makes the firmware step and send its
+    heartbeat with the ARM token on offer; cansend an ARM carrying it, then encoder
+    frames and SYNCs until the next heartbeat, which must say ARMED."""
     cansend = require_tool("cansend")
     codec = load_codec()
     fw, _ = _serving(nodes, host=False)
-    arm = codec.message("HOST_Command", {"Request": 1, "TargetSpeed": 0.0}, E2EState())
-    assert codec.choices("HOST_Command", "Request")[1] == "ARM"
-    # an input-shaft encoder frame too: without any, the sensor watchdog faults at once
-    encoder = codec.message("PLANT_MotorEncoder", {"ShaftCount": 0, "MotorCurrent": 0.0,
-                                                   "SupplyVoltage": 24.0}, E2EState())
-    sync = codec.message("SIM_Sync", {"SimTime": 0.0, "Cycle": 0})
+    heartbeat = codec.info("FW_Heartbeat").frame_id
+    plant_e2e = E2EState()
     capture = Capture()
-    try:
-        for msg in (arm, encoder, sync):
-            subprocess.run([cansend, CHANNEL, f"{msg.arbitration_id:03X}#{msg.data.hex()}"],
-                           check=True, timeout=30)
-        heartbeat = codec.info("FW_Heartbeat").frame_id
+
+    def send(msg: can.Message) -> None:
+        subprocess.run([cansend, CHANNEL, f"{msg.arbitration_id:03X}#{msg.data.hex()}"],
+                       check=True, timeout=30)
+
+    def beats() -> list[dict[str, float]]:
+        return [dict(codec.decode(m).signals) for m in list(capture.frames)
+                if m.arbitration_id == heartbeat]
+
+    def wait_beats(n: int) -> list[dict[str, float]]:
         deadline = time.monotonic() + 60
-        states: list[str] = []
-        while time.monotonic() < deadline and not states:
-            states = [codec.choices("FW_Heartbeat", "State")[
-                int(codec.decode(m).signals["State"])]
-                for m in list(capture.frames) if m.arbitration_id == heartbeat]
+        while time.monotonic() < deadline and len(beats()) < n:
             time.sleep(0.1)
+        return beats()
+
+    try:
+        send(codec.message("SIM_Sync", {"SimTime": 0.0, "Cycle": 0}))
+        first = wait_beats(1)
+        assert first, fw.stderr()
+        token = int(first[0]["ArmToken"])
+        send(codec.message("HOST_Command", {"Request": 1, "TargetSpeed": 0.0,
+                                            "ArmToken": token}, E2EState()))
+        assert codec.choices("HOST_Command", "Request")[1] == "ARM"
+        for cycle in range(1, 6):  # encoder frames keep the sensor watchdog quiet
+            send(codec.message("PLANT_MotorEncoder", {"ShaftCount": 0, "MotorCurrent": 0.0,
+                                                      "SupplyVoltage": 24.0}, plant_e2e))
+            send(codec.message("SIM_Sync", {"SimTime": cycle * 0.02, "Cycle": cycle}))
+        states = [codec.choices("FW_Heartbeat", "State")[int(b["State"])]
+                  for b in wait_beats(2)]
     finally:
         capture.close()
-    assert states == ["ARMED"], fw.stderr()
+    assert states == ["IDLE", "ARMED"], fw.stderr()
     assert fw.wait(60) == 0  # SYNC silence: SYNC_TIMEOUT latched (ARMED is active)
     assert "state FAULT, fault SYNC_TIMEOUT" in fw.stderr()
 

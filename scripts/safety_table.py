@@ -1,0 +1,173 @@
+"""The README's safety tables: every built-in fault plan over seeds, the fault-free runs
+that must latch nothing, and the sliding / slick-climb scenarios.
+
+    .venv/bin/python scripts/safety_table.py [--seeds 1-10] [--workers 2] [--json F]
+
+Each case is a full lockstep traverse (``hil.lockstep.run_lockstep``); cases run in
+worker processes. Prints markdown tables; ``--json`` keeps every row.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from dbc import load_codec  # noqa: E402
+from hil.campaign import row_for  # noqa: E402
+from hil.faults import BUILTIN_PLANS, load_plan  # noqa: E402
+from hil.lockstep import Scenario, run_lockstep  # noqa: E402
+from sim_plant import PAPER_ROBOT  # noqa: E402
+
+DIFFERENTIALS = ("three_output", "cascade", "locked")
+SCENARIOS = {
+    "paper, wall_friction = 0": dict(params={"wall_friction": 0.0}),
+    "paper-slick-climb": dict(network=str(ROOT / "networks" / "paper-slick-climb.toml")),
+    "paper-slick-climb, no odometer": dict(
+        network=str(ROOT / "networks" / "paper-slick-climb.toml"), odometer=False),
+}
+
+
+def seeds(text: str) -> list[int]:
+    first, _, last = text.partition("-")
+    return list(range(int(first), int(last or first) + 1))
+
+
+def plan_case(plan: str, seed: int) -> dict[str, Any]:
+    codec = load_codec()
+    fault_plan = load_plan(plan, codec)
+    scenario = Scenario(seed=seed, faults=fault_plan)
+    return row_for(fault_plan, run_lockstep(scenario, codec=codec), scenario)
+
+
+def clean_case(differential: str, mu: float, seed: int) -> dict[str, Any]:
+    result = run_lockstep(Scenario(seed=seed, differential=differential,
+                                   orientation_deg=mu))
+    r = result.report
+    return {"differential": differential, "mu": mu, "seed": seed, "outcome": r["outcome"],
+            "fault": r["firmware"]["fault"], **r["safety"]}
+
+
+def scenario_case(name: str, seed: int) -> dict[str, Any]:
+    spec = dict(SCENARIOS[name])
+    params = replace(PAPER_ROBOT, **spec.pop("params", {}))
+    r = run_lockstep(Scenario(seed=seed, params=params, **spec)).report
+    return {"scenario": name, "seed": seed, "outcome": r["outcome"],
+            "fault": r["firmware"]["fault"], "final_position_mm": r["final_position_mm"],
+            **r["safety"]}
+
+
+def run(jobs: Iterable[tuple[Any, ...]], workers: int) -> list[dict[str, Any]]:
+    rows = []
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = [pool.submit(fn, *args) for fn, *args in jobs]
+        for k, future in enumerate(as_completed(futures), 1):
+            rows.append(future.result())
+            print(f"  {k}/{len(futures)} cases", file=sys.stderr, flush=True)
+    return rows
+
+
+def _fmt(value: Any) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.3f}"
+    return str(value)
+
+
+def plan_table(rows: list[dict[str, Any]]) -> str:
+    out = ["| plan | seeds | outcomes | faults latched | max t fault [s] | max t safe [s] "
+           "| injected (ok / rejected) | collateral | max true speed [mm/s] "
+           "| max reverse [mm] | drove without ARM |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for plan in BUILTIN_PLANS:
+        mine = [r for r in rows if r["plan"] == plan]
+        if not mine:
+            continue
+        outcomes: dict[str, int] = {}
+        for r in mine:
+            outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
+        times = [r["time_to_fault_s"] for r in mine if r["time_to_fault_s"] is not None]
+        safe = [r["time_to_safe_state_s"] for r in mine
+                if r["time_to_safe_state_s"] is not None]
+        out.append("| " + " | ".join([
+            plan, str(len(mine)), ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items())),
+            ", ".join(sorted({r["fault"] for r in mine})),
+            _fmt(max(times) if times else None), _fmt(max(safe) if safe else None),
+            f"{sum(r['injected_frames'] for r in mine)} "
+            f"({sum(r['injected_accepted'] for r in mine)} / "
+            f"{sum(r['injected_rejected'] for r in mine)})",
+            str(sum(r["collateral_rejected"] for r in mine)),
+            _fmt(max(r["max_true_speed_mm_s"] for r in mine)),
+            _fmt(max(r["max_reverse_mm"] for r in mine)),
+            str(any(r["drove_without_arm"] for r in mine)).lower()]) + " |")
+    return "\n".join(out)
+
+
+def clean_table(rows: list[dict[str, Any]]) -> str:
+    out = ["| differential | mu | seeds | completed | faults latched | max true speed [mm/s] "
+           "| max reverse [mm] |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for diff in DIFFERENTIALS:
+        for mu in (0.0, 30.0, 60.0):
+            mine = [r for r in rows if r["differential"] == diff and r["mu"] == mu]
+            if not mine:
+                continue
+            faults = sorted({r["fault"] for r in mine})
+            out.append(f"| {diff} | {mu:g} | {len(mine)} | "
+                       f"{sum(r['outcome'] == 'completed' for r in mine)} | "
+                       f"{', '.join(faults)} | "
+                       f"{_fmt(max(r['max_true_speed_mm_s'] for r in mine))} | "
+                       f"{_fmt(max(r['max_reverse_mm'] for r in mine))} |")
+    return "\n".join(out)
+
+
+def scenario_table(rows: list[dict[str, Any]]) -> str:
+    out = ["| scenario | seed | outcome | fault | latched at [s] | max reverse [mm] "
+           "| final position [mm] |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in sorted(rows, key=lambda r: (r["scenario"], r["seed"])):
+        out.append(f"| {r['scenario']} | {r['seed']} | {r['outcome']} | {r['fault']} | "
+                   f"{_fmt(r['fault_latched_s'])} | {_fmt(r['max_reverse_mm'])} | "
+                   f"{_fmt(r['final_position_mm'])} |")
+    return "\n".join(out)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=seeds, default=seeds("1-10"), metavar="A-B")
+    parser.add_argument("--clean-seeds", type=seeds, default=None, metavar="A-B",
+                        help="seeds of the fault-free runs (default: --seeds)")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--only", choices=("plans", "clean", "scenarios"), action="append")
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args()
+    only = set(args.only or ("plans", "clean", "scenarios"))
+    jobs: list[tuple[Any, ...]] = []
+    if "plans" in only:
+        jobs += [(plan_case, p, s) for p in BUILTIN_PLANS for s in args.seeds]
+    if "clean" in only:
+        jobs += [(clean_case, d, mu, s) for d in DIFFERENTIALS for mu in (0.0, 30.0, 60.0)
+                 for s in (args.clean_seeds or args.seeds)]
+    if "scenarios" in only:
+        jobs += [(scenario_case, n, 1) for n in SCENARIOS]
+    rows = run(jobs, args.workers)
+    if args.json is not None:
+        args.json.write_text(json.dumps(rows, indent=1))
+    if "plans" in only:
+        print(plan_table([r for r in rows if "plan" in r]), end="\n\n")
+    if "clean" in only:
+        print(clean_table([r for r in rows if "differential" in r]), end="\n\n")
+    if "scenarios" in only:
+        print(scenario_table([r for r in rows if "scenario" in r]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
