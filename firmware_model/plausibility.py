@@ -91,9 +91,9 @@ class PlausibilityConfig:
                      "free_fall_samples", "overcurrent_samples"):
             if getattr(self, name) < 1:
                 raise ValueError(f"plausibility {name}: must be >= 1")
-        for name in ("jump_limit_mm_s", "odometer_jump_limit_mm_s", "stuck_motion_mm", "stuck_drive_s",
-                     "reverse_limit_mm", "braked_motion_mm", "headway_window_s",
-                     "overcurrent_a"):
+        for name in ("jump_limit_mm_s", "odometer_jump_limit_mm_s", "stuck_motion_mm",
+                     "stuck_drive_s", "reverse_limit_mm", "braked_motion_mm",
+                     "headway_window_s", "overcurrent_a"):
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0.0:
                 raise ValueError(f"plausibility {name}: must be positive, got {value}")
