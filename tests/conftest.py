@@ -8,8 +8,8 @@ from hypothesis import HealthCheck, settings
 from dbc import Codec, load_codec
 from tests.fault_fixtures import faulty_pair, make_injector  # noqa: F401  (fixtures)
 
-# The fuzz job: ``pytest -m fuzz --hypothesis-profile=fuzz`` (7 receive paths x 2500).
-settings.register_profile("fuzz", max_examples=2500, deadline=None,
+# The fuzz job: ``pytest -m fuzz --hypothesis-profile=fuzz`` (7 receive paths x 10,000).
+settings.register_profile("fuzz", max_examples=10_000, deadline=None,
                           suppress_health_check=[HealthCheck.too_slow,
                                                  HealthCheck.function_scoped_fixture])
 settings.register_profile("default", max_examples=60, deadline=None,

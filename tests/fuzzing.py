@@ -18,11 +18,12 @@ def raw_frames(draw: st.DrawFn) -> can.Message:
     """Any classic frame: any ID, DLC, payload, flags."""
     extended = draw(st.booleans())
     frame_id = draw(st.integers(0, 0x1FFFFFFF)) if extended else draw(ids)
-    kind = draw(st.sampled_from(["data", "data", "data", "remote", "error"]))
+    kind = draw(st.sampled_from(["data", "data", "data", "remote", "error", "fd"]))
     data = draw(st.binary(max_size=8)) if kind != "remote" else b""
     return can.Message(arbitration_id=frame_id, is_extended_id=extended, data=data,
                        is_remote_frame=kind == "remote", is_error_frame=kind == "error",
-                       dlc=draw(st.integers(0, 8)) if kind == "remote" else None)
+                       is_fd=kind == "fd", dlc=draw(st.integers(0, 8)) if kind == "remote"
+                       else None)
 
 
 @st.composite

@@ -4,13 +4,15 @@ collector) with arbitrary IDs, DLCs and payloads, mixed into normal traffic."""
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from dbc import load_codec
 from firmware_model import State
 from hil.nodes import HostNode, PlantNode
 from hil.recorder import Recorder
@@ -87,3 +89,50 @@ def test_report_collector_never_raises(codec, junk):
     for msg in junk:
         collector.on_message_received(msg)
     assert collector.frames == len(junk)
+
+
+def _drive(codec, replays: dict[int, list[int]], cycles: int = 70):
+    """The fake robot armed and driven for ``cycles``; at cycle k the sensor and host
+    frames sent ``age`` cycles before are replayed for every age in ``replays[k]``.
+    Returns the duty of every cycle and the cycle a fault latched (None: never)."""
+    drv = Driver(codec)
+    drv.tracks = True
+    sent: list[list] = []
+    duties, faulted = [], None
+    for k in range(cycles):
+        host = [drv.host("ARM" if k == 0 else "NONE", 50.0)] if k % 2 == 0 else []
+        extra = [m for age in replays.get(k, []) if age <= len(sent) for m in sent[-age]]
+        before = len(drv.history)
+        drv.cycle_frames(160, extra=extra)
+        sent.append(host + drv.history[before:])
+        duties.append(drv.fw.duty)
+        if faulted is None and drv.fw.fault_latched:
+            faulted = k
+    return duties, faulted, drv
+
+
+@functools.cache
+def _clean_duties() -> tuple[float, ...]:
+    duties, fault, _ = _drive(load_codec(), {})
+    assert fault is None
+    return tuple(duties)
+
+
+#: Each example drives 70 cycles: a twentieth of the profile's examples (500 in the fuzz
+#: job), at least 25.
+@settings(max_examples=max(25, settings().max_examples // 20))
+@given(st.dictionaries(st.integers(1, 69), st.lists(st.integers(1, 40), min_size=1,
+                                                    max_size=3), max_size=6))
+def test_replayed_frames_never_steer_the_firmware(codec, replays):
+    """Old genuine frames (any age, any cycle) mixed into a drive: until a fault latches
+    the firmware commands what it would have without them (within a small margin: at a
+    near standstill an old encoder sample is physically plausible); once one latches it
+    never drives again."""
+    clean = _clean_duties()
+    dirty, faulted, drv = _drive(codec, replays)
+    end = len(clean) if faulted is None else faulted
+    for k in range(end):
+        assert abs(dirty[k] - clean[k]) <= 0.15, (k, dirty[k], clean[k])
+    if faulted is not None:
+        assert drv.fw.state is State.FAULT or drv.fw.state is State.STOPPING
+        assert all(abs(d) <= drv.fw.config.duty_limit + 1e-12 for d in dirty)
