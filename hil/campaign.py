@@ -23,11 +23,11 @@ from dbc import Codec, load_codec
 from hil.faults import FaultPlan, with_start
 from hil.lockstep import RunResult, Scenario, run_lockstep
 
-COLUMNS = ("plan", "injected", "injected_accepted", "injected_rejected",
+COLUMNS = ("plan", "seed", "injected", "injected_accepted", "injected_rejected",
            "collateral_rejected", "corrupted_accepted", "outcome", "fault", "time_to_fault_s",
            "time_to_safe_state_s", "max_true_speed_mm_s", "max_reverse_mm",
            "drove_without_arm", "odometry_distance_error_percent")
-HEADER = ("plan", "injected", "inj ok", "inj rej", "collateral", "corrupt ok", "outcome",
+HEADER = ("plan", "seed", "injected", "inj ok", "inj rej", "collateral", "corrupt ok", "outcome",
           "fault", "t fault [s]", "t safe [s]", "max v [mm/s]", "reverse [mm]",
           "no-ARM drive", "odo err %")
 

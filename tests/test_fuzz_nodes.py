@@ -7,6 +7,7 @@ import contextlib
 import functools
 import math
 
+import can
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -97,7 +98,7 @@ def _drive(codec, replays: dict[int, list[int]], cycles: int = 70):
     Returns the duty of every cycle and the cycle a fault latched (None: never)."""
     drv = Driver(codec)
     drv.tracks = True
-    sent: list[list] = []
+    sent: list[list[can.Message]] = []
     duties, faulted = [], None
     for k in range(cycles):
         host = [drv.host("ARM" if k == 0 else "NONE", 50.0)] if k % 2 == 0 else []

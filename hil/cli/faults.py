@@ -15,6 +15,18 @@ from hil.lockstep import Scenario
 from inpipe.errors import ConfigError
 
 
+def seed_range(text: str) -> list[int]:
+    """``A-B`` (or ``A``): the seeds A..B."""
+    first, _, last = text.partition("-")
+    try:
+        seeds = list(range(int(first), int(last or first) + 1))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a seed range A-B: {text!r}") from None
+    if not seeds or seeds[0] < 0:
+        raise argparse.ArgumentTypeError(f"not a seed range A-B with 0 <= A <= B: {text!r}")
+    return seeds
+
+
 def add_subparser(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "faults", help="run the traverse under a matrix of fault plans",
@@ -24,7 +36,10 @@ def add_subparser(subparsers: Any) -> None:
                         help=f"fault plans (default: {' '.join(CAMPAIGN_PLANS)})")
     parser.add_argument("--network", default="paper", metavar="FILE",
                         help="pipe network TOML file, or a built-in name (default: paper)")
-    parser.add_argument("--seed", type=int, default=1, help="seed (default 1)")
+    seeds = parser.add_mutually_exclusive_group()
+    seeds.add_argument("--seed", type=int, default=1, help="seed (default 1)")
+    seeds.add_argument("--seeds", type=seed_range, metavar="A-B",
+                       help="run every plan for each seed from A to B (a row per run)")
     parser.add_argument("--start", type=float, default=None, metavar="S",
                         help="move the timed faults to begin at S simulated seconds")
     parser.add_argument("--json", type=output_path, metavar="FILE",
@@ -39,14 +54,16 @@ def _do_faults(args: argparse.Namespace) -> int:
         raise ConfigError(f"seed must be >= 0, got {args.seed}")
     codec = load_codec()
     plans = [load_plan(p, codec) for p in (args.plans or CAMPAIGN_PLANS)]
-    base = Scenario(network=args.network, seed=args.seed)
-    base.validate()
+    rows = []
+    for seed in args.seeds or [args.seed]:
+        base = Scenario(network=args.network, seed=seed)
+        base.validate()
 
-    def progress(name: str) -> None:
-        print(f"  running plan {name} ...", file=sys.stderr, flush=True)
+        def progress(name: str, seed: int = seed) -> None:
+            print(f"  running plan {name} (seed {seed}) ...", file=sys.stderr, flush=True)
 
-    rows = run_campaign(plans, base, start_s=args.start, codec=codec,
-                        progress=None if args.quiet else progress)
+        rows += run_campaign(plans, base, start_s=args.start, codec=codec,
+                             progress=None if args.quiet else progress)
     print(format_campaign(rows))
     if args.json is not None:
         write_json_atomic(args.json, rows)  # type: ignore[arg-type]
