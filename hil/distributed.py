@@ -52,6 +52,7 @@ from hil.lockstep import (
     make_plant_node,
     prepare_run,
     run_limits,
+    safety_figures,
 )
 from hil.nodes import HostNode
 from inpipe.errors import FrameError, WaitTimeoutError
@@ -214,6 +215,7 @@ def run_plant(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = No
     wall = time.perf_counter() - wall0
     firmware: FirmwareOutcome = watch
     report = build_report(scenario, setup, outcome, watch.first_command_s, firmware, wall)
+    report["safety"] = safety_figures(ends)
     if error is not None:
         report["error"] = error
     if pacer is not None:

@@ -89,11 +89,21 @@ class CycleEnd:
     travel_mm: float
     progress: Progress | None
     _next: float = 0.1
+    #: True motion (the plant's state, not the clipped truth frames): the fastest the
+    #: body went, and the furthest it went back from its furthest point once driven.
+    max_speed_mm_s: float = 0.0
+    max_reverse_mm: float = 0.0
+    _peak_mm: float | None = None
 
     def close(self, node: PlantNode, safe_stopped: Callable[[float], bool]) -> str | None:
         """Integrate the cycle; the run's outcome if it ends here, else ``None``."""
         node.integrate()
         plant = self.plant
+        position = plant.state.position_mm
+        self.max_speed_mm_s = max(self.max_speed_mm_s, abs(plant.state.body_speed_m_s) * 1e3)
+        if self._peak_mm is not None or not node.drive.brake:
+            self._peak_mm = max(self._peak_mm or position, position)
+            self.max_reverse_mm = max(self.max_reverse_mm, self._peak_mm - position)
         if plant.finished:
             return "completed"
         if safe_stopped(plant.time_s):
@@ -144,7 +154,7 @@ def run_lockstep(
         ends = CycleEnd(plant, travel, progress)
 
         def safe_stopped(now: float) -> bool:
-            return watch.update(firmware, now, plant, host)
+            return watch.update(firmware, now, host)
 
         outcome = "timeout"
         missed = 0
@@ -172,9 +182,9 @@ def run_lockstep(
     wall = time.perf_counter() - wall0
     report = build_report(scenario, setup, outcome, host.first_command_s, firmware, wall)
     extra: dict[str, Any] = {}
-    report["safety"] = watch.safety()
+    report["safety"] = safety_figures(ends)
     if injector is not None:
-        extra = watch.summary(injector, firmware, plant_node)
+        extra = watch.summary(injector, firmware, plant_node, ends)
         report["faults"] = extra
     return RunResult(report, collector, network, firmware, extra)
 
@@ -298,6 +308,12 @@ def build_report(scenario: Scenario, setup: RunSetup, outcome: str,
     return report
 
 
+def safety_figures(ends: CycleEnd) -> dict[str, Any]:
+    """The report's ``safety`` section: the plant's true motion."""
+    return {"max_true_speed_mm_s": round(ends.max_speed_mm_s, 3),
+            "max_reverse_mm": round(ends.max_reverse_mm, 3)}
+
+
 class _FaultWatch:
     """Follows the firmware's state and the plant's true motion during a faulted run
     (simulated time only)."""
@@ -314,15 +330,12 @@ class _FaultWatch:
         self.fault_since: float | None = None
         self.fault: str = "NONE"
         self.fault_latched_s: float | None = None
-        self.max_speed_mm_s = 0.0
-        self.max_reverse_mm = 0.0
         self.drove_without_arm = False
-        self._peak_mm = -math.inf
         self._driving = False
         self._host_before = -math.inf  # last host command accepted before this step
 
-    def update(self, firmware: Firmware, now: float, plant: Plant, host: HostNode) -> bool:
-        self._truth(firmware, plant, host)
+    def update(self, firmware: Firmware, now: float, host: HostNode) -> bool:
+        self._drive_check(firmware, host)
         state = firmware.state.value
         if firmware.fault_latched and self.fault_latched_s is None:
             self.fault_latched_s = firmware.now
@@ -341,29 +354,16 @@ class _FaultWatch:
         self.fault_since = None
         return False
 
-    def _truth(self, firmware: Firmware, plant: Plant, host: HostNode) -> None:
-        """True speed, motion against the (forward) command, and drive without ARM."""
-        position = plant.state.position_mm
-        self.max_speed_mm_s = max(self.max_speed_mm_s, abs(plant.state.body_speed_m_s) * 1e3)
-        if host.first_command_s is not None:
-            self._peak_mm = max(self._peak_mm, position)
-            self.max_reverse_mm = max(self.max_reverse_mm, self._peak_mm - position)
+    def _drive_check(self, firmware: Firmware, host: HostNode) -> None:
+        """Whether the motor began to drive when the operator's last action was not an
+        ARM (no ARM yet, or a DISARM since)."""
         driving = firmware.state in (State.RUNNING, State.STOPPING)
         if driving and not self._driving and (not host.actions or host.actions[-1][1] != "ARM"):
             self.drove_without_arm = True
         self._driving = driving
 
-    def safety(self) -> dict[str, Any]:
-        """The run's safety figures from the plant's true motion."""
-        return {
-            "fault_latched_s": self.fault_latched_s,
-            "max_true_speed_mm_s": round(self.max_speed_mm_s, 3),
-            "max_reverse_mm": round(self.max_reverse_mm, 3),
-            "drove_without_arm": self.drove_without_arm,
-        }
-
     def summary(self, injector: FaultInjector, firmware: Firmware,
-                plant_node: PlantNode) -> dict[str, Any]:
+                plant_node: PlantNode, ends: CycleEnd) -> dict[str, Any]:
         left = self.left_running_s
         stats = injector.stats
         first = injector.first_injection_s
@@ -385,8 +385,7 @@ class _FaultWatch:
             "fault_latched_s": self.fault_latched_s,
             "time_to_fault_s": None if self.fault_latched_s is None or first is None
             else round(max(0.0, self.fault_latched_s - first), 4),
-            "max_true_speed_mm_s": round(self.max_speed_mm_s, 3),
-            "max_reverse_mm": round(self.max_reverse_mm, 3),
+            **safety_figures(ends),
             "drove_without_arm": self.drove_without_arm,
             "left_running_s": left,
             "fault_at_stop": self.fault,

@@ -23,7 +23,7 @@ sys.path.insert(0, str(ROOT))
 
 from dbc import load_codec  # noqa: E402
 from hil.campaign import row_for  # noqa: E402
-from hil.faults import BUILTIN_PLANS, load_plan  # noqa: E402
+from hil.faults import BUILTIN_PLANS, FaultPlan, load_plan  # noqa: E402
 from hil.lockstep import Scenario, run_lockstep  # noqa: E402
 from sim_plant import PAPER_ROBOT  # noqa: E402
 
@@ -53,16 +53,18 @@ def clean_case(differential: str, mu: float, seed: int) -> dict[str, Any]:
                                    orientation_deg=mu))
     r = result.report
     return {"differential": differential, "mu": mu, "seed": seed, "outcome": r["outcome"],
-            "fault": r["firmware"]["fault"], **r["safety"]}
+            "fault": r["firmware"]["fault"], **r["safety"]}  # true speed and reverse
 
 
 def scenario_case(name: str, seed: int) -> dict[str, Any]:
     spec = dict(SCENARIOS[name])
     params = replace(PAPER_ROBOT, **spec.pop("params", {}))
-    r = run_lockstep(Scenario(seed=seed, params=params, **spec)).report
+    # the empty plan: nothing injected, but the report gets its faults section
+    r = run_lockstep(Scenario(seed=seed, params=params, faults=FaultPlan("none"),
+                              **spec)).report
     return {"scenario": name, "seed": seed, "outcome": r["outcome"],
             "fault": r["firmware"]["fault"], "final_position_mm": r["final_position_mm"],
-            **r["safety"]}
+            "fault_latched_s": r["faults"]["fault_latched_s"], **r["safety"]}
 
 
 def run(jobs: Iterable[tuple[Any, ...]], workers: int) -> list[dict[str, Any]]:
