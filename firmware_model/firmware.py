@@ -297,6 +297,7 @@ class Firmware:
     def _implausible(self, d: Decoded) -> str | None:
         """Why the content of a fresh-looking frame cannot be true (None: it can)."""
         span, plaus, sig = self._in.span_s, self.plausibility, d.signals
+        plaus.braking = not self._driving
         if d.name == "HOST_Command":
             request = self._request_of.get(int(sig["Request"]), Request.NONE)
             token = int(sig.get("ArmToken", 0))

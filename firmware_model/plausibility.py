@@ -109,12 +109,16 @@ class _Sensor:
     speed_mm_s: float = 0.0
     fresh: bool = False  # a sample arrived since the last control step
 
-    def jump(self, total_mm: float, span_s: float) -> float:
-        """|change of speed| the sample would imply (0 for the first sample, and after a
-        gap too long to judge: the speed is then taken afresh)."""
+    def jump(self, total_mm: float, span_s: float, braking: bool) -> float:
+        """|change of speed| the sample would imply (0 for the first sample, after a gap
+        too long to judge, where the speed is taken afresh, and, under the brake, for a
+        slowing towards a standstill: the self-locking worm stops the drive at once)."""
         if self.total_mm is None or span_s <= 0.0 or span_s > MAX_JUDGED_SPAN_S:
             return 0.0
-        return abs((total_mm - self.total_mm) / span_s - self.speed_mm_s)
+        speed = (total_mm - self.total_mm) / span_s
+        if braking and abs(speed) <= abs(self.speed_mm_s) and speed * self.speed_mm_s >= 0.0:
+            return 0.0
+        return abs(speed - self.speed_mm_s)
 
     def take(self, total_mm: float, span_s: float) -> None:
         if self.total_mm is not None and span_s > 0.0:
@@ -147,6 +151,8 @@ class Plausibility:
         self.odometer = None if cal.odometer_mm_per_count is None else \
             _Sensor(cal.odometer_mm_per_count)
         self.current_a = 0.0
+        #: The motor command in force is BRAKE (set by the firmware before each frame).
+        self.braking = True
         self._identity_ref: float | None = None
         self._identity_bad = 0
         self._overspeed = 0
@@ -166,7 +172,7 @@ class Plausibility:
         signature of a frozen sensor; otherwise it is stale data)."""
         for k, (sensor, count) in enumerate(zip(sensors, counts, strict=True)):
             total = count * sensor.mm_per_count
-            if sensor.jump(total, span_s) > limit:
+            if sensor.jump(total, span_s, self.braking) > limit:
                 name = what if len(sensors) == 1 else f"{what} {'ABC'[k]}"
                 if total == sensor.total_mm:
                     return f"{name}: stopped dead from {sensor.speed_mm_s:.1f} mm/s: {STUCK}"

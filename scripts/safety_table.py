@@ -67,12 +67,16 @@ def scenario_case(name: str, seed: int) -> dict[str, Any]:
             "fault_latched_s": r["faults"]["fault_latched_s"], **r["safety"]}
 
 
-def run(jobs: Iterable[tuple[Any, ...]], workers: int) -> list[dict[str, Any]]:
+def run(jobs: Iterable[tuple[Any, ...]], workers: int, out: Path | None) -> list[dict[str, Any]]:
+    """Run the cases; each finished row is appended to ``out`` (JSON lines) at once."""
     rows = []
     with ProcessPoolExecutor(max_workers=workers) as pool:
         futures = [pool.submit(fn, *args) for fn, *args in jobs]
         for k, future in enumerate(as_completed(futures), 1):
             rows.append(future.result())
+            if out is not None:
+                with out.open("a", encoding="utf-8") as f:
+                    f.write(json.dumps(rows[-1]) + "\n")
             print(f"  {k}/{len(futures)} cases", file=sys.stderr, flush=True)
     return rows
 
@@ -148,27 +152,37 @@ def main() -> int:
                         help="seeds of the fault-free runs (default: --seeds)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--only", choices=("plans", "clean", "scenarios"), action="append")
-    parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--plans", nargs="+", default=list(BUILTIN_PLANS), metavar="PLAN")
+    parser.add_argument("--json", type=Path, default=None,
+                        help="append every row to this file as a JSON line")
+    parser.add_argument("--from-json", type=Path, default=None,
+                        help="print the tables of rows already in this file; run nothing")
     args = parser.parse_args()
     only = set(args.only or ("plans", "clean", "scenarios"))
+    if args.from_json is not None:
+        rows = [json.loads(line) for line in
+                args.from_json.read_text(encoding="utf-8").splitlines() if line]
+        print_tables(rows, only)
+        return 0
     jobs: list[tuple[Any, ...]] = []
     if "plans" in only:
-        jobs += [(plan_case, p, s) for p in BUILTIN_PLANS for s in args.seeds]
+        jobs += [(plan_case, p, s) for p in args.plans for s in args.seeds]
     if "clean" in only:
         jobs += [(clean_case, d, mu, s) for d in DIFFERENTIALS for mu in (0.0, 30.0, 60.0)
                  for s in (args.clean_seeds or args.seeds)]
     if "scenarios" in only:
         jobs += [(scenario_case, n, 1) for n in SCENARIOS]
-    rows = run(jobs, args.workers)
-    if args.json is not None:
-        args.json.write_text(json.dumps(rows, indent=1))
+    print_tables(run(jobs, args.workers, args.json), only)
+    return 0
+
+
+def print_tables(rows: list[dict[str, Any]], only: set[str]) -> None:
     if "plans" in only:
         print(plan_table([r for r in rows if "plan" in r]), end="\n\n")
     if "clean" in only:
         print(clean_table([r for r in rows if "differential" in r]), end="\n\n")
     if "scenarios" in only:
         print(scenario_table([r for r in rows if "scenario" in r]))
-    return 0
 
 
 if __name__ == "__main__":

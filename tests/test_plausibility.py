@@ -139,3 +139,16 @@ def test_free_fall_is_sliding(drv):
     took = until_fault(drv)
     assert took is not None and took <= 0.08
     assert drv.fw.fault is Fault.SLIDING
+
+
+def test_the_brakes_stopping_the_drive_at_once_is_not_a_stale_frame(drv):
+    """Braked at once (OVERCURRENT), the worm stops the drive within a period: the
+    samples that show it are genuine, not refused."""
+    drv.current = 10.0
+    until_fault(drv)
+    assert drv.fw.fault is Fault.OVERCURRENT and drv.fw.state is State.FAULT
+    rejected = drv.fw.counters.rejected
+    drv.shaft_step = 0  # stopped dead
+    for _ in range(5):
+        drv.cycle_frames(0)
+    assert drv.fw.counters.rejected == rejected
