@@ -23,11 +23,13 @@ from dbc import Codec, load_codec
 from hil.faults import FaultPlan, with_start
 from hil.lockstep import RunResult, Scenario, run_lockstep
 
-COLUMNS = ("plan", "seed", "injected", "injected_accepted", "injected_rejected",
+COLUMNS = ("plan", "seed", "injected", "injected_accepted", "injected_accepted_driving",
+           "injected_rejected",
            "collateral_rejected", "corrupted_accepted", "outcome", "fault", "time_to_fault_s",
            "time_to_safe_state_s", "max_true_speed_mm_s", "max_reverse_mm",
            "drove_without_arm", "odometry_distance_error_percent")
-HEADER = ("plan", "seed", "injected", "inj ok", "inj rej", "collateral", "corrupt ok", "outcome",
+HEADER = ("plan", "seed", "injected", "inj ok", "ok driving", "inj rej", "collateral",
+          "corrupt ok", "outcome",
           "fault", "t fault [s]", "t safe [s]", "max v [mm/s]", "reverse [mm]",
           "no-ARM drive", "odo err %")
 
@@ -68,6 +70,7 @@ def row_for(plan: FaultPlan, result: RunResult, scenario: Scenario) -> dict[str,
         "injected": f["injected"],
         "injected_frames": f["injected_frames"],
         "injected_accepted": f["injected_accepted"],
+        "injected_accepted_driving": f["injected_accepted_driving"],
         "injected_rejected": f["injected_rejected"],
         "collateral_rejected": f["collateral_rejected"],
         "rejected": f["rejected_firmware"] + f["rejected_plant"],
@@ -104,7 +107,8 @@ def run_campaign(plans: Sequence[FaultPlan], base: Scenario, start_s: float | No
     return rows
 
 
-def _cell(value: Any) -> str:
+def cell(value: Any) -> str:
+    """A table cell: '-' for None, floats to 3 decimals."""
     if value is None:
         return "-"
     if isinstance(value, float):
@@ -114,7 +118,7 @@ def _cell(value: Any) -> str:
 
 def format_campaign(rows: Sequence[dict[str, Any]]) -> str:
     header = HEADER
-    table = [header] + [tuple(_cell(r[c]) for c in COLUMNS) for r in rows]
+    table = [header] + [tuple(cell(r[c]) for c in COLUMNS) for r in rows]
     widths = [max(len(line[k]) for line in table) for k in range(len(header))]
     out = ["  ".join(cell.ljust(w) for cell, w in zip(line, widths, strict=True)).rstrip()
            for line in table]

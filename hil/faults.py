@@ -305,6 +305,8 @@ class FaultStats:
     #: ... and what the receivers' checks did with them and with the genuine frames
     #: (counted only where every node's bus is wrapped on one in-process virtual bus).
     injected_accepted: int = 0
+    #: ... of which while the motor was driven (what a stale frame could steer)
+    injected_accepted_driving: int = 0
     injected_rejected: int = 0
     collateral_rejected: int = 0
 
@@ -352,6 +354,8 @@ class FaultInjector:
         self._receivers: list[FaultyBus] = []
         #: Set by a runner whose every node is wrapped on one in-process virtual bus.
         self.track_receivers = False
+        #: Whether the motor is being driven (set by the runner each cycle).
+        self.driving = False
         #: Plan time of the first fault actually injected (None: none yet).
         self.first_injection_s: float | None = None
 
@@ -569,6 +573,8 @@ class FaultyBus(can.BusABC):
         self.injector.accept_hook(msg)
         if self.last_injected:
             self.injector.stats.injected_accepted += 1
+            if self.injector.driving:
+                self.injector.stats.injected_accepted_driving += 1
 
     def rejected(self, msg: can.Message) -> None:
         """For a node's ``on_reject``: the frame last received was refused."""

@@ -161,6 +161,8 @@ def run_lockstep(
         for _ in range(max_cycles):
             plant_node.send_cycle()
             host.poll()
+            if injector is not None:
+                injector.driving = firmware.state in (State.RUNNING, State.STOPPING)
             firmware.poll()
             try:
                 plant_node.wait_command(timeout_s=0.0 if interface == "virtual" else 1.0)
@@ -376,6 +378,7 @@ class _FaultWatch:
             "injected_by_kind": dict(sorted(stats.injected.items())),
             "injected_frames": stats.injected_frames,
             "injected_accepted": stats.injected_accepted,
+            "injected_accepted_driving": stats.injected_accepted_driving,
             "injected_rejected": stats.injected_rejected,
             "collateral_rejected": stats.collateral_rejected,
             "rejected_firmware": firmware.counters.rejected,

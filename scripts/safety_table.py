@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from dbc import load_codec  # noqa: E402
-from hil.campaign import row_for  # noqa: E402
+from hil.campaign import cell, row_for  # noqa: E402
 from hil.faults import BUILTIN_PLANS, FaultPlan, load_plan  # noqa: E402
 from hil.lockstep import Scenario, run_lockstep  # noqa: E402
 from sim_plant import PAPER_ROBOT  # noqa: E402
@@ -81,17 +81,10 @@ def run(jobs: Iterable[tuple[Any, ...]], workers: int, out: Path | None) -> list
     return rows
 
 
-def _fmt(value: Any) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, float):
-        return f"{value:.3f}"
-    return str(value)
-
-
 def plan_table(rows: list[dict[str, Any]]) -> str:
     out = ["| plan | seeds | outcomes | faults latched | max t fault [s] | max t safe [s] "
-           "| injected (ok / rejected) | collateral | max true speed [mm/s] "
+           "| injected frames (ok / ok while driving / rejected) | collateral "
+           "| max true speed [mm/s] "
            "| max reverse [mm] | drove without ARM |",
            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for plan in BUILTIN_PLANS:
@@ -107,13 +100,14 @@ def plan_table(rows: list[dict[str, Any]]) -> str:
         out.append("| " + " | ".join([
             plan, str(len(mine)), ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items())),
             ", ".join(sorted({r["fault"] for r in mine})),
-            _fmt(max(times) if times else None), _fmt(max(safe) if safe else None),
+            cell(max(times) if times else None), cell(max(safe) if safe else None),
             f"{sum(r['injected_frames'] for r in mine)} "
             f"({sum(r['injected_accepted'] for r in mine)} / "
+            f"{sum(r.get('injected_accepted_driving', 0) for r in mine)} / "
             f"{sum(r['injected_rejected'] for r in mine)})",
             str(sum(r["collateral_rejected"] for r in mine)),
-            _fmt(max(r["max_true_speed_mm_s"] for r in mine)),
-            _fmt(max(r["max_reverse_mm"] for r in mine)),
+            cell(max(r["max_true_speed_mm_s"] for r in mine)),
+            cell(max(r["max_reverse_mm"] for r in mine)),
             str(any(r["drove_without_arm"] for r in mine)).lower()]) + " |")
     return "\n".join(out)
 
@@ -130,8 +124,8 @@ def clean_table(rows: list[dict[str, Any]]) -> str:
             out.append(f"| {diff} | {mu:g} | {len(mine)} | "
                        f"{sum(r['outcome'] == 'completed' for r in mine)} | "
                        f"{', '.join(faults)} | "
-                       f"{_fmt(max(r['max_true_speed_mm_s'] for r in mine))} | "
-                       f"{_fmt(max(r['max_reverse_mm'] for r in mine))} |")
+                       f"{cell(max(r['max_true_speed_mm_s'] for r in mine))} | "
+                       f"{cell(max(r['max_reverse_mm'] for r in mine))} |")
     return "\n".join(out)
 
 
@@ -140,8 +134,8 @@ def scenario_table(rows: list[dict[str, Any]]) -> str:
            "| final position [mm] |", "| --- | --- | --- | --- | --- | --- | --- |"]
     for r in sorted(rows, key=lambda r: (r["scenario"], r["seed"])):
         out.append(f"| {r['scenario']} | {r['seed']} | {r['outcome']} | {r['fault']} | "
-                   f"{_fmt(r['fault_latched_s'])} | {_fmt(r['max_reverse_mm'])} | "
-                   f"{_fmt(r['final_position_mm'])} |")
+                   f"{cell(r['fault_latched_s'])} | {cell(r['max_reverse_mm'])} | "
+                   f"{cell(r['final_position_mm'])} |")
     return "\n".join(out)
 
 
