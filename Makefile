@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench clean
+.PHONY: run test lint bench clean c-test
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -25,5 +25,20 @@ lint: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m mypy
 
+## c-test: the MCU's C codec: C generated from the DBC by cantools, compiled with -Werror,
+## decodes a recorded run as Python does, re-packs it byte for byte, checks the E2E vectors
+C_TEST_CC ?= gcc
+CFLAGS_C_TEST := -std=c99 -Wall -Wextra -Wpedantic -Werror -O2
+C_BUILD ?= build/c
+c-test: $(STAMP)
+	rm -rf $(C_BUILD)
+	mkdir -p $(C_BUILD)
+	$(PY) -m cantools generate_c_source --database-name inpipe -o $(C_BUILD) dbc/inpipe.dbc
+	$(VENV)/bin/inpipe run -q --network tests/data/short.toml --log $(C_BUILD)/run.log > /dev/null
+	$(PY) -m dbc.c_export $(C_BUILD)/run.log $(C_BUILD)
+	$(C_TEST_CC) $(CFLAGS_C_TEST) -I$(C_BUILD) -Idbc/c -o $(C_BUILD)/codec_test dbc/c/codec_test.c \
+		dbc/c/e2e_p01.c $(C_BUILD)/inpipe.c $(C_BUILD)/codec_table.c
+	$(C_BUILD)/codec_test $(C_BUILD)/run.log $(C_BUILD)/expected.txt dbc/c/e2e_p01_vectors.txt
+
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(C_BUILD) $(VENV) .pytest_cache .mypy_cache .ruff_cache
