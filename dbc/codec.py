@@ -111,6 +111,13 @@ class Codec:
             }
             for m in self.db.messages
         }
+        self._units = {m.name: {s.name: s.unit or "" for s in m.signals}
+                       for m in self.db.messages}
+        self._choice_names = {
+            m.name: {s.name: {int(k): str(v) for k, v in s.choices.items()}
+                     for s in m.signals if s.choices}
+            for m in self.db.messages
+        }
         self._limits = {
             m.name: {
                 s.name: (s.minimum, s.maximum)
@@ -163,8 +170,19 @@ class Codec:
             raise ValueError(f"{name}.{signal} is not a wrapping signal") from None
 
     def choices(self, name: str, signal: str) -> dict[int, str]:
-        sig = self._by_name[name].get_signal_by_name(signal)
-        return {int(k): str(v) for k, v in (sig.choices or {}).items()}
+        return dict(self._choice_names[name].get(signal, {}))
+
+    def unit(self, name: str, signal: str) -> str:
+        """The signal's unit as the DBC writes it ("" for none)."""
+        return self._units[name][signal]
+
+    def value_text(self, name: str, signal: str, value: Value) -> str:
+        """A decoded value as a person reads it: the choice name where the DBC names the
+        value (``RUNNING``), else the number (10 significant digits)."""
+        named = self._choice_names[name].get(signal)
+        if named is not None and float(value).is_integer() and int(value) in named:
+            return named[int(value)]
+        return f"{value:.10g}" if isinstance(value, float) else str(value)
 
     # -- encoding ----------------------------------------------------------------------
     def encode(self, name: str, signals: Mapping[str, Value], counter: int | None = None) -> bytes:

@@ -209,8 +209,10 @@ def run_plant(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = No
             if end is not None:
                 outcome = end
                 break
-    finally:
-        setup.recorder.close()
+    except BaseException:
+        setup.recorder.abort()
+        raise
+    setup.recorder.close()
     wall = time.perf_counter() - wall0
     firmware: FirmwareOutcome = watch
     report = build_report(scenario, setup, outcome, watch.first_command_s, firmware, wall)

@@ -278,10 +278,10 @@ class ReplayResult:
 
 
 def read_log(path: Path) -> Iterator[can.Message]:
-    """The frames of a python-can log (.log candump, .asc, .blf)."""
-    if not path.is_file():
-        raise ConfigError(f"{path}: log file not found")
-    yield from can.LogReader(str(path))
+    """The frames of a log in any format python-can reads (:mod:`hil.logfiles`)."""
+    from hil.logfiles import read_frames
+
+    yield from read_frames(path)
 
 
 def replay_frames(frames: Iterable[can.Message], firmware_config: Any,
@@ -316,6 +316,10 @@ def replay_frames(frames: Iterable[can.Message], firmware_config: Any,
     return ReplayResult(live, replayed, collector)
 
 
+def _num(value: float | None, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
 def format_estimation(report: dict[str, Any]) -> str:
     """One block of text for the run's ``estimation`` section."""
     est = report.get("estimation") or {}
@@ -333,8 +337,8 @@ def format_estimation(report: dict[str, Any]) -> str:
         f"{est['common_mode_observable_fraction'] * 100.0:.0f} %",
         f"  detection latency [s] {tracks(est['detection_latency_s'], 1.0, 3)}; false alarms "
         f"{est['false_alarms']}; mean NEES {est['nees_mean']}",
-        f"  distance error {est['distance_error_percent']:+.3f} % (naive odometry "
-        f"{est['naive_distance_error_percent']:+.3f} %), final one-sigma "
-        f"{est['final_distance_std_mm']:.1f} mm",
+        f"  distance error {_num(est['distance_error_percent'], '+.3f')} % (naive "
+        f"odometry {_num(est['naive_distance_error_percent'], '+.3f')} %), final one-sigma "
+        f"{_num(est['final_distance_std_mm'], '.1f')} mm",
     ]
     return "\n".join(lines)

@@ -113,15 +113,28 @@ def run_lockstep(
     log_path: Path | None = None,
     codec: Codec | None = None,
     progress: Progress | None = None,
+    bitrate: int | None = None,
 ) -> RunResult:
-    """Run ``scenario`` to its end in lockstep and return the report."""
+    """Run ``scenario`` to its end in lockstep and return the report (``bitrate`` goes
+    to the interfaces that set one). The log replaces ``log_path`` only when the run
+    ends; a run that raises leaves an existing file there as it was."""
     setup = prepare_run(scenario, codec, log_path)
+    try:
+        return _run_lockstep(scenario, setup, interface, channel, progress, bitrate)
+    except BaseException:
+        setup.recorder.abort()
+        raise
+
+
+def _run_lockstep(scenario: Scenario, setup: RunSetup, interface: str, channel: str | None,
+                  progress: Progress | None, bitrate: int | None) -> RunResult:
     codec, network, params, plant, period = (setup.codec, setup.network, setup.params,
                                              setup.plant, setup.period)
     collector, recorder = setup.collector, setup.recorder
     if interface == "virtual" and channel is None:
         channel = fresh_virtual_channel()
-    buses = [open_bus(interface, channel, receive_own_messages=False) for _ in range(3)]
+    buses = [open_bus(interface, channel, bitrate, receive_own_messages=False)
+             for _ in range(3)]
     injector = None
     if scenario.faults is not None:  # own RNG stream: the plant's noise stays the same
         injector = FaultInjector(scenario.faults, np.random.default_rng([scenario.seed, 5]),
@@ -164,7 +177,7 @@ def run_lockstep(
     finally:
         for bus in buses:
             bus.shutdown()
-        recorder.close()
+    recorder.close()
     wall = time.perf_counter() - wall0
     report = build_report(scenario, setup, outcome, host.first_command_s, firmware, wall)
     extra: dict[str, Any] = {}

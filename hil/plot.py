@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from inpipe.errors import ConfigError
 from sim_plant.params import TRACKS
 
 if TYPE_CHECKING:
@@ -16,6 +17,14 @@ if TYPE_CHECKING:
 #: Window of the speed estimate from encoder counts in the plot.
 SPEED_WINDOW_CYCLES = 5
 COLOURS = ("tab:blue", "tab:orange", "tab:green")
+
+
+def require_matplotlib() -> None:
+    """A one-line :class:`ConfigError` when matplotlib (the ``plot`` extra) is missing."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise ConfigError("--plot needs matplotlib: pip install 'inpipe[plot]'") from None
 
 
 def plot_run(result: RunResult, path: Path) -> None:

@@ -1,7 +1,7 @@
-"""Where every frame of a run goes: python-can's log writers, and the report collector.
+"""Where every frame of a run goes: the log writer, and the report collectors.
 
 Frames are stamped with simulated time by the clock owner (the plant node) before they
-get here, so a log written here is the same bytes for the same seed.
+get here, so a log written here is the same bytes for the same seed (hil.logfiles).
 """
 
 from __future__ import annotations
@@ -11,49 +11,43 @@ from typing import Protocol
 
 import can
 
-from inpipe.errors import ConfigError
+from hil.logfiles import LOG_CHANNEL, LogWriter
 
-LOG_SUFFIXES = (".log", ".asc", ".blf")
-#: Channel name written into logs (candump's interface column); fixed so that logs of
-#: the same seed are identical whatever interface carried the run.
-LOG_CHANNEL = "inpipe"
+__all__ = ["LOG_CHANNEL", "FrameSink", "Recorder", "open_log"]
 
 
 class FrameSink(Protocol):
     def on_message_received(self, msg: can.Message) -> None: ...
 
 
-def open_log(path: Path) -> can.Listener:
-    """A python-can writer chosen by suffix (.log candump, .asc, .blf)."""
-    if path.suffix.lower() not in LOG_SUFFIXES:
-        raise ConfigError(f"{path}: log suffix must be one of {', '.join(LOG_SUFFIXES)}")
-    if path.parent and not path.parent.is_dir():
-        raise ConfigError(f"{path}: folder {path.parent} does not exist")
-    try:
-        with open(path, "ab"):
-            pass
-        return can.Logger(str(path))
-    except OSError as err:
-        raise ConfigError(f"{path}: cannot write log: {err.strerror}") from None
+def open_log(path: Path) -> LogWriter:
+    """A run's log writer, format by suffix (see :mod:`hil.logfiles`)."""
+    return LogWriter(path)
 
 
 class Recorder:
     """Fans each stamped frame out to its sinks (log writer, report collector...)."""
 
-    def __init__(self, sinks: list[FrameSink], log: can.Listener | None = None) -> None:
+    def __init__(self, sinks: list[FrameSink], log: LogWriter | None = None) -> None:
         self.sinks = sinks
         self.log = log
         self.frames = 0
 
     def record(self, msg: can.Message) -> None:
         self.frames += 1
-        msg.channel = LOG_CHANNEL
         if self.log is not None:
             self.log.on_message_received(msg)
         for sink in self.sinks:
             sink.on_message_received(msg)
 
     def close(self) -> None:
+        """Finish the log: it replaces the file at its path."""
         if self.log is not None:
-            self.log.stop()
-            self.log = None
+            log, self.log = self.log, None
+            log.stop()
+
+    def abort(self) -> None:
+        """Drop the log of a failed run: an existing file at its path stays as it was."""
+        if self.log is not None:
+            log, self.log = self.log, None
+            log.discard()

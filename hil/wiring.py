@@ -10,6 +10,7 @@ from typing import Any
 
 from dbc import Codec
 from firmware_model import FirmwareConfig, RobotCalibration
+from inpipe.errors import ConfigError
 from sim_plant.params import RobotParams
 
 
@@ -33,5 +34,15 @@ def control_period_s(codec: Codec) -> float:
 
 
 def firmware_config_from(params: RobotParams, codec: Codec, **overrides: Any) -> FirmwareConfig:
-    return FirmwareConfig(calibration=calibration_from(params),
-                          control_period_s=control_period_s(codec), **overrides)
+    """The firmware's configuration; a :class:`ConfigError` when the robot's nominal
+    track speed (the speed the host commands) is beyond the firmware's speed limit, which
+    would clamp every command."""
+    config = FirmwareConfig(calibration=calibration_from(params),
+                            control_period_s=control_period_s(codec), **overrides)
+    nominal = params.nominal_track_speed_mm_s
+    if not nominal <= config.max_speed_mm_s:
+        raise ConfigError(
+            f"the robot's nominal track speed {nominal:.4g} mm/s (input_speed_rpm / "
+            f"differential_ratio x pi sprocket_diameter_mm) is beyond the firmware's "
+            f"limit of {config.max_speed_mm_s:g} mm/s")
+    return config

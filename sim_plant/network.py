@@ -256,6 +256,19 @@ _BEND = {"name", "kind", "angle_deg", "radius_mm", "plane_deg"}
 _PATCH = {"segment", "start_mm", "length_mm", "center_deg", "width_deg", "friction"}
 
 
+_INTEGER_PARAMS = {f.name for f in dataclasses.fields(RobotParams) if f.type in (int, "int")}
+
+
+def _robot_value(reader: _Reader, key: str) -> float | int:
+    """A ``[robot]`` value; integral for the integer parameters (counts per rev...)."""
+    value = reader.number(key, minimum=0.0)
+    if key not in _INTEGER_PARAMS:
+        return value
+    if not value.is_integer():
+        raise reader.fail(key, f"expected an integer, got {value:g}")
+    return int(value)
+
+
 def resolve_network_path(name_or_path: str | Path) -> Path:
     """A path as given, or a bare name (``paper``) from the built-in networks folder."""
     path = Path(name_or_path)
@@ -310,6 +323,14 @@ def load_network(name_or_path: str | Path) -> Network:
                 raise reader.fail("radius_mm", f"bend radius {bend_radius:g} mm must exceed "
                                   f"the pipe inner radius {radius:g} mm")
             plane = reader.number("plane_deg", default=0.0)
+            if abs(plane) > 360.0:
+                raise reader.fail("plane_deg", f"must be within -360..360 degrees, got "
+                                  f"{plane:g}")
+            most = 360.0 - 2.0 * math.degrees(math.asin(radius / bend_radius))
+            if angle >= most:
+                raise reader.fail("angle_deg", f"a {angle:g} degree bend of radius "
+                                  f"{bend_radius:g} mm runs into its own pipe (radius "
+                                  f"{radius:g} mm): it must be below {most:.1f} degrees")
             seg = Segment(name, kind, s, math.radians(angle) * bend_radius, bend_radius,
                           angle, plane)
         else:
@@ -351,7 +372,7 @@ def load_network(name_or_path: str | Path) -> Network:
     known = {f.name for f in dataclasses.fields(RobotParams)}
     reader = _Reader(path, "[robot]", robot)
     reader.check_keys(known)
-    overrides = {key: reader.number(key, minimum=0.0) for key in robot}
+    overrides = {key: _robot_value(reader, key) for key in robot}
     name = raw.get("name", path.stem)
     if not isinstance(name, str):
         raise top.fail("name", "expected a string")

@@ -110,7 +110,8 @@ class RobotParams:
         positive = (
             "robot_length_mm", "sprocket_diameter_mm", "differential_ratio", "mass_kg",
             "module_stiffness_n_per_mm", "motor_resistance_ohm", "motor_inductance_h",
-            "worm_ratio", "shaft_encoder_cpr", "sprocket_encoder_cpr", "substeps_per_period",
+            "worm_ratio", "shaft_encoder_cpr", "supply_voltage_v", "input_speed_rpm",
+            "motor_torque_constant_nm_per_a", "sprocket_encoder_cpr", "substeps_per_period",
             "contact_length_mm", "traction_slip_scale", "slip_reference_speed_mm_s",
             "rolling_reference_speed_mm_s", "worm_friction_speed_rad_s",
             "odometer_wheel_diameter_mm", "odometer_encoder_cpr",
@@ -118,7 +119,23 @@ class RobotParams:
         for name in positive:
             if getattr(self, name) <= 0:
                 raise ConfigError(f"parameter {name}: must be positive")
+        if self.spring_preload_mm > self.spring_max_mm:
+            raise ConfigError(
+                f"parameter spring_preload_mm: {self.spring_preload_mm:g} mm is beyond the "
+                f"linkage's maximum compression spring_max_mm = {self.spring_max_mm:g} mm")
+        if self.input_speed_rpm > self.no_load_input_speed_rpm:
+            raise ConfigError(
+                f"parameter input_speed_rpm: {self.input_speed_rpm:g} rpm is beyond the "
+                f"motor's no-load speed at the input shaft, "
+                f"{self.no_load_input_speed_rpm:.4g} rpm (supply_voltage_v / "
+                "motor_torque_constant_nm_per_a / worm_ratio)")
         return self
+
+    @property
+    def no_load_input_speed_rpm(self) -> float:
+        """Input-shaft speed of the unloaded motor at the supply voltage."""
+        motor_rad_s = self.supply_voltage_v / self.motor_torque_constant_nm_per_a
+        return motor_rad_s / self.worm_ratio * 60.0 / (2.0 * math.pi)
 
     def with_overrides(self, overrides: dict[str, str]) -> RobotParams:
         """Apply ``name=value`` overrides (CLI ``--param``), checking names and types."""
@@ -128,12 +145,15 @@ class RobotParams:
             if name not in known:
                 raise ConfigError(f"unknown parameter {name!r}")
             try:
-                value: float | int = (
-                    int(text) if isinstance(getattr(self, name), int) else float(text)
-                )
+                value = float(text)
             except ValueError:
                 raise ConfigError(f"parameter {name}: {text!r} is not a number") from None
-            changes[name] = value
+            if isinstance(getattr(self, name), int):
+                if not value.is_integer():
+                    raise ConfigError(f"parameter {name}: {text!r} is not an integer")
+                changes[name] = int(value)
+            else:
+                changes[name] = value
         return dataclasses.replace(self, **changes).validate()
 
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim_plant.drivetrain import Drivetrain
+from sim_plant.fit import check_fits
 from sim_plant.geometry import GeometryModel, TrackGeometry
 from sim_plant.network import Network
 from sim_plant.odometer import OdometerWheel
@@ -63,8 +64,7 @@ class Plant:
         # its own child stream, so the other sensors' noise does not depend on it
         self.odometer = OdometerWheel(params, self.geometry.roll_deg[0], rng.spawn(1)[0])
         half = params.robot_length_mm / 2.0
-        if network.length_mm <= params.robot_length_mm:
-            raise ValueError(f"network {network.name!r} is shorter than the robot")
+        check_fits(params, network)
         self.start_mm = half
         self.end_mm = network.length_mm - half
         self.state = self.drivetrain.initial_state(self.start_mm)

@@ -67,3 +67,26 @@ class Driver:
             if d.name == name:
                 out.append(dict(d.signals))
         return out
+
+
+def sample_frames(n: int, codec: Codec | None = None) -> list[can.Message]:
+    """``n`` valid frames of the DBC (encoder, heartbeat, sync in turn), 1 ms apart, for
+    log-format tests that need frames but no run."""
+    from dbc import load_codec
+
+    codec = codec or load_codec()
+    e2e = E2EState()
+    out = []
+    for k in range(n):
+        kind = k % 3
+        if kind == 0:
+            msg = codec.message("PLANT_MotorEncoder", {"ShaftCount": k % 65536,
+                                                       "MotorCurrent": 0.5,
+                                                       "SupplyVoltage": 24.0}, e2e)
+        elif kind == 1:
+            msg = codec.message("FW_Heartbeat", {"State": 3, "Fault": 0}, e2e)
+        else:
+            msg = codec.message("SIM_Sync", {"SimTime": k * 1e-3, "Cycle": k})
+        msg.timestamp = k * 1e-3
+        out.append(msg)
+    return out

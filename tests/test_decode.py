@@ -1,36 +1,59 @@
-"""``inpipe decode LOG``: good lines decoded, bad lines reported by number, goes on."""
+"""``inpipe decode LOG``: every python-can format, choice names and units, bad frames
+reported by number, one-line errors for empty and foreign logs, quiet on a closed pipe."""
 
 from __future__ import annotations
 
+import io
+import os
+
 import can
+import pytest
 
 from dbc import E2EState
-from tests.test_cli import inpipe
+from hil.cli import main
+from hil.logfiles import FORMATS, GZ_FORMATS, LogWriter
 
 
-def write_log(codec, path, n=5):
-    writer = can.Logger(str(path))
+def frames(codec, n=5):
     e2e = E2EState()
+    out = []
     for k in range(n):
-        msg = codec.message("PLANT_MotorEncoder", {"ShaftCount": k, "MotorCurrent": 0.5,
-                                                   "SupplyVoltage": 24.0}, e2e, timestamp=k)
-        msg.channel = "inpipe"
-        writer.on_message_received(msg)
-    writer.stop()
+        out.append(codec.message("PLANT_MotorEncoder", {"ShaftCount": k, "MotorCurrent": 0.5,
+                                                        "SupplyVoltage": 24.0}, e2e,
+                                 timestamp=0.02 * k))
+        out.append(codec.message("FW_Heartbeat", {"State": 3, "Fault": 0}, e2e,
+                                 timestamp=0.02 * k + 0.001))
+    return out
 
 
-def test_decode_good_log(codec, tmp_path):
+def write_log(path, msgs):
+    log = LogWriter(path)
+    for msg in msgs:
+        log.on_message_received(msg)
+    log.stop()
+
+
+SUFFIXES = [s for s in FORMATS if s != ".mf4"] + [f"{s}.gz" for s in GZ_FORMATS]
+
+
+@pytest.mark.parametrize("suffix", SUFFIXES)
+def test_decode_every_format_with_names_and_units(codec, tmp_path, capsys, suffix):
+    log = tmp_path / f"run{suffix}"
+    write_log(log, frames(codec))
+    assert main(["decode", str(log)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 10
+    assert lines[0].startswith("0.000000 PLANT_MotorEncoder ")
+    assert "ShaftCount=0 counts" in lines[0] and "MotorCurrent=0.5 A" in lines[0]
+    assert "SupplyVoltage=24 V" in lines[0]
+    assert lines[1].startswith("0.001000 FW_Heartbeat ")
+    assert "State=RUNNING, Fault=NONE" in lines[1]  # choice names, not numbers
+    assert lines[8].startswith("0.080000 PLANT_MotorEncoder") and "ShaftCount=4" in lines[8]
+
+
+def test_decode_reports_bad_lines_and_goes_on(codec, tmp_path, capsys):
     log = tmp_path / "run.log"
-    write_log(codec, log)
-    out = inpipe("decode", str(log))
-    assert out.returncode == 0, out.stderr
-    lines = out.stdout.splitlines()
-    assert len(lines) == 5 and "PLANT_MotorEncoder" in lines[0] and "ShaftCount=4" in lines[4]
-
-
-def test_decode_reports_bad_lines_and_goes_on(codec, tmp_path):
-    log = tmp_path / "run.log"
-    write_log(codec, log)
+    write_log(log, frames(codec, 3))
     lines = log.read_text().splitlines()
     good = lines[1]
     head, rest = good.split("#")
@@ -41,19 +64,68 @@ def test_decode_reports_bad_lines_and_goes_on(codec, tmp_path):
     lines.insert(4, crc_bad)
     lines.append("(1.0) inpipe 7FF#00")
     log.write_text("\n".join(lines) + "\n")
-    out = inpipe("decode", str(log))
-    assert out.returncode == 1 and "Traceback" not in out.stderr
-    assert len(out.stdout.splitlines()) == 4
-    err = out.stderr.splitlines()
+    assert main(["decode", str(log)]) == 1
+    out = capsys.readouterr()
+    assert len(out.out.splitlines()) == 5
+    err = out.err.splitlines()
     assert any(f"{log}:2:" in e for e in err)
     assert any(f"{log}:4:" in e for e in err)
-    assert any(f"{log}:5:" in e and "CRC" in e for e in err)
-    assert any(f"{log}:8:" in e and "unknown frame ID" in e for e in err)
-    assert err[-1].endswith(f"4 bad line(s) in {log}")
+    assert any(f"{log}:5:" in e and "E2E CRC mismatch" in e for e in err)
+    assert any(f"{log}:9:" in e and "unknown frame ID" in e for e in err)
+    assert err[-1].endswith(f"4 bad frame(s) in {log}")
 
 
-def test_decode_missing_file_one_line(tmp_path):
-    out = inpipe("decode", str(tmp_path / "nope.log"))
-    assert out.returncode == 1 and out.stderr.count("\n") == 1
-    out = inpipe("decode", str(tmp_path / "x.asc"))
-    assert out.returncode == 1 and "only candump .log" in out.stderr
+def test_decode_reports_bad_frames_of_binary_formats_by_number(codec, tmp_path, capsys):
+    msgs = frames(codec, 2)
+    msgs[2] = can.Message(arbitration_id=msgs[2].arbitration_id, is_extended_id=False,
+                          data=bytes([msgs[2].data[0] ^ 0xFF]) + bytes(msgs[2].data[1:]))
+    log = tmp_path / "run.blf"
+    write_log(log, msgs)
+    assert main(["decode", str(log)]) == 1
+    out = capsys.readouterr()
+    assert len(out.out.splitlines()) == 3
+    assert f"{log} frame 3: PLANT_MotorEncoder: E2E CRC mismatch" in out.err
+
+
+@pytest.mark.parametrize(("content", "suffix", "needle"), [
+    (b"", ".log", "no frames (empty log)"),
+    (b"", ".blf", "no frames (empty log)"),
+    (b"(1.0) can0 123#0102\n(1.1) can0 124#0102030405060708\n", ".log",
+     "none of its 2 frame(s) decodes with inpipe.dbc"),
+    (bytes(range(256)) * 8, ".blf", "not a readable blf log"),
+    (b"not gzip", ".log.gz", "not a readable log"),
+    (b"x", ".txt", "log suffix must be one of"),
+])
+def test_decode_bad_logs_one_line(tmp_path, capsys, content, suffix, needle):
+    log = tmp_path / f"bad{suffix}"
+    log.write_bytes(content)
+    assert main(["decode", str(log)]) == 1
+    err = capsys.readouterr().err
+    assert needle in err and err.count("\n") == 1
+
+
+def test_decode_foreign_log_is_one_line_not_one_per_frame(tmp_path, capsys):
+    log = tmp_path / "other.log"
+    log.write_text("".join(f"({k}.0) can0 123#01\n" for k in range(3000)))
+    assert main(["decode", str(log)]) == 1
+    out = capsys.readouterr()
+    assert out.out == "" and out.err.count("\n") == 1
+    assert "none of its 3000 frame(s)" in out.err
+
+
+def test_decode_missing_file_one_line(tmp_path, capsys):
+    assert main(["decode", str(tmp_path / "nope.log")]) == 1
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_decode_into_a_closed_pipe_exits_quietly(codec, tmp_path, capsys, monkeypatch):
+    """``inpipe decode run.log | head``: the reader goes away; exit 0, no message."""
+    log = tmp_path / "run.log"
+    write_log(log, frames(codec, 2000))
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    closed = io.TextIOWrapper(io.FileIO(write_end, "w"), write_through=True)
+    monkeypatch.setattr("sys.stdout", closed)
+    assert main(["decode", str(log)]) == 0
+    monkeypatch.undo()
+    assert capsys.readouterr().err == ""

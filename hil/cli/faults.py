@@ -49,5 +49,5 @@ def _do_faults(args: argparse.Namespace) -> int:
                         progress=None if args.quiet else progress)
     print(format_campaign(rows))
     if args.json is not None:
-        write_json_atomic(args.json, rows)  # type: ignore[arg-type]
+        write_json_atomic(args.json, rows)
     return 0 if all(r["outcome"] != "failed" for r in rows) else 3

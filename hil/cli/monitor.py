@@ -18,6 +18,7 @@ import can
 from dbc import Codec, load_codec
 from hil.buses import open_bus
 from hil.cli.decode import format_decoded
+from hil.cli.options import bitrate
 from hil.recorder import open_log
 from inpipe.errors import ConfigError, FrameError
 
@@ -31,7 +32,7 @@ def add_subparser(subparsers: Any) -> None:
     parser.add_argument("--interface", default=None,
                         help="python-can interface (default: python-can's configuration)")
     parser.add_argument("--channel", default=None, help="python-can channel")
-    parser.add_argument("--bitrate", type=int, default=None, help="bit rate in bit/s")
+    parser.add_argument("--bitrate", type=bitrate, default=None, help="bit rate in bit/s")
     parser.add_argument("--log", type=Path, metavar="FILE",
                         help="also record the bus (.log candump, .asc, .blf)")
     parser.add_argument("--count", type=int, default=None, help="stop after N frames")
@@ -67,7 +68,7 @@ def monitor(bus: can.BusABC, codec: Codec, out: TextIO, *, count: int | None = N
         if log is not None:
             log.on_message_received(msg)
         try:
-            print(format_decoded(msg, codec.decode(msg)), file=out)
+            print(format_decoded(msg, codec.decode(msg), codec), file=out)
         except FrameError as err:
             print(f"{msg.timestamp:.6f} 0x{msg.arbitration_id:X}#{bytes(msg.data).hex()} "
                   f"({err})", file=out)

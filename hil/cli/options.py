@@ -30,6 +30,17 @@ def seed(text: str) -> int:
     return value
 
 
+def bitrate(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a bit rate in bit/s: {text!r}") from None
+    if not 0 < value <= 1_000_000:
+        raise argparse.ArgumentTypeError(f"a classic CAN bit rate is 1..1000000 bit/s, "
+                                         f"got {value}")
+    return value
+
+
 def param(text: str) -> tuple[str, str]:
     name, sep, value = text.partition("=")
     if not sep or not name or not value:
@@ -63,8 +74,8 @@ def add_bus_options(parser: argparse.ArgumentParser) -> None:
                         help="python-can interface (default virtual)")
     parser.add_argument("--channel", default=None,
                         help="python-can channel (default: a fresh virtual channel)")
-    parser.add_argument("--bitrate", type=int, default=500_000,
-                        help="bit rate in bit/s (default 500000)")
+    parser.add_argument("--bitrate", type=bitrate, default=500_000,
+                        help="bit rate in bit/s, for interfaces that set it (default 500000)")
 
 
 def output_path(text: str) -> Path:
@@ -80,7 +91,7 @@ def add_node_bus_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--channel", default=None,
                         help="python-can channel, e.g. vcan0 (default: python-can's "
                              "configuration)")
-    parser.add_argument("--bitrate", type=int, default=None,
+    parser.add_argument("--bitrate", type=bitrate, default=None,
                         help="bit rate in bit/s, for interfaces that set it "
                              "(default: python-can's configuration)")
     parser.add_argument("--allow-transmit", action="store_true",

@@ -21,6 +21,7 @@ from hil.cli.options import (
 from hil.cli.run import check_outputs, scenario_from_args, write_json_atomic
 from hil.cli.safety_options import check_transmit
 from hil.distributed import PlantTimeouts, run_plant
+from hil.logfiles import supported_suffixes
 from hil.report import format_table
 
 
@@ -36,7 +37,8 @@ def add_subparser(subparsers: Any) -> None:
     add_odometer_option(parser)
     add_node_bus_options(parser)
     parser.add_argument("--log", type=output_path, metavar="FILE",
-                        help="bus log; the suffix picks the format (.log candump, .asc, .blf)")
+                        help="bus log; the suffix picks the format: "
+                        f"{supported_suffixes()}")
     parser.add_argument("--json", type=output_path, metavar="FILE", help="JSON report")
     parser.add_argument("--firmware-timeout", type=positive_seconds, default=2.0, metavar="S",
                         help="wall seconds to wait for the firmware's motor command of a "
@@ -72,10 +74,6 @@ def _do_plant(args: argparse.Namespace) -> int:
         report = run_plant(scenario, bus, log_path=args.log,
                            timeouts=PlantTimeouts(args.firmware_timeout, args.host_timeout),
                            realtime=args.realtime, progress=None if args.quiet else progress)
-    except BaseException:
-        if args.log is not None and args.log.is_file():
-            args.log.unlink()  # nothing half-written
-        raise
     finally:
         bus.shutdown()
     print(format_table(report))

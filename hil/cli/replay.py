@@ -9,29 +9,34 @@ The robot, network and differential must be those of the recorded run.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
+import can
+
 from dbc import load_codec
 from hil.cli.options import add_scenario_options, output_path
+from hil.cli.run import write_json_atomic
 from hil.estimation import (
     estimation_metrics,
     estimator_config_for,
     format_estimation,
-    read_log,
     replay_frames,
 )
+from hil.logfiles import log_format, read_frames
+from hil.outputs import check_writable
 from hil.overrides import apply_network_overrides
 from hil.wiring import firmware_config_from
+from inpipe.errors import ConfigError
 from sim_plant import PAPER_ROBOT, load_network
 
 
 def add_subparser(subparsers: Any) -> None:
     parser = subparsers.add_parser(
         "replay", help="re-run the firmware's estimator on a recorded log",
-        description="Feed a recorded bus log (.log candump, .asc, .blf) back through the "
+        description="Feed a recorded bus log (any format inpipe run writes) back through the "
                     "firmware model offline; check its estimate frames against the log's "
                     "and print the estimation metrics.")
     parser.add_argument("log", type=Path, metavar="LOG", help="bus log of an inpipe run")
@@ -42,13 +47,25 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def _do_replay(args: argparse.Namespace) -> int:
+    log_format(args.log)
+    if not args.log.is_file():
+        raise ConfigError(f"{args.log}: log file not found")
+    if args.json is not None:
+        check_writable(args.json, "JSON report")
     codec = load_codec()
     network = load_network(args.network)
     params = PAPER_ROBOT.with_overrides(dict(args.param)) if args.param else PAPER_ROBOT
-    params = apply_network_overrides(params, network)
+    params = apply_network_overrides(params, network).validate()
     estimator = estimator_config_for(params, network, args.differential)
-    result = replay_frames(read_log(args.log),
-                           firmware_config_from(params, codec, estimator=estimator), codec)
+    frames = _Counted(read_frames(args.log))
+    result = replay_frames(frames, firmware_config_from(params, codec, estimator=estimator),
+                           codec)
+    if frames.count == 0:
+        raise ConfigError(f"{args.log}: no frames (empty log)")
+    if not result.live and not result.replayed:
+        raise ConfigError(f"{args.log}: no estimate frames in the log and none recomputed "
+                          f"from its {frames.count} frame(s): not a log of an inpipe run "
+                          f"with {codec.path.name}")
     metrics = estimation_metrics(result.collector, params, params.nominal_track_speed_mm_s)
     print(format_estimation({"estimation": metrics}))
     same = result.identical
@@ -56,10 +73,22 @@ def _do_replay(args: argparse.Namespace) -> int:
           f"{len(result.live)} in the log: "
           f"{'identical' if same else f'{result.mismatches()} differ'}")
     if args.json is not None:
-        args.json.write_text(json.dumps({"identical": same, "estimation": metrics},
-                                        indent=2) + "\n", encoding="utf-8")
+        write_json_atomic(args.json, {"identical": same, "estimation": metrics})
     if not same:
         print("replay: the estimates differ from the log (wrong --network, --differential "
               "or --param?)", file=sys.stderr)
         return 4
     return 0
+
+
+class _Counted:
+    """An iterable of frames that counts what went through."""
+
+    def __init__(self, frames: Iterable[can.Message]) -> None:
+        self.frames = frames
+        self.count = 0
+
+    def __iter__(self) -> Iterator[can.Message]:
+        for msg in self.frames:
+            self.count += 1
+            yield msg

@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +17,9 @@ from hil.cli.options import (
 from hil.cli.safety_options import add_safety_options, apply_safety_options
 from hil.estimation import format_estimation
 from hil.lockstep import Scenario, run_lockstep
+from hil.logfiles import log_format, supported_suffixes
+from hil.outputs import check_writable, write_text_atomic
+from hil.plot import require_matplotlib
 from hil.report import format_table
 from inpipe.errors import ConfigError
 from sim_plant import PAPER_ROBOT
@@ -34,7 +35,8 @@ def add_subparser(subparsers: Any) -> None:
     add_safety_options(parser)
     add_odometer_option(parser)
     parser.add_argument("--log", type=output_path, metavar="FILE",
-                        help="bus log; the suffix picks the format (.log candump, .asc, .blf)")
+                        help="bus log; the suffix picks the format: "
+                        f"{supported_suffixes()}")
     parser.add_argument("--json", type=output_path, metavar="FILE", help="JSON report")
     parser.add_argument("--plot", type=output_path, metavar="FILE.png",
                         help="plot of the track speeds against time with the theory")
@@ -43,26 +45,13 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def _check_writable(path: Path | None) -> None:
-    if path is None:
-        return
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise ConfigError(f"{path}: folder {folder} does not exist")
-    if not os.access(folder, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
-        raise ConfigError(f"{path}: not writable")
+    if path is not None:
+        check_writable(path)
 
 
-def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
-    folder = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as out:
-            json.dump(data, out, indent=2)
-            out.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+def write_json_atomic(path: Path, data: Any) -> None:
+    """The JSON file, whole or not at all, mode 0666 less the umask (as the logs)."""
+    write_text_atomic(path, json.dumps(data, indent=2) + "\n", "JSON report")
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
@@ -75,15 +64,22 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 
 
 def check_outputs(args: argparse.Namespace) -> None:
-    for path in (args.log, args.json, getattr(args, "plot", None)):
-        _check_writable(path)
+    """Every output path of the command checked before any work: folder, not a folder
+    itself, writable; the log's format known; the plot's suffix one matplotlib writes."""
+    plot = getattr(args, "plot", None)
+    for path, what in ((args.log, "log"), (args.json, "JSON report"), (plot, "plot")):
+        if path is not None:
+            check_writable(path, what)
+    if args.log is not None:
+        log_format(args.log)
+    if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
+        raise ConfigError(f"{plot}: plot suffix must be .png, .svg or .pdf")
 
 
 def _do_run(args: argparse.Namespace) -> int:
-    for path in (args.log, args.json, args.plot):
-        _check_writable(path)
-    if args.plot is not None and args.plot.suffix.lower() not in (".png", ".svg", ".pdf"):
-        raise ConfigError(f"{args.plot}: plot suffix must be .png, .svg or .pdf")
+    check_outputs(args)
+    if args.plot is not None:
+        require_matplotlib()
     scenario = scenario_from_args(args)
     scenario = apply_safety_options(scenario, args)
 
@@ -91,14 +87,9 @@ def _do_run(args: argparse.Namespace) -> int:
         print(f"  {done * 100:5.1f} % of travel, t = {sim_time:6.2f} s", file=sys.stderr,
               flush=True)
 
-    try:
-        result = run_lockstep(scenario, interface=args.interface, channel=args.channel,
-                              log_path=args.log,
-                              progress=None if args.quiet else progress)
-    except BaseException:
-        if args.log is not None and args.log.is_file():
-            args.log.unlink()  # nothing half-written
-        raise
+    result = run_lockstep(scenario, interface=args.interface, channel=args.channel,
+                          log_path=args.log, bitrate=args.bitrate,
+                          progress=None if args.quiet else progress)
     print(format_table(result.report))
     print(format_estimation(result.report))
     if args.json is not None:
