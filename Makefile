@@ -4,12 +4,17 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench clean c-test
+.PHONY: run test lint bench clean c-test lock
 
-$(STAMP): pyproject.toml
+# CI (CI=true, as GitHub Actions and .ci/run set it) installs the exact versions of the
+# lock file; elsewhere pip resolves the ranges of pyproject.toml (docs/dependencies.md).
+LOCK := requirements-lock.txt
+PIP_LOCK := $(if $(filter true,$(CI)),-c $(LOCK),)
+
+$(STAMP): pyproject.toml $(LOCK)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet -e '.[dev]' $(PIP_LOCK)
 	touch $(STAMP)
 
 ## run: install, then the paper's scenario end to end (inpipe run)
@@ -39,6 +44,15 @@ c-test: $(STAMP)
 	$(C_TEST_CC) $(CFLAGS_C_TEST) -I$(C_BUILD) -Idbc/c -o $(C_BUILD)/codec_test dbc/c/codec_test.c \
 		dbc/c/e2e_p01.c $(C_BUILD)/inpipe.c $(C_BUILD)/codec_table.c
 	$(C_BUILD)/codec_test $(C_BUILD)/run.log $(C_BUILD)/expected.txt dbc/c/e2e_p01_vectors.txt
+
+## lock: rewrite the lock file from a fresh venv with the newest versions in range
+lock:
+	rm -rf .lock-venv
+	$(PYTHON) -m venv .lock-venv
+	.lock-venv/bin/python -m pip install --quiet --upgrade pip
+	.lock-venv/bin/python -m pip install --quiet '.[dev]'
+	.lock-venv/bin/python -m pip freeze --exclude inpipe > $(LOCK)
+	rm -rf .lock-venv
 
 clean:
 	rm -rf $(C_BUILD) $(VENV) .pytest_cache .mypy_cache .ruff_cache
