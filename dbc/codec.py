@@ -184,6 +184,12 @@ class Codec:
             return named[int(value)]
         return f"{value:.10g}" if isinstance(value, float) else str(value)
 
+    def signal_text(self, name: str, signal: str, value: Value) -> str:
+        """``Signal=value unit`` (no unit where the DBC has none or "1")."""
+        unit = self._units[name][signal]
+        text = self.value_text(name, signal, value)
+        return f"{signal}={text}" if unit in ("", "1") else f"{signal}={text} {unit}"
+
     # -- encoding ----------------------------------------------------------------------
     def encode(self, name: str, signals: Mapping[str, Value], counter: int | None = None) -> bytes:
         """Pure builder: physical values to payload bytes, with E2E protection if the DBC

@@ -31,8 +31,6 @@ _LINE = re.compile(r"^\((?P<ts>[0-9]+(?:\.[0-9]*)?)\)\s+(?P<chan>\S+)\s+"
                    r"(?P<id>[0-9A-Fa-f]{1,8})#(?P<data>[0-9A-Fa-f]*|R[0-9]?)(?:\s+[RT])?$")
 #: Bad frames held back until the first good one (a foreign log is then one line).
 _HELD_ERRORS = 1000
-#: Units not worth printing.
-_NO_UNIT = ("", "1")
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -99,12 +97,8 @@ def _entries(path: Path) -> Iterator[Entry]:
 def format_decoded(msg: can.Message, d: Decoded, codec: Codec, t0: float = 0.0) -> str:
     """``time NAME Signal=value unit, ...``, one line per frame; choice names where the
     DBC names a value."""
-    parts = []
-    for signal, value in d.signals.items():
-        unit = codec.unit(d.name, signal)
-        text = codec.value_text(d.name, signal, value)
-        parts.append(f"{signal}={text}" if unit in _NO_UNIT else f"{signal}={text} {unit}")
-    return f"{msg.timestamp - t0:.6f} {d.name} {', '.join(parts)}"
+    parts = ", ".join(codec.signal_text(d.name, sig, v) for sig, v in d.signals.items())
+    return f"{msg.timestamp - t0:.6f} {d.name} {parts}"
 
 
 class _Errors:
