@@ -74,6 +74,8 @@ class RunResult:
     network: Network
     firmware: Firmware
     extra: dict[str, Any] = field(default_factory=dict)
+    #: The firmware's estimates against the truth, cycle by cycle (the plot's panels).
+    estimation: EstimationCollector | None = None
 
 
 Progress = Callable[[float, float], None]  # (fraction of travel done, sim time)
@@ -184,7 +186,7 @@ def _run_lockstep(scenario: Scenario, setup: RunSetup, interface: str, channel: 
     if faults is not None and injector is not None:
         extra = faults.summary(injector, firmware, plant_node)
         report["faults"] = extra
-    return RunResult(report, collector, network, firmware, extra)
+    return RunResult(report, collector, network, firmware, extra, setup.estimation)
 
 
 @dataclass
