@@ -39,3 +39,14 @@ def open_bus(interface: str | None, channel: str | None, bitrate: int | None = N
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as err:
         where = f"{interface or '(python-can config)'} {channel or ''}".strip()
         raise ConfigError(f"cannot open CAN bus {where}: {err}") from None
+
+
+def describe_bus(bus: can.BusABC, interface: str | None, channel: str | None) -> str:
+    """What a node says it listens on: python-can's ``channel_info`` where the interface
+    sets one (most leave python-can's "unknown"), else interface and channel."""
+    info = str(getattr(bus, "channel_info", "") or "")
+    if info and info != "unknown":
+        return info
+    name = interface or type(bus).__name__
+    where = channel if channel is not None else getattr(bus, "channel", None)
+    return f"{name} channel {where}" if where not in (None, "") else f"{name} (default channel)"

@@ -257,10 +257,15 @@ def serve_firmware(firmware: Firmware, bus: can.BusABC, *,
                 raise _no_sync(timeouts.start_s)
             continue
         if now - last > timeouts.idle_s:
+            if firmware.fault in (Fault.NONE, Fault.SYNC_TIMEOUT):
+                say(f"run over: SIM_Sync silent for {timeouts.idle_s:g} s after cycle "
+                    f"{firmware.cycle} (the plant ended the run), motor braked, "
+                    f"{firmware.steps} control steps; exiting")
+                return 0
             say(f"SIM_Sync silent for {timeouts.idle_s:g} s after cycle {firmware.cycle}; "
-                f"state {firmware.state.value}, fault {firmware.fault.value}, "
-                f"{firmware.steps} steps; exiting")
-            return 0 if firmware.fault in (Fault.NONE, Fault.SYNC_TIMEOUT) else 4
+                f"the firmware had latched fault {firmware.fault.value} during the run "
+                f"(state {firmware.state.value}), {firmware.steps} control steps; exiting")
+            return 4
 
 
 def serve_host(host: HostNode, bus: can.BusABC, *, timeouts: ServeTimeouts = ServeTimeouts(),

@@ -21,6 +21,8 @@ from sim_plant.geometry import kim_track_speeds
 from sim_plant.network import Network
 from sim_plant.params import TRACKS, RobotParams
 
+#: The network of the paper's scenario (the traverse time above is for it alone).
+PAPER_NETWORK = "paper"
 PAPER_TRAVERSE_TIME_S = 60.04  # the paper's own figure (3016.49 mm / 50.24 mm/s)
 
 
@@ -173,9 +175,10 @@ def section_rows(collector: ReportCollector, network: Network, params: RobotPara
     return rows
 
 
-def format_table(report: dict[str, Any]) -> str:
-    """The report as the paper lays it out: a row per section, then the totals."""
-    head = (f"inpipe run: network {report['scenario']}, mu = {report['orientation_deg']:g} deg, "
+def format_table(report: dict[str, Any], command: str = "inpipe run") -> str:
+    """The report as the paper lays it out: a row per section, then the totals; the
+    paper's own traverse time only for the paper's network."""
+    head = (f"{command}: network {report['scenario']}, mu = {report['orientation_deg']:g} deg, "
             f"{report['differential']} differential, seed {report['seed']}")
     cols = (f"{'section':<11}{'kind':<9}{'t [s]':>14}  {'v_A':>7}{'v_B':>7}{'v_C':>7}  "
             f"{'th_A':>7}{'th_B':>7}{'th_C':>7}  {'APE %':>6}  {'max|slip|':>9}  "
@@ -196,11 +199,13 @@ def format_table(report: dict[str, Any]) -> str:
     if any(not r["steady"] for r in report["sections"]):
         lines.append("* not steady: the robot never lies wholly in this section; means over "
                      "the time its centre is in it")
+    paper = f"; the paper quotes {PAPER_TRAVERSE_TIME_S} s" \
+        if report["scenario"] == PAPER_NETWORK else ""
     lines.append(
         f"traverse time {report['traverse_time_s']:.2f} s, theory "
         f"{report['theory_traverse_time_s']:.2f} s "
-        f"({report['traverse_time_error_percent']:+.2f} %; the paper quotes "
-        f"{PAPER_TRAVERSE_TIME_S} s), travel {report['travel_mm']:.2f} mm")
+        f"({report['traverse_time_error_percent']:+.2f} %"
+        f"{paper}), travel {report['travel_mm']:.2f} mm")
     bus = report["bus"]
     lines.append(f"bus: {bus['frames']} frames, {bus['frames_per_s']:.1f} frames/s, "
                  f"{bus['load_percent_500k']:.1f} % of 500 kbit/s (worst-case stuffing)")

@@ -8,6 +8,7 @@ mu = 0 with the cascade and locked drives, each with seed 1 on the virtual bus.
 
 from __future__ import annotations
 
+import argparse
 from typing import Any
 
 from hil.lockstep import Scenario, run_lockstep
@@ -45,7 +46,12 @@ def summary_row(label: str, report: dict[str, Any]) -> str:
             f"| {report['real_time_factor']:.1f} |")
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    argparse.ArgumentParser(
+        description="Print the README's results tables (markdown) from fresh lockstep runs "
+                    "of the paper's scenario: three_output at mu = 0, 30, 60, cascade and "
+                    "locked at mu = 0, seed 1, virtual bus (five traverses, about a minute "
+                    "or more).").parse_args(argv)
     runs = [(f"three_output, mu = {mu:g}", Scenario(orientation_deg=mu))
             for mu in (0.0, 30.0, 60.0)]
     runs += [(f"{d}, mu = 0", Scenario(differential=d)) for d in ("cascade", "locked")]

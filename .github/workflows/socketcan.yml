@@ -33,7 +33,7 @@ jobs:
       - name: Install the project
         run: |
           python -m pip install --upgrade pip
-          pip install -e ".[dev]"
+          pip install -e ".[dev]" -c requirements-lock.txt
 
       - name: Tests against vcan0
         run: pytest -m socketcan -p no:cacheprovider -v

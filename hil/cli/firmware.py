@@ -11,7 +11,7 @@ import argparse
 import sys
 from typing import Any
 
-from hil.buses import open_bus
+from hil.buses import describe_bus, open_bus
 from hil.cli.options import add_node_bus_options, add_scenario_options, add_serve_options
 from hil.cli.run import scenario_from_args
 from hil.cli.safety_options import check_transmit
@@ -38,7 +38,8 @@ def _do_firmware(args: argparse.Namespace) -> int:
     bus = open_bus(args.interface, args.channel, args.bitrate, receive_own_messages=False)
     try:
         firmware = make_firmware(scenario, setup.params, setup.network, setup.codec, bus)
-        print(f"inpipe firmware: listening on {bus.channel_info}", file=sys.stderr, flush=True)
+        print(f"inpipe firmware: listening on "
+              f"{describe_bus(bus, args.interface, args.channel)}", file=sys.stderr, flush=True)
         return serve_firmware(firmware, bus, timeouts=ServeTimeouts(args.start_timeout,
                                                                     args.idle_timeout))
     finally:

@@ -8,7 +8,7 @@ import sys
 from typing import Any
 
 from dbc import load_codec
-from hil.buses import open_bus
+from hil.buses import describe_bus, open_bus
 from hil.cli.options import add_node_bus_options, add_scenario_options, add_serve_options
 from hil.cli.run import scenario_from_args
 from hil.cli.safety_options import check_transmit
@@ -36,7 +36,8 @@ def _do_host(args: argparse.Namespace) -> int:
     bus = open_bus(args.interface, args.channel, args.bitrate, receive_own_messages=False)
     try:
         host = HostNode(bus, codec, scenario.target)
-        print(f"inpipe host: listening on {bus.channel_info}", file=sys.stderr, flush=True)
+        print(f"inpipe host: listening on "
+              f"{describe_bus(bus, args.interface, args.channel)}", file=sys.stderr, flush=True)
         return serve_host(host, bus, timeouts=ServeTimeouts(args.start_timeout,
                                                             args.idle_timeout))
     finally:

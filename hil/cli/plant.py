@@ -76,7 +76,7 @@ def _do_plant(args: argparse.Namespace) -> int:
                            realtime=args.realtime, progress=None if args.quiet else progress)
     finally:
         bus.shutdown()
-    print(format_table(report))
+    print(format_table(report, "inpipe plant"))
     if args.json is not None:
         write_json_atomic(args.json, report)
     if "error" in report:

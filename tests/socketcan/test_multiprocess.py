@@ -220,7 +220,7 @@ def test_multiprocess_lockstep_equals_single_process(traverse: dict[str, Any],
     assert traverse["fw_rc"] == 0, traverse["fw"].stderr()
     assert traverse["host_rc"] == 0, traverse["host"].stderr()
     assert "SIM_Sync silent for 3 s" in traverse["fw"].stderr()
-    assert "fault SYNC_TIMEOUT" in traverse["fw"].stderr()
+    assert "run over" in traverse["fw"].stderr()  # a normal end, not a fault
     assert "SIM_Sync silent for 3 s" in traverse["host"].stderr()
     assert "Traceback" not in traverse["fw"].stderr() + traverse["host"].stderr()
     record_property("lockstep_wall_s", round(traverse["wall"], 1))
@@ -311,7 +311,7 @@ def test_cansend_host_command_arms_a_listening_firmware(nodes: Nodes) -> None:
         capture.close()
     assert states == ["ARMED"], fw.stderr()
     assert fw.wait(60) == 0  # SYNC silence: SYNC_TIMEOUT latched (ARMED is active)
-    assert "state FAULT, fault SYNC_TIMEOUT" in fw.stderr()
+    assert "run over" in fw.stderr()
 
 
 # -- (d) canplayer replays a recorded log into listening nodes ---------------------------
