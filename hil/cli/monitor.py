@@ -122,10 +122,10 @@ def render(table: MonitorTable, now_s: float) -> Any:
                  title_justify="left")
     for header, justify in (("message", "left"), ("ID", "right"), ("from", "left"),
                             ("frames", "right"), ("rate [1/s]", "right"),
-                            ("age [s]", "right"), ("E2E err", "right"),
-                            ("latest values", "left")):
-        view.add_column(header, justify=justify,  # type: ignore[arg-type]
-                        overflow="fold", ratio=4 if header == "latest values" else None)
+                            ("age [s]", "right"), ("E2E err", "right")):
+        view.add_column(header, justify=justify, no_wrap=True,  # type: ignore[arg-type]
+                        min_width=len(header))
+    view.add_column("latest values", ratio=1, min_width=30, overflow="fold")
     for row in table.seen():
         age = row.age_s(now_s)
         errors = str(row.e2e_errors) if not row.e2e_errors else \
