@@ -141,7 +141,8 @@ def sample_frames(n: int, codec: Codec | None = None) -> list[can.Message]:
                                                        "MotorCurrent": 0.5,
                                                        "SupplyVoltage": 24.0}, e2e)
         elif kind == 1:
-            msg = codec.message("FW_Heartbeat", {"State": 3, "Fault": 0}, e2e)
+            msg = codec.message("FW_Heartbeat", {"State": 3, "Fault": 0, "AckRequest": 0,
+                                           "ArmToken": 1}, e2e)
         else:
             msg = codec.message("SIM_Sync", {"SimTime": k * 1e-3, "Cycle": k})
         msg.timestamp = k * 1e-3

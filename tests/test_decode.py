@@ -21,7 +21,8 @@ def frames(codec, n=5):
         out.append(codec.message("PLANT_MotorEncoder", {"ShaftCount": k, "MotorCurrent": 0.5,
                                                         "SupplyVoltage": 24.0}, e2e,
                                  timestamp=0.02 * k))
-        out.append(codec.message("FW_Heartbeat", {"State": 3, "Fault": 0}, e2e,
+        out.append(codec.message("FW_Heartbeat", {"State": 3, "Fault": 0, "AckRequest": 0,
+                                                  "ArmToken": 1}, e2e,
                                  timestamp=0.02 * k + 0.001))
     return out
 

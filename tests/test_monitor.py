@@ -57,7 +57,8 @@ def test_monitor_bad_arguments_one_line(tmp_path):
 
 def heartbeats(codec, n, e2e=None):
     e2e = e2e or E2EState()
-    return [codec.message("FW_Heartbeat", {"State": 3, "Fault": 0}, e2e) for _ in range(n)]
+    return [codec.message("FW_Heartbeat", {"State": 3, "Fault": 0, "AckRequest": 0,
+                                           "ArmToken": 1}, e2e) for _ in range(n)]
 
 
 def test_table_rows_values_units_rate_age_and_e2e_errors(codec):
@@ -75,11 +76,13 @@ def test_table_rows_values_units_rate_age_and_e2e_errors(codec):
     table.update(bad, now_s=11.0)
     skipped = heartbeats(codec, 3, e2e)[-1]  # counter jumps by 3 after the last one...
     for _ in range(3):
-        skipped = codec.message("FW_Heartbeat", {"State": 5, "Fault": 2}, e2e)
+        skipped = codec.message("FW_Heartbeat", {"State": 5, "Fault": 2, "AckRequest": 0,
+                                                 "ArmToken": 1}, e2e)
     table.update(skipped, now_s=11.1)  # ... 7 frames later: beyond the counter check
     rows = {row.name: row for row in table.seen()}
     hb = rows["FW_Heartbeat"]
-    assert hb.count == 12 and hb.values == "State=FAULT, Fault=HOST_TIMEOUT"
+    assert hb.count == 12
+    assert hb.values == "AckRequest=NONE, State=FAULT, Fault=HOST_TIMEOUT, ArmToken=1"
     assert hb.e2e_errors == 1 and "alive counter" in hb.last_error
     assert hb.rate_hz(11.2) == pytest.approx(10.0, rel=0.01)
     assert hb.rate_hz(20.0) == 0.0  # stopped
