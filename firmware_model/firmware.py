@@ -364,7 +364,7 @@ class Firmware:
             (d.counter - last) % COUNTER_MODULO
         self._in.motor_current_a = float(d.signals["MotorCurrent"])
         self.plausibility.on_shaft(self._in.shaft_total, self._in.span_s,
-                                   self._in.motor_current_a)
+                                   self._in.motor_current_a, self._time())
 
     def _on_track_encoders(self, d: Decoded) -> None:
         self._in.sprocket_totals = (
@@ -372,7 +372,7 @@ class Firmware:
             self._sprockets[1].update(int(d.signals["CountB"])),
             self._sprockets[2].update(int(d.signals["CountC"])),
         )
-        self.plausibility.on_tracks(self._in.sprocket_totals, self._in.span_s)
+        self.plausibility.on_tracks(self._in.sprocket_totals, self._in.span_s, self._time())
 
     def _on_odometer(self, d: Decoded) -> None:
         self.plausibility.on_odometer(self._odometer.update(int(d.signals["OdometerCount"])),

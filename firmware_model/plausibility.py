@@ -46,9 +46,10 @@ MAX_JUDGED_SPAN_S = 0.2
 class PlausibilityConfig:
     """Thresholds of the physics checks."""
 
-    #: Speed-law residual allowed beyond quantisation: this fraction of one period's
-    #: motion (frames of two adjacent cycles, when one was delayed and the next lost).
-    identity_motion_fraction: float = 0.5
+    #: Speed-law residual allowed: quantisation, and this fraction of one period's
+    #: motion (the encoders of one cycle are sampled together, their frames paired by
+    #: the alive counters).
+    identity_motion_fraction: float = 0.1
     identity_tolerance_mm: float = 0.1
     #: Consecutive periods in violation that latch.
     identity_periods: int = 2
@@ -108,6 +109,12 @@ class _Sensor:
     total_mm: float | None = None
     speed_mm_s: float = 0.0
     fresh: bool = False  # a sample arrived since the last control step
+    #: Sample index from the alive counters (+ the counter step of each sample) ...
+    seq: int = 0
+    #: ... the last samples by index, and ``seq - arrival cycle`` of recent samples:
+    #: frames are only ever late, so its maximum is the index of the plant cycle 0.
+    by_seq: deque[tuple[int, float]] = field(default_factory=lambda: deque(maxlen=16))
+    offsets: deque[int] = field(default_factory=lambda: deque(maxlen=16))
 
     def jump(self, total_mm: float, span_s: float, braking: bool) -> float:
         """|change of speed| the sample would imply (0 for the first sample, after a gap
@@ -120,12 +127,32 @@ class _Sensor:
             return 0.0
         return abs(speed - self.speed_mm_s)
 
-    def take(self, total_mm: float, span_s: float) -> None:
+    def take(self, total_mm: float, span_s: float, cycles: int = 1,
+             arrival_cycle: int = 0) -> None:
         if self.total_mm is not None and span_s > 0.0:
             self.speed_mm_s = (total_mm - self.total_mm) / span_s
+        if self.total_mm is not None:
+            self.seq += cycles
+        if span_s > MAX_JUDGED_SPAN_S:  # after a long gap the index is re-based
+            self.offsets.clear()
         self.total_mm = total_mm
         self.history.append(total_mm)
+        self.by_seq.append((self.seq, total_mm))
+        self.offsets.append(self.seq - arrival_cycle)
         self.fresh = True
+
+    def at_cycle(self, cycle: int) -> float | None:
+        """The sample of plant cycle ``cycle`` (None: not among the recent ones)."""
+        if not self.offsets:
+            return None
+        want = cycle + max(self.offsets)
+        for seq, total in reversed(self.by_seq):
+            if seq == want:
+                return total
+        return None
+
+    def latest_cycle(self) -> int | None:
+        return None if not self.offsets else self.seq - max(self.offsets)
 
     def moved(self, samples: int) -> float | None:
         """Distance over the last ``samples`` sample intervals (None: too few)."""
@@ -154,6 +181,7 @@ class Plausibility:
         #: The motor command in force is BRAKE (set by the firmware before each frame).
         self.braking = True
         self._identity_ref: float | None = None
+        self._identity_cycle: int | None = None
         self._identity_bad = 0
         self._overspeed = 0
         self._overcurrent = 0
@@ -193,13 +221,17 @@ class Plausibility:
         return self._jump_problem("odometer wheel", (self.odometer,), (total,), span_s,
                                   self.config.odometer_jump_limit_mm_s)
 
-    def on_shaft(self, total: int, span_s: float, current_a: float) -> None:
-        self.shaft.take(total * self.shaft.mm_per_count, span_s)
+    def _cycles(self, span_s: float, now: float) -> tuple[int, int]:
+        """Counter steps of a sample and the control cycle it arrived in."""
+        return max(1, round(span_s / self.period_s)), round(now / self.period_s)
+
+    def on_shaft(self, total: int, span_s: float, current_a: float, now: float = 0.0) -> None:
+        self.shaft.take(total * self.shaft.mm_per_count, span_s, *self._cycles(span_s, now))
         self.current_a = current_a
 
-    def on_tracks(self, totals: tuple[int, int, int], span_s: float) -> None:
+    def on_tracks(self, totals: tuple[int, int, int], span_s: float, now: float = 0.0) -> None:
         for sensor, count in zip(self.tracks, totals, strict=True):
-            sensor.take(count * sensor.mm_per_count, span_s)
+            sensor.take(count * sensor.mm_per_count, span_s, *self._cycles(span_s, now))
 
     def on_odometer(self, total: int, span_s: float) -> None:
         if self.odometer is not None:
@@ -243,12 +275,26 @@ class Plausibility:
         return sum(w * (t or 0.0) for w, t in zip(self.weights, totals, strict=True))
 
     def _identity(self) -> str | None:
+        """The speed law on the latest plant cycle both encoders have a sample of (their
+        frames aligned by the alive counters, so a late frame pairs with its own cycle)."""
         cfg = self.config
-        tracks = self._track_mean_mm()
-        if tracks is None or self.shaft.total_mm is None or not self.shaft.fresh or \
-                not all(t.fresh for t in self.tracks):
+        cycle = self.shaft.latest_cycle()
+        if cycle is None or cycle == self._identity_cycle:
             return None
-        residual = self.shaft.total_mm - tracks
+        last = cycle - 8 if self._identity_cycle is None else self._identity_cycle
+        while cycle > last:  # the newest cycle both have, not yet judged
+            shaft = self.shaft.at_cycle(cycle)
+            tracks_at = [t.at_cycle(cycle) for t in self.tracks]
+            if shaft is not None and all(t is not None for t in tracks_at):
+                break
+            cycle -= 1
+        else:
+            return None
+        if shaft is None:
+            return None
+        self._identity_cycle = cycle
+        tracks = sum(w * (t or 0.0) for w, t in zip(self.weights, tracks_at, strict=True))
+        residual = shaft - tracks
         if self._identity_ref is None:
             self._identity_ref = residual
             return None
