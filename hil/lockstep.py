@@ -27,7 +27,8 @@ from hil.buses import DEFAULT_INTERFACE, fresh_virtual_channel, open_bus
 from hil.estimation import EstimationCollector, estimation_metrics, estimator_config_for
 from hil.faults import FaultInjector, FaultPlan, FaultyBus
 from hil.nodes import HostNode, PlantNode
-from hil.overrides import applied_overrides, apply_network_overrides
+from hil.overrides import apply_network_overrides
+from hil.provenance import report_provenance
 from hil.recorder import Recorder, open_log
 from hil.report import ReportCollector, section_rows
 from hil.wiring import control_period_s, firmware_config_from
@@ -283,7 +284,7 @@ def build_report(scenario: Scenario, setup: RunSetup, outcome: str,
             "fault": firmware.fault.value,
             "rejected_frames": firmware.counters.rejected,
         },
-        "robot_overrides": applied_overrides(params, network),
+        **report_provenance(params, setup.codec.path),
         "estimation": estimation_metrics(estimation, params, scenario.target),
         "sim_time_s": round(sim_time, 3),
         "wall_time_s": round(wall, 3),

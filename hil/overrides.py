@@ -9,8 +9,6 @@ parameter applies only where the given parameters still hold the default.
 
 from __future__ import annotations
 
-import dataclasses
-
 from sim_plant.network import Network
 from sim_plant.params import PAPER_ROBOT, RobotParams
 
@@ -26,8 +24,3 @@ def apply_network_overrides(params: RobotParams, network: Network,
         return params
     return params.with_overrides({k: repr(v) for k, v in changes.items()})
 
-
-def applied_overrides(params: RobotParams, network: Network) -> dict[str, float]:
-    """The network's ``[robot]`` values that are in effect in ``params``."""
-    return {name: value for name, value in network.robot_overrides.items()
-            if dataclasses.asdict(params)[name] == value}

@@ -1,9 +1,10 @@
 """The run report, computed from the frames on the bus (truth frames included).
 
 Per pipe section: mean track speeds from the sprocket encoder counts, Kim's theoretical
-speeds, APE, largest true slip, mean spring compressions. Means are taken over the part
-of the section where the whole robot length is inside it ("steady"); a section too short
-for that gets its means over the time the robot's centre is in it and ``steady: false``.
+speeds, APE, largest true slip, mean spring compressions, largest motor current. Means
+are taken over the part of the section where the whole robot length is inside it
+("steady"); a section too short for that gets its means over the time the robot's centre
+is in it and ``steady: false``.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ class Series:
     counts: list[tuple[int, int, int]] = field(default_factory=list)
     slip: list[tuple[float, float, float]] = field(default_factory=list)
     compression_mm: list[tuple[float, float, float]] = field(default_factory=list)
+    current_a: list[float] = field(default_factory=list)  # motor current, PLANT_MotorEncoder
 
 
 class ReportCollector:
@@ -53,6 +55,7 @@ class ReportCollector:
         self._truth: tuple[float, float] | None = None
         self._slip = (0.0, 0.0, 0.0)
         self._springs = (math.nan, math.nan, math.nan)
+        self._current_a = math.nan
         self._sync_time_s: float | None = None
         #: SimTime of the first cycle the firmware drove the motor (FW_MotorCommand
         #: Mode = 1): the cycle it entered RUNNING. None: it never drove.
@@ -85,6 +88,8 @@ class ReportCollector:
         elif d.name == "PLANT_Springs":
             self._springs = (float(s["CompressionA"]), float(s["CompressionB"]),
                              float(s["CompressionC"]))
+        elif d.name == "PLANT_MotorEncoder":
+            self._current_a = float(s["MotorCurrent"])
         elif d.name == "FW_MotorCommand":
             if self.drive_start_s is None and int(s["Mode"]) == 1:
                 self.drive_start_s = self._sync_time_s
@@ -98,6 +103,7 @@ class ReportCollector:
             ser.counts.append(self._totals)
             ser.slip.append(self._slip)
             ser.compression_mm.append(self._springs)
+            ser.current_a.append(self._current_a)
 
 
 def _per_track(values: Any) -> dict[str, float]:
@@ -130,6 +136,7 @@ def section_rows(collector: ReportCollector, network: Network, params: RobotPara
     counts = np.asarray(ser.counts, dtype=float)
     slip = np.asarray(ser.slip)
     comp = np.asarray(ser.compression_mm)
+    current = np.asarray(ser.current_a)
     mm_per_count = math.pi * params.sprocket_diameter_mm / params.sprocket_encoder_cpr
     half = params.robot_length_mm / 2.0
     started = np.arange(len(t)) >= startup_end_index(counts, t, mm_per_count, target_mm_s)
@@ -169,6 +176,8 @@ def section_rows(collector: ReportCollector, network: Network, params: RobotPara
             "max_abs_slip": _per_track(np.max(np.abs(slip[i0:i1 + 1]), axis=0)),
             "mean_compression_mm": _per_track(
                 window.mean(axis=0) if window.size else np.full(3, math.nan)),
+            "max_abs_current_a": round(float(np.nanmax(np.abs(current[i0:i1 + 1]), initial=0.0)),
+                                       4),
         })
     return rows
 
