@@ -12,7 +12,8 @@ from typing import NoReturn
 from inpipe.errors import InpipeError
 
 #: Command modules under hil.cli, in the order ``inpipe --help`` lists them.
-COMMANDS = ("run", "plant", "firmware", "host", "vm", "replay", "decode", "monitor", "faults")
+COMMANDS = ("run", "plant", "firmware", "host", "vm", "replay", "decode", "monitor", "faults",
+            "sweep")
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -20,14 +20,18 @@ def angle_deg(text: str) -> float:
     return value
 
 
-def seed(text: str) -> int:
+def int_at_least(text: str, low: int, what: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer seed: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"seed must be >= 0, got {value}")
+        raise argparse.ArgumentTypeError(f"not an integer {what}: {text!r}") from None
+    if value < low:
+        raise argparse.ArgumentTypeError(f"{what} must be >= {low}, got {value}")
     return value
+
+
+def seed(text: str) -> int:
+    return int_at_least(text, 0, "seed")
 
 
 def param(text: str) -> tuple[str, str]:
