@@ -22,7 +22,12 @@ import pandas as pd
 from hil.sweep.execute import SweepRun
 from hil.sweep.sampling import Case, sample_matrix, sensitivity_indices
 from hil.sweep.study import PARAM_PREFIX, Axis, Study
-from hil.sweep.theory import climb_friction_limit, climb_preload_limit_mm, climb_slip
+from hil.sweep.theory import (
+    climb_friction_limit,
+    climb_preload_limit_mm,
+    climb_preload_slide_mm,
+    climb_slip,
+)
 from sim_plant import PAPER_ROBOT, RobotParams
 from sim_plant.geometry import kim_track_speeds
 from sim_plant.network import load_network
@@ -377,8 +382,10 @@ def _heatmap(ax: Any, grid: pd.DataFrame, metric: str, numeric: bool) -> None:
     codes = np.vectorize(lambda v: kinds.index(str(v)))(values)
     ax.imshow(codes, origin="lower", aspect="auto", extent=extent,
               cmap=ListedColormap(colours), vmin=-0.5, vmax=len(kinds) - 0.5)
-    ax.legend(handles=[Patch(color=c, label=k) for k, c in zip(kinds, colours, strict=True)],
-              fontsize=8, loc="upper left")
+    legend = ax.legend(handles=[Patch(color=c, label=k)
+                                for k, c in zip(kinds, colours, strict=True)],
+                       fontsize=8, loc="upper left")
+    ax.add_artist(legend)  # a theory curve's legend goes beside it
 
 
 def _extent(xs: Sequence[float], ys: Sequence[float]) -> tuple[float, float, float, float]:
@@ -397,42 +404,54 @@ def _limit_curve(study: Study, x_axis: Axis, y_axis: Axis, grid: pd.DataFrame,
     params = _base_params(study)
     friction_values = grid.columns if x_axis.name == FRICTION else grid.index
     mu = np.linspace(float(min(friction_values)), float(max(friction_values)), 200)
-    preload = np.array([climb_preload_limit_mm(params, m) for m in mu])
-    x, y = (mu, preload) if x_axis.name == FRICTION else (preload, mu)
-    ax.plot(x, y, "k--", lw=1.5, label="traction limit")
+    for limit, style, label in ((climb_preload_limit_mm, "k--", "climb limit"),
+                                (climb_preload_slide_mm, "k:", "slide limit")):
+        preload = np.array([limit(params, m) for m in mu])
+        x, y = (mu, preload) if x_axis.name == FRICTION else (preload, mu)
+        ax.plot(x, y, style, lw=1.5, label=label)
+    ax.legend(fontsize=8, loc="upper right")
     ax.set_xlim(*_extent(list(grid.columns), list(grid.index))[:2])
     ax.set_ylim(*_extent(list(grid.columns), list(grid.index))[2:])
 
 
 def _traction_comparison(study: Study, df: pd.DataFrame, metrics: Sequence[str]) -> list[str]:
-    """Per friction: the preloads that climbed and did not, against the formula."""
+    """Per friction: where the runs slid back, stalled and climbed, against the limits."""
     if "derived.motion" not in df:
         return []
     params = _base_params(study)
     rows = []
     for mu, sub in df.groupby(FRICTION):
-        sub = sub.sort_values(PRELOAD)
-        climbed = sub.loc[sub["derived.motion"] == "completed", PRELOAD]
-        failed = sub.loc[sub["derived.motion"] != "completed", PRELOAD]
-        limit = climb_preload_limit_mm(params, float(mu))
-        highest_fail = float(failed.max()) if not failed.empty else math.nan
-        lowest_climb = float(climbed.min()) if not climbed.empty else math.nan
-        agrees = (math.isnan(highest_fail) or highest_fail < limit) and \
-            (math.isnan(lowest_climb) or lowest_climb > limit) and \
-            (failed.empty or climbed.empty or float(failed.max()) < float(climbed.min()))
-        slip = climb_slip(_with(params, float(mu), lowest_climb)) \
-            if not math.isnan(lowest_climb) else None
-        rows.append((float(mu), highest_fail, limit, lowest_climb, "yes" if agrees else "no",
-                     slip))
-    intro = ("The robot climbs at a steady speed only if preload > "
-             f"m g / (3 k (mu - c_rr)) (m = {params.mass_kg} kg, "
-             f"k = {params.module_stiffness_n_per_mm} N/mm, "
-             f"c_rr = {params.rolling_resistance}; see hil/sweep/theory.py).")
-    table = _md_table(("wall friction", "highest preload that did not climb [mm]",
-                       "traction limit [mm]", "lowest preload that climbed [mm]",
-                       "limit between them", "theory slip at that lowest preload"),
-                      rows)
+        mu = float(mu)
+        preload = sub.set_index(PRELOAD)["derived.motion"].sort_index()
+        slide, climb = climb_preload_slide_mm(params, mu), climb_preload_limit_mm(params, mu)
+        expected = ["slid_back" if c < slide else "stalled" if c < climb else "completed"
+                    for c in preload.index]
+        climbed = preload[preload == "completed"]
+        slip = "-"
+        if not climbed.empty:
+            low = float(climbed.index.min())
+            measured = sub.loc[sub[PRELOAD] == low, "derived.max_abs_slip"].iloc[0]
+            theory = climb_slip(_with(params, mu, low))
+            slip = f"{_fmt(measured)} / {_fmt(theory)}"
+        rows.append((mu, _range(preload, "slid_back"), slide, _range(preload, "stalled"),
+                     climb, _range(preload, "completed"),
+                     "yes" if list(preload) == expected else "no", slip))
+    intro = ("Theory (hil/sweep/theory.py): the robot slides back below preload "
+             "m g / (3 k mu), climbs above m g / (3 k (mu - c_rr)) and stalls (tracks "
+             f"spinning) in between; m = {params.mass_kg} kg, "
+             f"k = {params.module_stiffness_n_per_mm} N/mm, c_rr = {params.rolling_resistance}.")
+    table = _md_table(("wall friction", "slid back at [mm]", "slide limit [mm]",
+                       "stalled at [mm]", "climb limit [mm]", "climbed at [mm]",
+                       "every case as theory says", "max slip run / theory at the lowest "
+                       "climbing preload"), rows)
     return ["## Boundary against the traction limit", "", intro, "", *table]
+
+
+def _range(motion: pd.Series, kind: str) -> str:
+    values = [float(v) for v in motion[motion == kind].index]
+    if not values:
+        return "-"
+    return _fmt(values[0]) if len(values) == 1 else f"{_fmt(min(values))}-{_fmt(max(values))}"
 
 
 def _with(params: RobotParams, friction: float, preload: float) -> RobotParams:

@@ -6,14 +6,19 @@ in straight vertical pipe the weight has no component across the pipe and no mod
 meets a curving wall, so every module is compressed by the preload and presses on the
 wall with ``N = k * preload`` (k = module_stiffness_n_per_mm). A track's tractive force
 is ``mu N phi(s)`` with the Janosi-Hanamoto curve ``phi(s) = 1 - (1 - exp(-x)) / x``,
-``x = |s| / (K/L)``, which rises towards 1 as the slip grows; rolling resistance takes
-``c_rr N`` per module once the body moves. Climbing at a steady speed needs
+``x = |s| / (K/L)``, which rises towards 1 as the slip grows (0.997 at s = 1, a track
+spinning on a wall that does not move); rolling resistance takes
+``c_rr N tanh(v / v_roll)`` per module, in full once the body moves faster than
+v_roll = 0.5 mm/s. Climbing at a steady speed needs
 ``3 mu N phi(s) = m g + 3 c_rr N``, which has a solution only while
 
-    N > m g / (3 (mu - c_rr)),   i.e.   preload > m g / (3 k (mu - c_rr)),
+    N > m g / (3 (mu - c_rr)),   i.e.   preload > m g / (3 k (mu - c_rr))   (climb limit);
 
-and below it the robot slides back. Above it the climb's slip is the ``s`` that solves the
-balance (0.55 % for the paper robot).
+above it the climb's slip is the ``s`` that solves the balance (0.55 % for the paper
+robot). Below ``preload < m g / (3 k mu)`` (slide limit) even spinning tracks cannot
+carry the weight and the robot slides back. In between, the spinning tracks hold the
+weight but not the rolling resistance at speed: the body creeps at a fraction of
+v_roll while the tracks spin (slip about 1), and never arrives: it stalls.
 """
 
 from __future__ import annotations
@@ -43,6 +48,14 @@ def climb_preload_limit_mm(params: RobotParams, friction: float) -> float:
     n_tracks = len(TRACKS)
     return params.mass_kg * GRAVITY_M_S2 / (n_tracks * params.module_stiffness_n_per_mm
                                             * margin)
+
+
+def climb_preload_slide_mm(params: RobotParams, friction: float) -> float:
+    """The preload below which the robot slides back at wall friction ``friction``."""
+    if friction <= 0.0:
+        return math.inf
+    return params.mass_kg * GRAVITY_M_S2 / (len(TRACKS) * params.module_stiffness_n_per_mm
+                                            * friction)
 
 
 def climb_friction_limit(params: RobotParams) -> float:
