@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
@@ -14,7 +15,7 @@ from hil.sweep.theory import climb_preload_limit_mm, climb_preload_slide_mm
 from sim_plant import PAPER_ROBOT
 
 
-def _summarise(study: Study, rows: list[dict[str, object]], out: Path) -> str:
+def _summarise(study: Study, rows: list[dict[str, Any]], out: Path) -> str:
     cases = study_cases(study)
     run = SweepRun(cases, len(cases), 0, 0, 1.0, 2)
     return write_summary(study, run, pd.DataFrame(rows), out).read_text()
