@@ -85,6 +85,7 @@ def test_bad_study_is_one_line_error(tmp_path: Path, capsys, text: str, message:
     (["--axis", "orientation=0:10:x"], "NUM must be an integer"),
     (["--set", "param.mass_kg=heavy"], "not a number"),
     (["--set", "log=run.log"], "not a case input"),
+    (["--samples", "4"], "the study is a grid"),
 ])
 def test_bad_cli_option_is_one_line_error(tmp_path: Path, capsys, argv: list[str],
                                           message: str) -> None:
@@ -117,6 +118,11 @@ def test_cli_axis_and_set_change_the_study() -> None:
     assert [c.inputs["orientation"] for c in cases] == [0.0, 30.0, 60.0]
     assert {c.inputs["differential"] for c in cases} == {"cascade"}
     assert all(c.inputs["param.mass_kg"] == 6.0 for c in cases)
+
+
+def test_samples_option_sets_the_samplers_n() -> None:
+    study = with_cli(load_study("sensitivity"), [], [], samples=2)
+    assert len(study_cases(study)) == 2 * (8 + 1)
 
 
 def test_sampled_studies_are_seeded(tmp_path: Path) -> None:

@@ -31,6 +31,9 @@ def add_subparser(subparsers: Any) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                         help="fix an input (e.g. seed=2, param.mass_kg=6, network=FILE); "
                              "takes it off the axes; repeatable")
+    parser.add_argument("--samples", type=_samples, default=None, metavar="N",
+                        help="the sampler's n (random: samples; sobol: base samples; "
+                             "morris: trajectories) instead of the study's")
     parser.add_argument("--workers", type=_workers, default=os.cpu_count() or 1,
                         metavar="N", help="worker processes of the embedded cluster "
                         "(default: the number of cores)")
@@ -50,6 +53,10 @@ def _workers(text: str) -> int:
     return int_at_least(text, 1, "number of workers")
 
 
+def _samples(text: str) -> int:
+    return int_at_least(text, 1, "number of samples")
+
+
 def _do_sweep(args: argparse.Namespace) -> int:
     try:
         import distributed  # its import sets its loggers' levels: quieten them after it
@@ -63,7 +70,7 @@ def _do_sweep(args: argparse.Namespace) -> int:
             from None
     if not getattr(args, "verbose", False):  # Dask's own INFO lines (cluster start, close)
         logging.getLogger(distributed.__name__).setLevel(logging.ERROR)
-    study = with_cli(load_study(args.study), args.axis, args.set)
+    study = with_cli(load_study(args.study), args.axis, args.set, args.samples)
     if args.list:
         for case in study_cases(study):
             values = ", ".join(f"{k}={v}" for k, v in case.inputs.items())

@@ -359,9 +359,16 @@ def load_study(name_or_path: str) -> Study:
     return study_from_mapping(data, str(path), path.resolve().parent)
 
 
-def with_cli(study: Study, axes: Sequence[str], sets: Sequence[str]) -> Study:
-    """``study`` with ``--axis`` (replacing an axis of that name, or adding one) and
-    ``--set`` (a base input; it also takes the input off the axes)."""
+def with_cli(study: Study, axes: Sequence[str], sets: Sequence[str],
+             samples: int | None = None) -> Study:
+    """``study`` with ``--axis`` (replacing an axis of that name, or adding one),
+    ``--set`` (a base input; it also takes the input off the axes) and ``--samples``
+    (the sampler's n)."""
+    if samples is not None:
+        if study.sampling.method == "grid":
+            raise ConfigError("--samples: the study is a grid (it has no [sampling] n)")
+        study = dataclasses.replace(study, sampling=dataclasses.replace(study.sampling,
+                                                                         n=samples))
     base = dict(study.base)
     new_axes = list(study.axes)
     for text in sets:

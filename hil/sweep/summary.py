@@ -251,14 +251,17 @@ def _lines(study: Study, df: pd.DataFrame, axis: Axis, named: Sequence[Axis],
         lines += _md_table(header, [(i, *row) for i, row in zip(table.index,
                                                                  table.to_numpy(), strict=True)])
     if numeric:
-        fig, ax = _figure(len(numeric), 1, (8.0, 3.2 * len(numeric)))
+        fig, ax = _figure(len(numeric), 1, (10.0, 3.2 * len(numeric)))
         for k, metric in enumerate(numeric):
             for label, sub in groups:
                 ax[k, 0].plot(sub[axis.name], sub[metric], marker="o", ms=3, label=label)
             _limit_line(study, axis, metric, ax[k, 0])
+            values = df[metric].dropna().to_numpy(dtype=float)
+            if values.size and values.min() > 0 and values.max() > 100 * values.min():
+                ax[k, 0].set_yscale("log")  # values over decades: each line readable
             ax[k, 0].set_ylabel(metric)
             ax[k, 0].grid(alpha=0.3)
-            ax[k, 0].legend(fontsize=8)
+            ax[k, 0].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
         ax[-1, 0].set_xlabel(axis.name)
         name = _save(fig, out, f"lines-{_slug(axis.name)}.png")
         lines += [f"![against {axis.name}]({name})", ""]
@@ -307,7 +310,7 @@ def _kim(study: Study, df: pd.DataFrame, named: Sequence[Axis], out: Path) -> li
     mu = np.linspace(float(df["orientation"].min()), float(df["orientation"].max()), 241)
     theory = kim(mu)
     groups = _groups(df, [a.name for a in named])
-    fig, ax = _figure(len(groups), 1, (8.0, 3.4 * len(groups)))
+    fig, ax = _figure(len(groups), 1, (10.0, 3.4 * len(groups)))
     rows = []
     for k, (label, sub) in enumerate(groups):
         a = ax[k, 0]
@@ -319,7 +322,7 @@ def _kim(study: Study, df: pd.DataFrame, named: Sequence[Axis], out: Path) -> li
         a.set_title(f"{bend.name}: {label}", fontsize=9)
         a.set_ylabel("track speed [mm/s]")
         a.grid(alpha=0.3)
-        a.legend(fontsize=7, ncol=3)
+        a.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
         expected = kim(sub["orientation"])
         err = np.abs(np.column_stack([sub[f"{column}.{t}"] for t in TRACKS]) - expected)
         rows.append((label, len(sub), float(err.max()), float((err / expected).max() * 100)))
@@ -372,8 +375,13 @@ def _heatmap(ax: Any, grid: pd.DataFrame, metric: str, numeric: bool) -> None:
     xs, ys = list(grid.columns), list(grid.index)
     extent = _extent(xs, ys)
     if numeric:
-        image = ax.imshow(grid.to_numpy(dtype=float), origin="lower", aspect="auto",
-                          extent=extent, cmap="viridis")
+        from matplotlib.colors import LogNorm
+
+        data = grid.to_numpy(dtype=float)
+        low, high = np.nanmin(data), np.nanmax(data)
+        norm = LogNorm(low, high) if low > 0 and high > 100 * low else None  # decades
+        image = ax.imshow(data, origin="lower", aspect="auto", extent=extent, cmap="viridis",
+                          norm=norm)
         ax.figure.colorbar(image, ax=ax, label=metric)
         return
     values = grid.astype(object).where(grid.notna(), "missing").to_numpy()
