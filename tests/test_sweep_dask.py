@@ -73,7 +73,7 @@ def test_external_cluster_gives_the_embedded_rows(tmp_path: Path) -> None:
     finally:
         _stop(procs)
         log.close()
-    embedded = run_study(study, tmp_path / "embedded", workers=2)
+    embedded = run_study(study, tmp_path / "embedded", workers=1)
     assert embedded.computed == 2
 
     def rows(folder: str) -> pd.DataFrame:

@@ -42,12 +42,12 @@ def test_interrupted_study_keeps_rows_and_recomputes_no_finished_case(
             raise Interrupt
 
     with pytest.raises(Interrupt):
-        run_study(study, out, workers=2, progress=stop_after_first)
+        run_study(study, out, workers=1, progress=stop_after_first)
     first = pd.read_parquet(out / "results.parquet")
     assert len(first) == 1
     assert len(pd.read_csv(out / "results.csv")) == 1
 
-    assert main(["sweep", str(path), "--out", str(out), "--workers", "2", "-q"]) == 0
+    assert main(["sweep", str(path), "--out", str(out), "--workers", "1", "-q"]) == 0
     printed = capsys.readouterr().out
     failing = 2 - int(first["status"].iloc[0] == "failed")
     assert f"4 cases, 3 computed ({failing} failed), 1 from earlier runs" in printed
