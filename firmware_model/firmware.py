@@ -1,9 +1,10 @@
 """The motor-driver firmware: state machine, input-shaft speed control, watchdogs.
 
-It talks only through its ports: frames in and out of a :class:`BusPort`, time from a
-:class:`Clock` (real-time) or from the plant's SIM_Sync frames (lockstep). Frames are
-handled in arrival order; a control step runs on each SYNC (lockstep) or each period of
-the clock (real time) and uses everything received before it.
+It sends frames through a :class:`BusPort` and is given time as an argument: a driver
+(``hil.drivers``) hands it every received frame with the time it arrived
+(:meth:`Firmware.handle`) and runs the control step (:meth:`Firmware.step`) once per
+control period, on SIM_Sync in lockstep or on its own deadlines on the wall clock. The
+firmware knows nothing of either: a step uses everything handled before it.
 
 States (numbers from the DBC's value table)::
 
@@ -36,7 +37,7 @@ from firmware_model.config import FirmwareConfig
 from firmware_model.encoder import Encoder
 from firmware_model.estimator import ESTIMATOR_INPUTS, Estimate, EstimatorFrontEnd
 from firmware_model.plausibility import STUCK, Plausibility
-from firmware_model.ports import BusPort, Clock
+from firmware_model.ports import BusPort
 from firmware_model.safety import SafetyMonitor
 from inpipe.errors import FrameError
 
@@ -117,25 +118,26 @@ class _Inputs:
 
 
 class Firmware:
-    """Firmware model. ``poll()`` handles what the bus holds; steps run on SYNC."""
+    """Firmware model: ``handle(msg, now)`` for each received frame, ``step(now)`` once per
+    control period; times in seconds of the driver's clock."""
 
     def __init__(
         self,
         bus: BusPort,
         config: FirmwareConfig,
         codec: Codec | None = None,
-        clock: Clock | None = None,
     ) -> None:
         self.bus = bus
         self.config = config
         self.codec = codec or load_codec()
-        self.clock = clock
         self.e2e = E2EState()
         self.counters = Counters()
         self.state = State.BOOT
         self.fault = Fault.NONE
         self.clamped = False
+        #: Firmware time of the frame or step handled last.
         self.now = 0.0
+        #: The cycle number the last motor command carried (FW_MotorCommand.SyncCycle).
         self.cycle = 0
         self.steps = 0
         self.speed_ref_mm_s = 0.0
@@ -178,7 +180,6 @@ class Firmware:
         }
         self._handlers: dict[str, Callable[[Decoded], None]] = {
             "HOST_Command": self._on_host_command,
-            "SIM_Sync": self._on_sync,
             "PLANT_MotorEncoder": self._on_motor_encoder,
             "PLANT_TrackEncoders": self._on_track_encoders,
             "PLANT_Odometer": self._on_odometer,
@@ -195,15 +196,12 @@ class Firmware:
         if self.estimator is not None:
             for name in ESTIMATOR_INPUTS:
                 self._handlers.setdefault(name, self.estimator.on_frame)
-        #: Bus-level checks (babbling, error frames, SYNC plausibility and loss).
+        #: Bus-level checks (babbling, error frames).
         self.safety = SafetyMonitor(expected_frames_per_period=sum(
             period / (m.cycle_time_s or period) for m in self.codec.messages
             if "FW" not in m.senders))
         #: Why the last stale frame was refused (for logs and tests).
         self.last_stale: str | None = None
-        #: Monotonic clock of a serving loop, used only to notice a SYNC that stops
-        #: coming in lockstep (see :meth:`check_timeouts`); never for control.
-        self.watch_clock: Clock | None = None
         #: Called with every frame that passed all checks and is about to be used ...
         self.on_accept: Callable[[can.Message], None] | None = None
         #: ... and with every frame meant for the firmware that a check refused.
@@ -219,22 +217,17 @@ class Firmware:
         return self._in.host_time
 
     # -- receiving ---------------------------------------------------------------------
-    def poll(self) -> int:
-        """Handle every frame already waiting on the bus; returns how many."""
-        handled = 0
-        while (msg := self.bus.recv(timeout=0.0)) is not None:
-            self.handle(msg)
-            handled += 1
-        return handled
-
-    def handle(self, msg: can.Message) -> None:
-        """Handle one received frame (decode, end-to-end checks, dispatch)."""
+    def handle(self, msg: can.Message, now: float) -> None:
+        """Handle one frame received at firmware time ``now`` (decode, end-to-end and
+        freshness checks, dispatch). Frames not meant for the firmware are counted as
+        bus traffic (babbling) and ignored."""
+        self.now = now
         self.counters.received += 1
         self.safety.on_frame()
         if msg.is_error_frame:
             self.counters.rejected_decode += 1
             self._rejected(msg)
-            if self.safety.on_error_frame(msg, self._time()):
+            if self.safety.on_error_frame(msg, now):
                 self.latch_fault(Fault.BUS_ERROR)
             return
         try:
@@ -250,17 +243,17 @@ class Firmware:
         if decoded.counter is not None and not self._fresh_and_plausible(msg, decoded):
             self._rejected(msg)
             return
-        if decoded.name == "SIM_Sync" and not self.safety.sync_ok(
-                float(decoded.signals["SimTime"]), int(decoded.signals["Cycle"]),
-                self.config.control_period_s):
-            self.counters.rejected_decode += 1
-            self._rejected(msg)
-            return
         if self.on_accept is not None:
             self.on_accept(msg)
         handler(decoded)
         if self.estimator is not None and handler != self.estimator.on_frame:
             self.estimator.on_frame(decoded)
+
+    def refuse(self, msg: can.Message) -> None:
+        """A frame its driver refused on the firmware's behalf (a lockstep SYNC that
+        failed its plausibility check): counted as rejected (FW_Status.RejectedFrames)."""
+        self.counters.rejected_decode += 1
+        self._rejected(msg)
 
     def _rejected(self, msg: can.Message) -> None:
         if self.on_reject is not None:
@@ -270,7 +263,7 @@ class Firmware:
         """Freshness (alive counter against time) and content (physics, ARM token) of a
         protected frame; commits it as its message's reference when both hold."""
         assert d.counter is not None
-        now, payload = self._time(), bytes(msg.data)
+        now, payload = self.now, bytes(msg.data)
         verdict = self._fresh.check(d.name, d.counter, payload, now, self._cycle_s[d.name])
         if verdict is Verdict.FRESH:
             self._in.span_s = self._fresh.span_cycles * self._cycle_s[d.name]
@@ -317,11 +310,8 @@ class Firmware:
     def _new_token(self) -> int:
         return int(self._rng.integers(1, 256))
 
-    def _time(self) -> float:
-        return self.clock.now() if self.clock is not None else self.now
-
     def _on_host_command(self, d: Decoded) -> None:
-        self._in.host_time = self._time()
+        self._in.host_time = self.now
         target = float(d.signals["TargetSpeed"])
         limit = self.config.max_speed_mm_s
         self.clamped = abs(target) > limit
@@ -335,29 +325,23 @@ class Firmware:
         if request is not Request.NONE:
             self._in.requests.append(request)
 
-    def check_timeouts(self, now: float) -> None:
-        """Called by a serving loop with monotonic time ``now`` (the ``watch_clock``'s):
-        a SYNC missing beyond the timeout in lockstep latches SYNC_TIMEOUT and brakes at
-        once (without SYNC there is no simulated time to ramp in)."""
-        if self.state in _ACTIVE and self.safety.sync_lost(now):
-            self.latch_fault(Fault.SYNC_TIMEOUT)
-            self.speed_ref_mm_s = 0.0
-            self.duty = 0.0
-            self._integral_rad = 0.0
-            self.state = State.FAULT
-            self._send(self.codec.message("FW_MotorCommand", {
-                "Mode": 0, "Duty": 0.0, "SyncCycle": self.cycle}, self.e2e))
-
-    def _on_sync(self, d: Decoded) -> None:
-        self.safety.sync_seen(None if self.watch_clock is None else self.watch_clock.now())
-        if self.clock is None:
-            self.now = float(d.signals["SimTime"])
-            self.cycle = int(d.signals["Cycle"])
-            self.step()
+    def brake_now(self, fault: Fault) -> None:
+        """The driver lost the firmware's time source (in lockstep: SIM_Sync stopped):
+        latch ``fault`` and, when active, brake at once with a BRAKE motor command sent
+        now (there is no time left to ramp in)."""
+        if self.state not in _ACTIVE:
+            return
+        self.latch_fault(fault)
+        self.speed_ref_mm_s = 0.0
+        self.duty = 0.0
+        self._integral_rad = 0.0
+        self.state = State.FAULT
+        self._send(self.codec.message("FW_MotorCommand", {
+            "Mode": 0, "Duty": 0.0, "SyncCycle": self.cycle}, self.e2e))
 
     def _on_motor_encoder(self, d: Decoded) -> None:
         self._in.shaft_total = self._shaft.update(int(d.signals["ShaftCount"]))
-        self._in.shaft_time = self._time()
+        self._in.shaft_time = self.now
         last, self._shaft_counter = self._shaft_counter, d.counter
         self._shaft_periods += 1 if last is None or d.counter is None else \
             (d.counter - last) % COUNTER_MODULO
@@ -400,10 +384,14 @@ class Firmware:
         elif self.state in (State.BOOT, State.IDLE):
             self.state = State.FAULT
 
-    def step(self) -> None:
-        """One control period: watchdogs, state machine, speed control, frames out."""
+    def step(self, now: float, cycle: int | None = None) -> None:
+        """One control period at firmware time ``now``: watchdogs, state machine, speed
+        control, frames out. ``cycle`` is the number the motor command carries
+        (FW_MotorCommand.SyncCycle: the SYNC's cycle in lockstep); None: the firmware's
+        own step count."""
         cfg = self.config
-        now = self._time()
+        self.now = now
+        self.cycle = self.steps if cycle is None else cycle
         dt = cfg.control_period_s
         if self.state is State.BOOT:
             self.state = State.IDLE
@@ -452,7 +440,7 @@ class Firmware:
         for request in self._in.requests:
             if request is Request.ARM and self.state is State.IDLE:
                 self.state = State.ARMED
-                self._armed_s = self._time()
+                self._armed_s = self.now
                 self._used_token, self.arm_token = self.arm_token, self._new_token()
                 self.acknowledged = request
             elif request is Request.DISARM:

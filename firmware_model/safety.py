@@ -1,5 +1,4 @@
-"""Bus-level safety checks of the firmware: babbling node, error frames / bus-off,
-SIM_Sync plausibility (the next cycles only) and SYNC loss.
+"""Bus-level safety checks of the firmware: babbling node, error frames / bus-off.
 
 Kept apart from the control code; :class:`~firmware_model.firmware.Firmware` calls into a
 :class:`SafetyMonitor` from its receive path and its control step. Nothing here sends a
@@ -8,7 +7,6 @@ frame or reads a clock: times are given by the caller.
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -28,26 +26,15 @@ class SafetyConfig:
     #: periods. A sliding window, so floods that come and go add up.
     babble_window_periods: int = 10
     babble_rate_factor: float = 2.5
-    #: SIM_Sync is accepted only for the next cycles: at most this far ahead.
-    sync_window_cycles: int = 3
     #: This many error frames within ``error_window_s`` is a bus error.
     error_frames_limit: int = 5
     error_window_s: float = 1.0
-    #: A SIM_Sync missing this long (monotonic time, see ``Firmware.check_timeouts``) in
-    #: lockstep means the plant is gone.
-    sync_timeout_s: float = 0.25
-    #: SimTime must equal Cycle x period to within this (the SimTime resolution is 1e-5 s).
-    sync_time_tolerance_s: float = 4e-6
 
     def __post_init__(self) -> None:
         if self.babble_window_periods < 1 or not self.babble_rate_factor > 1.0:
             raise ValueError("babble window must be >= 1 period and the factor > 1")
-        if self.sync_window_cycles < 1:
-            raise ValueError("sync window must be >= 1 cycle")
         if self.error_frames_limit < 1 or self.error_window_s <= 0.0:
             raise ValueError("error-frame thresholds must be positive")
-        if not self.sync_timeout_s > 0.0:
-            raise ValueError("sync timeout must be positive")
 
 
 @dataclass
@@ -60,9 +47,6 @@ class SafetyMonitor:
     frames_this_period: int = 0
     _window: deque[int] = field(default_factory=deque)
     error_frames: int = 0
-    rejected_sync: int = 0
-    last_sync_cycle: int | None = None
-    last_sync_wall: float | None = None
     _error_times: deque[float] = field(default_factory=deque)
 
     def on_frame(self) -> None:
@@ -94,26 +78,3 @@ class SafetyMonitor:
         while self._error_times and now - self._error_times[0] > self.config.error_window_s:
             self._error_times.popleft()
         return len(self._error_times) >= self.config.error_frames_limit
-
-    def sync_ok(self, sim_time: float, cycle: int, period_s: float) -> bool:
-        """Plausibility of an (unprotected) SIM_Sync: SimTime = Cycle x period, and the
-        cycle moves forward by 1..``sync_window_cycles`` (a single flipped bit breaks one
-        or the other; a forged far-ahead cycle is refused). A rejected SYNC is counted."""
-        ok = math.isfinite(sim_time) and abs(sim_time - cycle * period_s) <= \
-            self.config.sync_time_tolerance_s
-        last = self.last_sync_cycle
-        if ok and last is not None:
-            ok = last < cycle <= last + self.config.sync_window_cycles
-        if ok:
-            self.last_sync_cycle = cycle
-        else:
-            self.rejected_sync += 1
-        return ok
-
-    def sync_seen(self, wall_now: float | None) -> None:
-        if wall_now is not None:
-            self.last_sync_wall = wall_now
-
-    def sync_lost(self, wall_now: float) -> bool:
-        last = self.last_sync_wall
-        return last is not None and wall_now - last > self.config.sync_timeout_s

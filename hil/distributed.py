@@ -29,7 +29,6 @@ Ends and exit statuses:
 
 from __future__ import annotations
 
-import dataclasses
 import statistics
 import sys
 import time
@@ -43,6 +42,7 @@ import can
 from dbc import Codec
 from firmware_model import Firmware
 from firmware_model.firmware import Counters, Fault, State
+from hil.drivers import LockstepDriver, MonotonicClock, SyncConfig
 from hil.lockstep import (
     CycleEnd,
     FirmwareOutcome,
@@ -68,13 +68,6 @@ def say_stderr(prog: str) -> Say:
     def say(text: str) -> None:
         print(f"{prog}: {text}", file=sys.stderr, flush=True)
     return say
-
-
-class MonotonicClock:
-    """Wall-clock monotonic time (the firmware's SYNC watchdog in a serving loop)."""
-
-    def now(self) -> float:
-        return time.monotonic()
 
 
 @dataclass
@@ -239,17 +232,16 @@ def serve_firmware(firmware: Firmware, bus: can.BusABC, *,
     """Serve the firmware on ``bus`` until SIM_Sync stops; returns the exit status."""
     say = say or say_stderr("inpipe firmware")
     clock = MonotonicClock()
-    firmware.watch_clock = clock
-    firmware.safety.config = dataclasses.replace(firmware.safety.config,
-                                                 sync_timeout_s=timeouts.idle_s)
+    driver = LockstepDriver(firmware, bus, sync=SyncConfig(timeout_s=timeouts.idle_s),
+                            watch_clock=clock)
     started = clock.now()
     while True:
         msg = bus.recv(timeout=min(0.05, timeouts.idle_s / 4))
         if msg is not None:
-            firmware.handle(msg)
+            driver.handle(msg)
         now = clock.now()
-        firmware.check_timeouts(now)
-        last = firmware.safety.last_sync_wall
+        driver.check_timeouts(now)
+        last = driver.sync.last_wall
         if last is None:
             if now - started > timeouts.start_s:
                 raise _no_sync(timeouts.start_s)

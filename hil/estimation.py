@@ -28,6 +28,7 @@ import numpy as np
 from dbc import Codec, load_codec
 from firmware_model import Firmware
 from firmware_model.estimator import ESTIMATE_FRAMES, EstimatorConfig
+from hil.drivers import LockstepDriver
 from hil.report import startup_end_index
 from inpipe.errors import ConfigError, FrameError
 from sim_plant.drivetrain import DIFFERENTIALS
@@ -292,6 +293,7 @@ def replay_frames(frames: Iterable[can.Message], firmware_config: Any,
     codec = codec or load_codec()
     bus = _CaptureBus()
     firmware = Firmware(bus, firmware_config, codec)
+    driver = LockstepDriver(firmware, bus)
     if firmware.estimator is None:
         raise ConfigError("replay: the firmware configuration has no estimator")
     estimate_ids = {codec.info(name).frame_id for name in ESTIMATE_FRAMES}
@@ -307,7 +309,7 @@ def replay_frames(frames: Iterable[can.Message], firmware_config: Any,
         if msg.arbitration_id in fw_ids:
             continue
         collector.on_message_received(msg)
-        firmware.handle(msg)
+        driver.handle(msg)
         for out in bus.sent:
             if out.arbitration_id in estimate_ids:
                 replayed.append(out)

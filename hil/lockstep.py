@@ -24,6 +24,7 @@ from firmware_model import Firmware
 from firmware_model.firmware import Counters, Fault, State
 from firmware_model.ports import BusPort
 from hil.buses import DEFAULT_INTERFACE, fresh_virtual_channel, open_bus
+from hil.drivers import LockstepDriver
 from hil.estimation import EstimationCollector, estimation_metrics, estimator_config_for
 from hil.faults import FaultInjector, FaultPlan, FaultyBus
 from hil.nodes import HostNode, PlantNode
@@ -137,6 +138,7 @@ def run_lockstep(
         host = HostNode(host_bus, codec, scenario.target,
                         None if scenario.faults is None else scenario.faults.disarm_at_s)
         firmware = make_firmware(scenario, params, network, codec, fw_bus)
+        driver = LockstepDriver(firmware, fw_bus)
         if isinstance(fw_bus, FaultyBus) and isinstance(plant_bus, FaultyBus):
             firmware.on_accept, firmware.on_reject = fw_bus.accepted, fw_bus.rejected
             plant_node.on_accept, plant_node.on_reject = plant_bus.accepted, plant_bus.rejected
@@ -151,7 +153,7 @@ def run_lockstep(
         for _ in range(max_cycles):
             plant_node.send_cycle()
             host.poll()
-            firmware.poll()
+            driver.poll()
             try:
                 plant_node.wait_command(timeout_s=0.0 if interface == "virtual" else 1.0)
                 missed = 0

@@ -11,6 +11,7 @@ import can
 
 from dbc import Codec, E2EState
 from firmware_model import Firmware
+from hil.drivers import LockstepDriver
 from hil.wiring import firmware_config_from
 from sim_plant import PAPER_ROBOT
 
@@ -41,6 +42,8 @@ class Driver:
         self.bus = ListBus()
         self.fw = Firmware(self.bus, firmware_config_from(PAPER_ROBOT, codec, "three_output", True,
                                                           **config), codec)
+        #: The lockstep driver that feeds the firmware its frames and SYNCs.
+        self.lockstep = LockstepDriver(self.fw, self.bus)
         self.plant_e2e = E2EState()
         self.host_e2e = E2EState()
         self.cycle = 0
@@ -91,7 +94,7 @@ class Driver:
             "SIM_Sync", {"SimTime": self.cycle * self.period, "Cycle": self.cycle}))
         self.cycle += 1
         before = len(self.bus.sent)
-        self.fw.poll()
+        self.lockstep.poll()
         return self.bus.sent[before:]
 
     def track_counts(self) -> tuple[int, int, int]:

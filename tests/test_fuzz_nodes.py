@@ -48,7 +48,7 @@ def test_firmware_never_raises_never_overspeeds(codec, junk, schedule):
             if drv.fw.state not in (State.RUNNING, State.STOPPING):
                 assert cmd["Mode"] == 0
     for msg in junk:
-        drv.fw.handle(msg)
+        drv.lockstep.handle(msg)
     assert isinstance(drv.fw.state, State)
 
 

@@ -100,8 +100,8 @@ def test_forged_sync_far_ahead_is_refused(codec):
     steps = drv.fw.steps
     drv.bus.inbox.append(codec.message("SIM_Sync", {"SimTime": 2_000_000 * drv.period,
                                                     "Cycle": 2_000_000}))
-    drv.fw.poll()
-    assert drv.fw.steps == steps and drv.fw.safety.rejected_sync == 1
+    drv.lockstep.poll()
+    assert drv.fw.steps == steps and drv.lockstep.sync.rejected == 1
     for _ in range(5):
         drv.host("NONE", 50.0)
         drv.cycle_frames(STEP)

@@ -123,7 +123,7 @@ def test_replayed_host_command_rejected(drv, codec):
 def test_sync_loss_stops_the_firmware(codec):
     d = Driver(codec)
     clock = ManualClock()
-    d.fw.watch_clock = clock
+    d.lockstep.watch_clock = clock
     d.host("ARM", 50.0)
     for k in range(20):
         if k % 2 == 0:
@@ -131,17 +131,17 @@ def test_sync_loss_stops_the_firmware(codec):
         d.cycle_frames(160)
         clock.t += 0.02
     assert d.fw.state is State.RUNNING
-    d.fw.check_timeouts(clock.t + 0.2)  # within the timeout: nothing
+    d.lockstep.check_timeouts(clock.t + 0.2)  # within the timeout: nothing
     assert d.fw.state is State.RUNNING
     before = len(d.bus.sent)
-    d.fw.check_timeouts(clock.t + 0.3)
+    d.lockstep.check_timeouts(clock.t + 0.3)
     assert d.fw.state is State.FAULT and d.fw.fault is Fault.SYNC_TIMEOUT
     cmd = d.decoded(d.bus.sent[before:], "FW_MotorCommand")
     assert cmd and cmd[-1]["Mode"] == 0 and cmd[-1]["Duty"] == 0.0
 
 
 def test_sync_timeout_needs_a_watch_clock(drv):
-    drv.fw.check_timeouts(1e9)  # never saw a SYNC on a clock: nothing to judge
+    drv.lockstep.check_timeouts(1e9)  # never saw a SYNC on a clock: nothing to judge
     assert drv.fw.state is State.RUNNING
 
 

@@ -1,0 +1,381 @@
+"""The firmware's drivers: they own its time, receive its frames and run its steps.
+
+The firmware model takes time as an argument (``Firmware.handle(msg, now)``,
+``Firmware.step(now)``) and knows nothing of how time is made. Two drivers make it:
+
+- :class:`LockstepDriver`: the plant's SIM_Sync is the clock. Frames are handled at the
+  time of the last SYNC; each plausible SYNC runs one control step with its SimTime and
+  cycle (exactly the lockstep of every ``--clock sim`` run). The SYNC's plausibility
+  (SimTime = Cycle x period, the next 1..3 cycles only) and its loss (250 ms of wall time
+  by default) are judged here: a lost SYNC latches SYNC_TIMEOUT and brakes at once
+  through :meth:`Firmware.brake_now`.
+- :class:`WallClockDriver`: the firmware's own control period on the monotonic clock,
+  absolute deadlines (a coarse wait in ``recv``, then a short spin), every frame handled
+  as it arrives with its receive timestamp as ``now``, the step at its deadline. The
+  deadline grid is phase-locked to the input-shaft encoder frames (the step follows the
+  sample it uses, docs/wall-clock.md). It measures its own period jitter and overruns.
+
+:func:`realtime_scheduling` asks the OS for SCHED_FIFO and locked memory.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import math
+import os
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+
+from dbc import Codec
+from firmware_model import Firmware
+from firmware_model.firmware import Fault
+from firmware_model.ports import BusPort, Clock
+from inpipe.errors import FrameError
+
+
+class MonotonicClock:
+    """The wall clock of the drivers: ``time.monotonic()``."""
+
+    def now(self) -> float:
+        return time.monotonic()
+
+
+# -- lockstep ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SyncConfig:
+    """Plausibility and loss of the (unprotected) SIM_Sync. Times in seconds."""
+
+    #: SIM_Sync is accepted only for the next cycles: at most this far ahead.
+    window_cycles: int = 3
+    #: A SIM_Sync missing this long on the driver's wall clock means the plant is gone.
+    timeout_s: float = 0.25
+    #: SimTime must equal Cycle x period to within this (the SimTime resolution is 1e-5 s).
+    time_tolerance_s: float = 4e-6
+
+    def __post_init__(self) -> None:
+        if self.window_cycles < 1:
+            raise ValueError("sync window must be >= 1 cycle")
+        if not self.timeout_s > 0.0:
+            raise ValueError("sync timeout must be positive")
+
+
+@dataclass
+class SyncCheck:
+    """State of the SIM_Sync checks."""
+
+    config: SyncConfig = field(default_factory=SyncConfig)
+    rejected: int = 0
+    last_cycle: int | None = None
+    last_wall: float | None = None
+
+    def accept(self, sim_time: float, cycle: int, period_s: float) -> bool:
+        """SimTime = Cycle x period, and the cycle moves forward by 1..``window_cycles``
+        (a single flipped bit breaks one or the other; a forged far-ahead cycle is
+        refused). A rejected SYNC is counted."""
+        ok = math.isfinite(sim_time) and abs(sim_time - cycle * period_s) <= \
+            self.config.time_tolerance_s
+        last = self.last_cycle
+        if ok and last is not None:
+            ok = last < cycle <= last + self.config.window_cycles
+        if ok:
+            self.last_cycle = cycle
+        else:
+            self.rejected += 1
+        return ok
+
+    def seen(self, wall_now: float | None) -> None:
+        if wall_now is not None:
+            self.last_wall = wall_now
+
+    def lost(self, wall_now: float) -> bool:
+        last = self.last_wall
+        return last is not None and wall_now - last > self.config.timeout_s
+
+
+class LockstepDriver:
+    """SIM_Sync -> one control step. ``watch_clock`` (a serving loop's monotonic clock)
+    is used only to notice a SYNC that stops coming (:meth:`check_timeouts`)."""
+
+    def __init__(self, firmware: Firmware, bus: BusPort, *,
+                 sync: SyncConfig | None = None, watch_clock: Clock | None = None) -> None:
+        self.firmware = firmware
+        self.bus = bus
+        self.codec: Codec = firmware.codec
+        self.sync = SyncCheck(sync or SyncConfig())
+        self.watch_clock = watch_clock
+        self.period_s = firmware.config.control_period_s
+        self._sync_id = self.codec.info("SIM_Sync").frame_id
+        #: Simulated time of the last plausible SYNC (every frame is handled at it).
+        self.now = 0.0
+
+    def poll(self) -> int:
+        """Handle every frame already waiting on the bus; returns how many."""
+        handled = 0
+        while (msg := self.bus.recv(timeout=0.0)) is not None:
+            self.handle(msg)
+            handled += 1
+        return handled
+
+    def handle(self, msg: can.Message) -> None:
+        fw = self.firmware
+        fw.handle(msg, self.now)  # a SYNC is bus traffic to the firmware, not its message
+        if msg.arbitration_id != self._sync_id or msg.is_error_frame or msg.is_extended_id:
+            return
+        try:
+            d = self.codec.decode(msg)
+        except FrameError:
+            return  # the firmware counted it as rejected
+        sim_time, cycle = float(d.signals["SimTime"]), int(d.signals["Cycle"])
+        if not self.sync.accept(sim_time, cycle, self.period_s):
+            fw.refuse(msg)
+            return
+        if fw.on_accept is not None:
+            fw.on_accept(msg)
+        self.sync.seen(None if self.watch_clock is None else self.watch_clock.now())
+        self.now = sim_time
+        fw.step(sim_time, cycle)
+
+    def check_timeouts(self, wall_now: float) -> None:
+        """A SYNC missing beyond the timeout latches SYNC_TIMEOUT and brakes at once
+        (without SYNC there is no simulated time to ramp in)."""
+        if self.sync.lost(wall_now):
+            self.firmware.brake_now(Fault.SYNC_TIMEOUT)
+
+
+# -- wall clock -------------------------------------------------------------------------
+def percentiles_ms(values_s: list[float]) -> dict[str, float | None]:
+    """Median, p99 and max of ``values_s`` in milliseconds (None: no values)."""
+    if not values_s:
+        return {"median": None, "p99": None, "max": None}
+    ms = sorted(v * 1000.0 for v in values_s)
+    p99 = ms[min(len(ms) - 1, math.ceil(0.99 * len(ms)) - 1)]
+    return {"median": round(statistics.median(ms), 3), "p99": round(p99, 3),
+            "max": round(ms[-1], 3)}
+
+
+@dataclass
+class PeriodStats:
+    """Jitter (|actual period - nominal|) and overruns of a periodic loop."""
+
+    period_s: float
+    starts: list[float] = field(default_factory=list)
+    #: Periods whose work began after the loop's next deadline had already passed.
+    overruns: int = 0
+    #: Deadlines skipped because the loop was more than a period late.
+    skipped: int = 0
+
+    def jitter_s(self) -> list[float]:
+        return [abs(b - a - self.period_s) for a, b in zip(self.starts, self.starts[1:],
+                                                            strict=False)]
+
+    def summary(self) -> dict[str, Any]:
+        return {"periods": len(self.starts), "period_ms": round(self.period_s * 1000.0, 3),
+                "period_jitter_ms": percentiles_ms(self.jitter_s()),
+                "overruns": self.overruns, "skipped": self.skipped}
+
+
+class Deadlines:
+    """Absolute deadlines ``t0 + k * period`` on a monotonic clock.
+
+    :meth:`serve` receives frames until the next deadline: a coarse wait in ``recv``,
+    then, in the last ``spin_s``, a spin that polls the bus and yields the GIL.
+    """
+
+    def __init__(self, period_s: float, clock: Clock, *, spin_s: float = 0.001,
+                 catch_up: bool = False) -> None:
+        if not period_s > 0.0:
+            raise ValueError("period must be positive")
+        self.period_s = period_s
+        self.clock = clock
+        self.spin_s = spin_s
+        #: Late by more than a period: run the missed deadlines back to back (True,
+        #: a plant keeping simulated time equal to wall time) or skip them (False).
+        self.catch_up = catch_up
+        self.t0 = clock.now()
+        self.k = 0
+        self.stats = PeriodStats(period_s)
+
+    @property
+    def deadline(self) -> float:
+        return self.t0 + self.k * self.period_s
+
+    def shift(self, seconds: float) -> None:
+        """Move the whole grid (phase locking)."""
+        self.t0 += seconds
+
+    def serve(self, bus: BusPort, on_frame: Callable[[can.Message, float], None],
+              stop: Callable[[], bool] | None = None) -> float:
+        """Hand every frame arriving before the next deadline to ``on_frame(msg,
+        arrival)``; returns the time the period's work starts (at or after the
+        deadline), having advanced to the next deadline."""
+        clock = self.clock
+        first = True
+        while True:
+            now = clock.now()
+            left = self.deadline - now
+            if left <= 0.0:
+                if first and self.k > 0:
+                    self.stats.overruns += 1
+                break
+            first = False
+            if stop is not None and stop():
+                break
+            msg = bus.recv(timeout=left - self.spin_s if left > self.spin_s else 0.0)
+            if msg is not None:
+                on_frame(msg, clock.now())
+            elif left <= self.spin_s:
+                time.sleep(0)  # spin, letting other threads run
+        start = clock.now()
+        self.stats.starts.append(start)
+        self.k += 1
+        late = start - self.deadline
+        if late > 0.0 and not self.catch_up:
+            skip = math.ceil(late / self.period_s)
+            self.k += skip
+            self.stats.skipped += skip
+        return start
+
+
+class ReceiveTime:
+    """A frame's receive time on the monotonic clock, from the interface's timestamp
+    (wall-clock epoch seconds: socketcan's and udp_multicast's kernel stamps, the virtual
+    bus's send time) where it is plausible, else the time the driver got it."""
+
+    #: A stamp older than this when the frame is handled is not believed.
+    MAX_AGE_S = 1.0
+
+    def __init__(self) -> None:
+        self.offset_s = time.time() - time.monotonic()
+
+    def __call__(self, msg: can.Message, arrival: float) -> float:
+        stamp = msg.timestamp - self.offset_s
+        if math.isfinite(stamp) and arrival - self.MAX_AGE_S <= stamp <= arrival + 0.002:
+            return min(stamp, arrival)
+        return arrival
+
+
+@dataclass(frozen=True)
+class WallClockConfig:
+    """The wall-clock driver's schedule. Times in seconds."""
+
+    #: Spin (poll the bus) this long before each deadline instead of sleeping.
+    spin_s: float = 0.001
+    #: The control step follows this frame's arrival by ``phase_offset_s`` (None: the
+    #: deadlines free-run from the driver's start).
+    phase_frame: str | None = "PLANT_MotorEncoder"
+    phase_offset_s: float = 0.002
+    #: Phase corrections after the first lock: this fraction of the error per frame, at
+    #: most ``phase_slew_s`` (so the lock itself adds no jitter to speak of).
+    phase_gain: float = 0.1
+    phase_slew_s: float = 0.0001
+
+
+class WallClockDriver:
+    """The firmware on its own control period (see the module docstring)."""
+
+    def __init__(self, firmware: Firmware, bus: BusPort, *,
+                 config: WallClockConfig | None = None, clock: Clock | None = None) -> None:
+        self.firmware = firmware
+        self.bus = bus
+        self.config = config or WallClockConfig()
+        self.clock = clock or MonotonicClock()
+        self.period_s = firmware.config.control_period_s
+        self.deadlines = Deadlines(self.period_s, self.clock, spin_s=self.config.spin_s)
+        self.rx_time = ReceiveTime()
+        name = self.config.phase_frame
+        self._phase_id = None if name is None else firmware.codec.info(name).frame_id
+        self.locked = False
+        #: Monotonic time of the last frame received (None: none yet).
+        self.last_frame_s: float | None = None
+        #: The firmware's fault when the last frame arrived (what the bus saw it do).
+        self.fault_at_last_frame = Fault.NONE
+        #: Monotonic time the first fault was latched (None: none).
+        self.fault_latched_s: float | None = None
+
+    @property
+    def stats(self) -> PeriodStats:
+        return self.deadlines.stats
+
+    def _on_frame(self, msg: can.Message, arrival: float) -> None:
+        now = self.rx_time(msg, arrival)
+        self.last_frame_s = arrival
+        self.firmware.handle(msg, now)
+        self.fault_at_last_frame = self.firmware.fault
+        if msg.arbitration_id == self._phase_id and not msg.is_error_frame:
+            self._lock_phase(now)
+
+    def _lock_phase(self, sample_s: float) -> None:
+        dl = self.deadlines
+        error = (sample_s + self.config.phase_offset_s - dl.deadline) % self.period_s
+        if error > self.period_s / 2.0:
+            error -= self.period_s
+        if not self.locked:
+            self.locked = True
+            dl.shift(error)
+            return
+        slew = self.config.phase_slew_s
+        dl.shift(max(-slew, min(slew, error * self.config.phase_gain)))
+
+    def run_once(self, stop: Callable[[], bool] | None = None) -> None:
+        """Serve the bus until the next deadline, then run one control step."""
+        start = self.deadlines.serve(self.bus, self._on_frame, stop)
+        if stop is not None and stop():
+            return
+        self.firmware.step(start)
+        if self.fault_latched_s is None and self.firmware.fault_latched:
+            self.fault_latched_s = start
+
+    def run(self, stop: Callable[[], bool]) -> None:
+        """Run periods until ``stop()``."""
+        while not stop():
+            self.run_once(stop)
+
+    def summary(self) -> dict[str, Any]:
+        return {**self.stats.summary(), "phase_locked": self.locked}
+
+
+# -- real-time scheduling ---------------------------------------------------------------
+_MCL_CURRENT, _MCL_FUTURE = 1, 2
+
+
+@dataclass(frozen=True)
+class Scheduling:
+    """What the OS granted: SCHED_FIFO for the calling thread, locked memory."""
+
+    fifo: bool
+    memory_locked: bool
+    detail: str
+
+    @property
+    def realtime(self) -> bool:
+        return self.fifo
+
+
+def realtime_scheduling(priority: int = 10) -> Scheduling:
+    """Ask for SCHED_FIFO at ``priority`` (the calling thread) and mlockall; a user
+    without the privilege keeps normal scheduling and is told so in ``detail``."""
+    notes = []
+    fifo = False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        fifo = True
+    except (AttributeError, OSError) as err:
+        notes.append(f"SCHED_FIFO refused ({err})")
+    locked = False
+    libc_name = ctypes.util.find_library("c")
+    if libc_name is not None:
+        libc = ctypes.CDLL(libc_name, use_errno=True)
+        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) == 0:
+            locked = True
+        else:
+            notes.append(f"mlockall refused ({os.strerror(ctypes.get_errno())})")
+    else:
+        notes.append("no C library for mlockall")
+    detail = "; ".join(notes) if notes else f"SCHED_FIFO priority {priority}, memory locked"
+    return Scheduling(fifo, locked, detail)
