@@ -74,7 +74,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 
 from dbc import Codec, Decoded
-from dbc.codec import Value
+from dbc.codec import COUNTER_MODULO, Value
 from firmware_model.encoder import Encoder
 
 Array = NDArray[np.float64]
@@ -368,6 +368,10 @@ class SlipEstimator:
         )
 
 
+#: The messages whose samples are distances (speeds come from their differences).
+_DISTANCE_FRAMES = ("PLANT_MotorEncoder", "PLANT_TrackEncoders", "PLANT_Odometer")
+
+
 @dataclass
 class _Latest:
     """What arrived since the last step (None: nothing new)."""
@@ -376,6 +380,8 @@ class _Latest:
     tracks: tuple[int, int, int] | None = None
     gyro: tuple[float, float] | None = None
     odometer: int | None = None
+    #: Sample periods (alive-counter steps) the new samples cover, per message.
+    span: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass
@@ -384,6 +390,9 @@ class _Previous:
     tracks: tuple[int, int, int] | None = None
     odometer: int | None = None
     history: list[Estimate] = field(default_factory=list)
+    #: Per message: the step time its previous sample was taken at, and the steps since.
+    time: dict[str, float] = field(default_factory=dict)
+    steps: dict[str, int] = field(default_factory=dict)
 
 
 class EstimatorFrontEnd:
@@ -403,12 +412,20 @@ class EstimatorFrontEnd:
         self._odometer = Encoder(codec.wrap_modulus("PLANT_Odometer", "OdometerCount"))
         self._new = _Latest()
         self._prev = _Previous()
+        self._counters: dict[str, int] = {}
         self._last_time: float | None = None
         self.last: Estimate | None = None
         self.steps = 0
 
     def on_frame(self, d: Decoded) -> None:
         s = d.signals
+        if d.name in _DISTANCE_FRAMES:
+            last = self._counters.get(d.name)
+            step = 1 if last is None or d.counter is None else \
+                (d.counter - last) % COUNTER_MODULO or 1
+            if d.counter is not None:
+                self._counters[d.name] = d.counter
+            self._new.span[d.name] = self._new.span.get(d.name, 0) + step
         if d.name == "PLANT_MotorEncoder":
             self._new.shaft = self._shaft.update(int(s["ShaftCount"]))
         elif d.name == "PLANT_TrackEncoders":
@@ -420,20 +437,35 @@ class EstimatorFrontEnd:
         elif d.name == "PLANT_Odometer":
             self._new.odometer = self._odometer.update(int(s["OdometerCount"]))
 
-    def _measurements(self, dt: float) -> Measurements:
+    def _interval(self, name: str, now: float, dt: float) -> float:
+        """The time a message's new sample covers since the one before: the step time
+        since that one was taken, scaled by the sample periods (alive counters) over the
+        steps in between (a sample that arrived after its step, or was lost, covers
+        more or fewer steps than one); ``dt`` when each step had its sample."""
+        prev = self._prev
+        since, steps = prev.time.get(name), prev.steps.get(name, 1)
+        span = self._new.span.get(name, 1)
+        if since is None or (steps == 1 and span == 1):
+            return dt
+        return (now - since) * span / steps
+
+    def _measurements(self, now: float, dt: float) -> Measurements:
         cfg = self.config
         new, prev = self._new, self._prev
         tracks = None
         if new.tracks is not None and prev.tracks is not None:
-            tracks = tuple((a - b) * cfg.sprocket_mm_per_count / dt
+            t_dt = self._interval("PLANT_TrackEncoders", now, dt)
+            tracks = tuple((a - b) * cfg.sprocket_mm_per_count / t_dt
                            for a, b in zip(new.tracks, prev.tracks, strict=True))
         shaft = None
         if new.shaft is not None and prev.shaft is not None:
-            shaft = ((new.shaft - prev.shaft) * cfg.shaft_rad_per_count / dt
+            s_dt = self._interval("PLANT_MotorEncoder", now, dt)
+            shaft = ((new.shaft - prev.shaft) * cfg.shaft_rad_per_count / s_dt
                      * cfg.sprocket_diameter_mm / 2.0 / cfg.differential_ratio)
         odometer = None
         if new.odometer is not None and prev.odometer is not None:
-            odometer = (new.odometer - prev.odometer) * cfg.odometer_mm_per_count / dt
+            o_dt = self._interval("PLANT_Odometer", now, dt)
+            odometer = (new.odometer - prev.odometer) * cfg.odometer_mm_per_count / o_dt
         standstill = (tracks is not None and all(t == 0.0 for t in tracks)
                       and shaft in (None, 0.0) and odometer in (None, 0.0))
         return Measurements(
@@ -447,7 +479,7 @@ class EstimatorFrontEnd:
     def step(self, now: float) -> Estimate:
         if self._last_time is not None and now > self._last_time:
             dt = now - self._last_time
-            self.filter.step(dt, self._measurements(dt))
+            self.filter.step(dt, self._measurements(now, dt))
         self._last_time = now
         new, prev = self._new, self._prev
         if new.tracks is not None:
@@ -456,6 +488,12 @@ class EstimatorFrontEnd:
             prev.shaft = new.shaft
         if new.odometer is not None:
             prev.odometer = new.odometer
+        for name, value in (("PLANT_TrackEncoders", new.tracks),
+                            ("PLANT_MotorEncoder", new.shaft), ("PLANT_Odometer", new.odometer)):
+            if value is not None:
+                prev.time[name], prev.steps[name] = now, 1
+            elif name in prev.time:
+                prev.steps[name] += 1
         self._new = _Latest()
         self.last = self.filter.estimate(now)
         self.steps += 1

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import itertools
+import time
 from typing import Any
 
 import can
 
+from dbc import Codec
 from inpipe.errors import ConfigError
 
 DEFAULT_INTERFACE = "virtual"
@@ -39,3 +41,48 @@ def open_bus(interface: str | None, channel: str | None, bitrate: int | None = N
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as err:
         where = f"{interface or '(python-can config)'} {channel or ''}".strip()
         raise ConfigError(f"cannot open CAN bus {where}: {err}") from None
+
+
+class OwnFrameFilter(can.BusABC):
+    """A ``can.BusABC`` around a node's bus that drops received frames with an ID the
+    node itself sends (the DBC's senders): its own frames looped back by the interface.
+    udp_multicast delivers every frame to its own sender too, whatever
+    ``receive_own_messages`` says; on a correct bus no other node sends those IDs."""
+
+    def __init__(self, inner: can.BusABC, own_ids: frozenset[int], **kwargs: Any) -> None:
+        self.inner = inner
+        self.own_ids = own_ids
+        #: Frames dropped as the node's own.
+        self.dropped = 0
+        self.channel_info = getattr(inner, "channel_info", "?")
+        super().__init__(channel=str(getattr(inner, "channel", None) or "own-filter"),
+                         **kwargs)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        end = None if timeout is None else time.monotonic() + timeout
+        while True:
+            left = None if end is None else max(0.0, end - time.monotonic())
+            msg = self.inner.recv(left)
+            if msg is None or msg.is_error_frame or msg.is_extended_id or \
+                    msg.arbitration_id not in self.own_ids:
+                return msg, False
+            self.dropped += 1
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self.inner.shutdown()
+
+
+def own_ids(codec: Codec, node: str) -> frozenset[int]:
+    """The frame IDs ``node`` ("PLANT", "FW", "HOST") sends, from the DBC."""
+    return frozenset(m.frame_id for m in codec.messages if node in m.senders)
+
+
+def open_node_bus(node: str, codec: Codec, interface: str | None, channel: str | None,
+                  bitrate: int | None = None, **kwargs: Any) -> OwnFrameFilter:
+    """:func:`open_bus` for ``node``, its own frames filtered out of what it receives."""
+    return OwnFrameFilter(open_bus(interface, channel, bitrate, **kwargs),
+                          own_ids(codec, node))

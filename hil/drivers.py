@@ -212,8 +212,8 @@ class Deadlines:
     def serve(self, bus: BusPort, on_frame: Callable[[can.Message, float], None],
               stop: Callable[[], bool] | None = None) -> float:
         """Hand every frame arriving before the next deadline to ``on_frame(msg,
-        arrival)``; returns the time the period's work starts (at or after the
-        deadline), having advanced to the next deadline."""
+        arrival)``; returns the deadline that has come (the period's work starts now,
+        at or after it) and advances to the next one."""
         clock = self.clock
         first = True
         while True:
@@ -233,13 +233,14 @@ class Deadlines:
                 time.sleep(0)  # spin, letting other threads run
         start = clock.now()
         self.stats.starts.append(start)
+        due = self.deadline
         self.k += 1
         late = start - self.deadline
         if late > 0.0 and not self.catch_up:
             skip = math.ceil(late / self.period_s)
             self.k += skip
             self.stats.skipped += skip
-        return start
+        return due
 
 
 class ReceiveTime:
@@ -265,7 +266,7 @@ class WallClockConfig:
     """The wall-clock driver's schedule. Times in seconds."""
 
     #: Spin (poll the bus) this long before each deadline instead of sleeping.
-    spin_s: float = 0.001
+    spin_s: float = 0.0003
     #: The control step follows this frame's arrival by ``phase_offset_s`` (None: the
     #: deadlines free-run from the driver's start).
     phase_frame: str | None = "PLANT_MotorEncoder"
@@ -323,13 +324,16 @@ class WallClockDriver:
         dl.shift(max(-slew, min(slew, error * self.config.phase_gain)))
 
     def run_once(self, stop: Callable[[], bool] | None = None) -> None:
-        """Serve the bus until the next deadline, then run one control step."""
-        start = self.deadlines.serve(self.bus, self._on_frame, stop)
+        """Serve the bus until the next deadline, then run one control step. The step's
+        time is its deadline (the task's release time), so the steps are exactly a
+        period apart, as the sensor samples they use are; scheduling jitter delays
+        the step, it does not stretch the period the speeds are computed over."""
+        deadline = self.deadlines.serve(self.bus, self._on_frame, stop)
         if stop is not None and stop():
             return
-        self.firmware.step(start)
+        self.firmware.step(deadline)
         if self.fault_latched_s is None and self.firmware.fault_latched:
-            self.fault_latched_s = start
+            self.fault_latched_s = self.clock.now()
 
     def run(self, stop: Callable[[], bool]) -> None:
         """Run periods until ``stop()``."""

@@ -84,8 +84,11 @@ class EstimationSeries:
 class EstimationCollector:
     """Frame sink: truth, encoder totals and the firmware's estimates per cycle."""
 
-    def __init__(self, codec: Codec) -> None:
+    def __init__(self, codec: Codec, cycle_frame: str = "SIM_Sync") -> None:
         self.codec = codec
+        #: The frame that starts a cycle: SIM_Sync (its SimTime) in lockstep, on the wall
+        #: clock the period's first sensor frame (its stamp).
+        self.cycle_frame = cycle_frame
         self.series = EstimationSeries()
         self.odometer_frames = 0
         self._modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
@@ -102,6 +105,9 @@ class EstimationCollector:
         except FrameError:
             return
         s = d.signals
+        if d.name == self.cycle_frame:
+            self._time = float(s["SimTime"]) if d.name == "SIM_Sync" else msg.timestamp
+            self._est = {}
         if d.name == "PLANT_TrackEncoders":
             raw = (int(s["CountA"]), int(s["CountB"]), int(s["CountC"]))
             if self._raw is not None:
@@ -116,9 +122,6 @@ class EstimationCollector:
             self._position = float(s["Position"])
         elif d.name == "SIM_TruthSlip":
             self._slip = (float(s["SlipA"]), float(s["SlipB"]), float(s["SlipC"]))
-        elif d.name == "SIM_Sync":
-            self._time = float(s["SimTime"])
-            self._est = {}
         elif d.name in ESTIMATE_FRAMES:
             self._est[d.name] = {k: float(v) for k, v in s.items()}
             if all(name in self._est for name in ESTIMATE_FRAMES):
@@ -180,6 +183,20 @@ def estimation_metrics(collector: EstimationCollector, params: RobotParams,
     t = np.asarray(ser.time_s)
     counts = np.asarray(ser.counts, dtype=float)
     mm_per_count = math.pi * params.sprocket_diameter_mm / params.sprocket_encoder_cpr
+    if np.isnan(np.asarray(ser.true_position_mm)).all():  # no truth frames on the bus
+        return {
+            "samples": n,
+            "odometer_wheel": odometer,
+            "estimated_distance_mm": round(float(ser.distance_mm[-1] - ser.distance_mm[0]), 2),
+            "final_distance_std_mm": round(float(ser.distance_std_mm[-1]), 2),
+            "final_speed_mm_s": round(float(ser.speed_mm_s[-1]), 3),
+            "naive_distance_mm": round(float((counts[-1] - counts[0]).mean() * mm_per_count),
+                                       2),
+            "slip_valid_fraction": {name: round(float(np.mean([v[j] for v in ser.valid])), 4)
+                                    for j, name in enumerate(TRACKS)},
+            "needs_truth": ["slip_rmse", "slip_max_abs_error", "detection_latency_s",
+                            "false_alarms", "distance_error_percent", "nees_mean"],
+        }
     start = startup_end_index(counts, t, mm_per_count, target_mm_s)
     true = np.asarray(ser.true_slip)[start:]
     est = np.asarray(ser.slip)[start:]

@@ -23,18 +23,21 @@ from dbc import Codec, load_codec
 from firmware_model import Firmware
 from firmware_model.firmware import Counters, Fault, State
 from firmware_model.ports import BusPort
-from hil.buses import DEFAULT_INTERFACE, fresh_virtual_channel, open_bus
+from hil.buses import DEFAULT_INTERFACE, fresh_virtual_channel, open_node_bus
 from hil.drivers import LockstepDriver
 from hil.estimation import EstimationCollector, estimation_metrics, estimator_config_for
 from hil.faults import FaultInjector, FaultPlan, FaultyBus
 from hil.nodes import HostNode, PlantNode
 from hil.overrides import applied_overrides, apply_network_overrides
 from hil.recorder import Recorder, open_log
-from hil.report import ReportCollector, section_rows
+from hil.report import ReportCollector, robot_frames_report, section_rows
 from hil.wiring import control_period_s, firmware_config_from
 from inpipe.errors import ConfigError, WaitTimeoutError
 from sim_plant import DIFFERENTIALS, PAPER_ROBOT, DriveInput, Plant, RobotParams, load_network
 from sim_plant.network import Network
+
+#: The run's clocks (``--clock``).
+CLOCKS = ("sim", "wall")
 
 
 @dataclass(frozen=True)
@@ -53,8 +56,20 @@ class Scenario:
     odometer: bool = True
     #: Faults injected into every node's transmissions (hil.faults); None: a clean bus.
     faults: FaultPlan | None = None
+    #: "sim": lockstep, the plant's SIM_Sync is the clock; "wall": every node runs
+    #: free on the wall clock (hil.freerun).
+    clock: str = "sim"
+    #: Put only what the robot sends on the bus (no SIM_* frame); wall clock only.
+    robot_frames_only: bool = False
 
     def validate(self) -> None:
+        if self.clock not in CLOCKS:
+            raise ConfigError(f"unknown clock {self.clock!r} (choose from {', '.join(CLOCKS)})")
+        if self.robot_frames_only and self.clock != "wall":
+            raise ConfigError("robot frames only needs the wall clock (--clock wall): "
+                              "lockstep runs on SIM_Sync")
+        if self.faults is not None and self.clock != "sim":
+            raise ConfigError("fault plans run in lockstep only (--clock sim)")
         if self.differential not in DIFFERENTIALS:
             raise ConfigError(f"unknown differential {self.differential!r} "
                               f"(choose from {', '.join(DIFFERENTIALS)})")
@@ -94,6 +109,10 @@ class CycleEnd:
     def close(self, node: PlantNode, safe_stopped: Callable[[float], bool]) -> str | None:
         """Integrate the cycle; the run's outcome if it ends here, else ``None``."""
         node.integrate()
+        return self.check(safe_stopped)
+
+    def check(self, safe_stopped: Callable[[float], bool]) -> str | None:
+        """The run's outcome if it ends at the plant's time now, else ``None``."""
         plant = self.plant
         if plant.finished:
             return "completed"
@@ -122,7 +141,9 @@ def run_lockstep(
     collector, recorder = setup.collector, setup.recorder
     if interface == "virtual" and channel is None:
         channel = fresh_virtual_channel()
-    buses = [open_bus(interface, channel, receive_own_messages=False) for _ in range(3)]
+    buses: list[can.BusABC] = [open_node_bus(node, codec, interface, channel,
+                                             receive_own_messages=False)
+                               for node in ("PLANT", "HOST", "FW")]
     injector = None
     if scenario.faults is not None:  # own RNG stream: the plant's noise stays the same
         injector = FaultInjector(scenario.faults, np.random.default_rng([scenario.seed, 5]),
@@ -130,7 +151,7 @@ def run_lockstep(
         injector.track_receivers = interface == "virtual"
         buses = [FaultyBus(b, injector) for b in buses]
     #: The safe-stop rule and the truth-side safety figures, in every run.
-    watch = _FaultWatch(scenario.faults or FaultPlan("none"))
+    watch = FaultWatch(scenario.faults or FaultPlan("none"))
     wall0 = time.perf_counter()
     try:
         plant_bus, host_bus, fw_bus = buses
@@ -161,7 +182,7 @@ def run_lockstep(
                 if scenario.faults is None:
                     raise
                 missed += 1  # the power stage holds the last command, then brakes
-                if missed * period > firmware.config.host_timeout_s:
+                if missed * period > params.power_stage_timeout_s:
                     plant_node.drive = DriveInput(brake=True)
             end = ends.close(plant_node, safe_stopped)
             if end is not None:
@@ -220,8 +241,11 @@ def prepare_run(scenario: Scenario, codec: Codec | None, log_path: Path | None) 
                   rng)
     period = control_period_s(codec)
     log = open_log(log_path) if log_path is not None else None
-    collector = ReportCollector(codec)
-    estimation = EstimationCollector(codec)
+    wall = scenario.clock == "wall"
+    collector = ReportCollector(codec, sample_on=(
+        "SIM_Sync" if not wall else
+        "PLANT_TrackEncoders" if scenario.robot_frames_only else "SIM_TruthSlip"))
+    estimation = EstimationCollector(codec, "PLANT_MotorEncoder" if wall else "SIM_Sync")
     recorder = Recorder([collector, estimation], log)
     return RunSetup(codec, network, params, plant, period, collector, estimation, recorder)
 
@@ -293,6 +317,8 @@ def build_report(scenario: Scenario, setup: RunSetup, outcome: str,
         },
         "robot_overrides": applied_overrides(params, network),
         "estimation": estimation_metrics(estimation, params, scenario.target),
+        **(robot_frames_report(collector, params, scenario.target)
+           if scenario.robot_frames_only else {}),
         "sim_time_s": round(sim_time, 3),
         "wall_time_s": round(wall, 3),
         "real_time_factor": round(sim_time / wall, 2) if wall > 0 else None,
@@ -300,7 +326,7 @@ def build_report(scenario: Scenario, setup: RunSetup, outcome: str,
     return report
 
 
-class _FaultWatch:
+class FaultWatch:
     """Follows the firmware's state and the plant's true motion during a faulted run
     (simulated time only)."""
 

@@ -57,12 +57,24 @@ class PlantNode:
         self._host_every = max(1, round(
             (codec.info("HOST_Command").cycle_time_s or period_s) / period_s))
         self._host_ids = frozenset(m.frame_id for m in codec.messages if "HOST" in m.senders)
+        #: Send SIM_Sync and match each motor command to its cycle (lockstep); False on
+        #: the wall clock, where the firmware runs its own period.
+        self.sync = True
+        #: Send the simulation-only truth frames (False: only what the robot sends).
+        self.truth_frames = True
+        #: Wall-clock stamps (seconds from the run's start) instead of simulated time.
+        self.wall_stamp: Callable[[], float] | None = None
+        #: Stamp of the last PLANT_MotorEncoder sent (the period's first sensor frame).
+        self.encoder_sent_s = 0.0
 
     @property
     def time_s(self) -> float:
         return self.cycle * self.period_s
 
     def _stamped(self, msg: can.Message) -> can.Message:
+        if self.wall_stamp is not None:
+            msg.timestamp = self.wall_stamp()
+            return msg
         msg.timestamp = self._stamp
         self._stamp += frame_bits_worst_case(len(msg.data)) / self.bitrate
         return msg
@@ -72,9 +84,12 @@ class PlantNode:
                                                timestamp=0.0))
         self.bus.send(msg)
         self.recorder.record(msg)
+        if name == "PLANT_MotorEncoder":
+            self.encoder_sent_s = msg.timestamp
 
     def send_cycle(self) -> None:
-        """Sensor frames, ground truth, then SIM_Sync for this cycle."""
+        """Sensor frames, ground truth, then SIM_Sync for this cycle (truth and SYNC
+        only when ``truth_frames`` and ``sync`` are set)."""
         self._stamp = self.time_s
         r = self.plant.sense()
         t = self.plant.truth()
@@ -93,11 +108,15 @@ class PlantNode:
                                          "CompressionC": cc})
         if self.odometer:
             self._send("PLANT_Odometer", {"OdometerCount": self.plant.odometer_count()})
-        self._send("SIM_TruthBody", {"Position": t.position_mm, "Speed": t.speed_mm_s,
-                                     "Segment": t.segment}, protected=False)
-        sa, sb, sc = t.slip
-        self._send("SIM_TruthSlip", {"SlipA": sa, "SlipB": sb, "SlipC": sc}, protected=False)
-        self._send("SIM_Sync", {"SimTime": self.time_s, "Cycle": self.cycle}, protected=False)
+        if self.truth_frames:
+            self._send("SIM_TruthBody", {"Position": t.position_mm, "Speed": t.speed_mm_s,
+                                         "Segment": t.segment}, protected=False)
+            sa, sb, sc = t.slip
+            self._send("SIM_TruthSlip", {"SlipA": sa, "SlipB": sb, "SlipC": sc},
+                       protected=False)
+        if self.sync:
+            self._send("SIM_Sync", {"SimTime": self.time_s, "Cycle": self.cycle},
+                       protected=False)
 
     def wait_command(self, timeout_s: float, host_timeout_s: float | None = None) -> bool:
         """Receive this cycle's frames up to the barrier, then record them canonically.
@@ -137,8 +156,10 @@ class PlantNode:
                 msg.is_rx = True  # socketcan marks a local sender's frames as "T"
                 self.recorder.record(self._stamped(msg))
 
-    def _take_command(self, msg: can.Message) -> bool:
-        """Use ``msg`` if it is this cycle's valid FW_MotorCommand."""
+    def _take_command(self, msg: can.Message, now: float | None = None) -> bool:
+        """Use ``msg`` if it is a valid FW_MotorCommand (in lockstep: this cycle's),
+        judging its freshness at ``now`` (default: this cycle's simulated time)."""
+        now = self.time_s if now is None else now
         if msg.arbitration_id != self.codec.info("FW_MotorCommand").frame_id:
             return False
         try:
@@ -146,11 +167,11 @@ class PlantNode:
         except FrameError:
             return self._refuse(msg)
         if d.counter is not None:
-            if self.freshness.check(d.name, d.counter, bytes(msg.data), self.time_s,
+            if self.freshness.check(d.name, d.counter, bytes(msg.data), now,
                                     self._command_cycle_s) is not Verdict.FRESH:
                 return self._refuse(msg)
-            self.freshness.commit(d.name, d.counter, bytes(msg.data), self.time_s)
-        if int(d.signals["SyncCycle"]) != self.cycle & self._sync_mask:
+            self.freshness.commit(d.name, d.counter, bytes(msg.data), now)
+        if self.sync and int(d.signals["SyncCycle"]) != self.cycle & self._sync_mask:
             return False
         if self.on_accept is not None:
             self.on_accept(msg)
@@ -168,6 +189,11 @@ class PlantNode:
         if self.on_reject is not None:
             self.on_reject(msg)
         return False
+
+    def take_command(self, msg: can.Message, now: float) -> bool:
+        """On the wall clock: use ``msg``, received at ``now``, if it is a valid motor
+        command (the power stage then applies it until the next one)."""
+        return self._take_command(msg, now)
 
     def integrate(self) -> None:
         self.plant.step(self.period_s, self.drive)
@@ -197,6 +223,8 @@ class HostNode:
         #: The operator's actions: (time, "ARM" | "DISARM"), each when first sent.
         self.actions: list[tuple[float, str]] = []
         self._period = codec.info("HOST_Command").cycle_time_s or 0.04
+        #: The host's command period (DBC), for a driver pacing it on a clock.
+        self.period_s = self._period
         self._next_s = 0.0
         self._states = codec.choices("FW_Heartbeat", "State")
         self._acks = codec.choices("FW_Heartbeat", "AckRequest")

@@ -44,8 +44,27 @@ class Recorder:
         self.sinks = sinks
         self.log = log
         self.frames = 0
+        #: Frames held back by :meth:`hold` until :meth:`flush` (None: record at once).
+        self._held: list[can.Message] | None = None
+
+    def hold(self) -> None:
+        """Hold frames back until :meth:`flush` (a real-time loop records in its slack
+        time, not while another node waits for the processor)."""
+        if self._held is None:
+            self._held = []
+
+    def flush(self) -> None:
+        """Record the held frames in the order of their stamps."""
+        held, self._held = self._held, None
+        for msg in sorted(held or (), key=lambda m: m.timestamp):
+            self.record(msg)
+        if held is not None:
+            self._held = []
 
     def record(self, msg: can.Message) -> None:
+        if self._held is not None:
+            self._held.append(msg)
+            return
         self.frames += 1
         msg.channel = LOG_CHANNEL
         if self.log is not None:
@@ -54,6 +73,9 @@ class Recorder:
             sink.on_message_received(msg)
 
     def close(self) -> None:
+        if self._held is not None:
+            self.flush()
+            self._held = None
         if self.log is not None:
             self.log.stop()
             self.log = None

@@ -36,12 +36,22 @@ class Series:
     compression_mm: list[tuple[float, float, float]] = field(default_factory=list)
 
 
+#: The frame that closes a cycle's sample: SIM_Sync in lockstep (time: its SimTime); on
+#: the wall clock the last truth frame, or without truth the sprocket encoders (time:
+#: the frame's stamp).
+SAMPLE_FRAMES = ("SIM_Sync", "SIM_TruthSlip", "PLANT_TrackEncoders")
+
+
 class ReportCollector:
     """A frame sink: decodes what it is given and keeps the per-cycle series."""
 
-    def __init__(self, codec: Codec, bitrate: int = 500_000) -> None:
+    def __init__(self, codec: Codec, bitrate: int = 500_000,
+                 sample_on: str = "SIM_Sync") -> None:
+        if sample_on not in SAMPLE_FRAMES:
+            raise ValueError(f"sample_on must be one of {SAMPLE_FRAMES}")
         self.codec = codec
         self.bitrate = bitrate
+        self.sample_on = sample_on
         self.series = Series()
         self.frames = 0
         self.bits = 0
@@ -87,17 +97,25 @@ class ReportCollector:
                              float(s["CompressionC"]))
         elif d.name == "FW_MotorCommand":
             if self.drive_start_s is None and int(s["Mode"]) == 1:
-                self.drive_start_s = self._sync_time_s
+                self.drive_start_s = self._sync_time_s if self.sample_on == "SIM_Sync" \
+                    else msg.timestamp
         elif d.name == "SIM_Sync":
             self._sync_time_s = float(s["SimTime"])
-        if d.name == "SIM_Sync" and self._truth is not None:
-            ser = self.series
-            ser.time_s.append(float(s["SimTime"]))
-            ser.position_mm.append(self._truth[0])
-            ser.speed_mm_s.append(self._truth[1])
-            ser.counts.append(self._totals)
-            ser.slip.append(self._slip)
-            ser.compression_mm.append(self._springs)
+        if d.name != self.sample_on:
+            return
+        truth = self._truth
+        if truth is None:
+            if self.sample_on != "PLANT_TrackEncoders":
+                return
+            # the robot's frames only: no position, speed or slip
+            truth, self._slip = (math.nan, math.nan), (math.nan, math.nan, math.nan)
+        ser = self.series
+        ser.time_s.append(float(s["SimTime"]) if d.name == "SIM_Sync" else msg.timestamp)
+        ser.position_mm.append(truth[0])
+        ser.speed_mm_s.append(truth[1])
+        ser.counts.append(self._totals)
+        ser.slip.append(self._slip)
+        ser.compression_mm.append(self._springs)
 
 
 def _per_track(values: Any) -> dict[str, float]:
@@ -207,3 +225,45 @@ def format_table(report: dict[str, Any]) -> str:
     lines.append(f"wall time {report['wall_time_s']:.2f} s, real-time factor "
                  f"{report['real_time_factor']:.1f}x, outcome {report['outcome']}")
     return "\n".join(lines)
+
+
+def robot_frames_report(collector: ReportCollector, params: RobotParams,
+                        target_mm_s: float) -> dict[str, Any]:
+    """What a run on the robot's frames alone gives without truth: the mean track speeds
+    from the sprocket encoders over the driving after start-up (the sections need the
+    true position), and which figures need the simulation's truth frames."""
+    ser = collector.series
+    t = np.asarray(ser.time_s)
+    counts = np.asarray(ser.counts, dtype=float)
+    mm_per_count = math.pi * params.sprocket_diameter_mm / params.sprocket_encoder_cpr
+    i0 = startup_end_index(counts, t, mm_per_count, target_mm_s)
+    encoders: dict[str, Any] = {"window_s": None, "mean_track_speed_mm_s": None}
+    if len(t) - i0 >= 2 and t[-1] > t[i0]:
+        speeds = (counts[-1] - counts[i0]) * mm_per_count / (t[-1] - t[i0])
+        encoders = {"window_s": [round(float(t[i0]), 3), round(float(t[-1]), 3)],
+                    "mean_track_speed_mm_s": _per_track(speeds)}
+    return {
+        "robot_frames_only": True,
+        "encoder_track_speeds": encoders,
+        "needs_truth": {
+            "sections": "section windows need the true position (SIM_TruthBody)",
+            "max_abs_slip": "true slips (SIM_TruthSlip)",
+            "estimation errors": "slip RMSE, distance error, NEES and latency need the "
+                                 "true slips and position",
+        },
+    }
+
+
+def format_realtime(report: dict[str, Any]) -> str:
+    """The ``realtime`` section (wall clock) as two lines."""
+    rt = report["realtime"]
+
+    def three(values: dict[str, Any]) -> str:
+        return " / ".join("-" if values[k] is None else f"{values[k]:.3f}"
+                          for k in ("median", "p99", "max"))
+
+    return (f"wall clock: motor command period jitter {three(rt['command_period_jitter_ms'])} "
+            f"ms, latency {three(rt['command_latency_ms'])} ms (median / p99 / max)\n"
+            f"  {rt['missed_commands']} periods without a new command, {rt['overruns']} "
+            f"loop overruns, real-time scheduling "
+            f"{'yes' if rt['realtime_scheduling'] else 'no'}, {rt['sim_sync_frames']} SIM_Sync")

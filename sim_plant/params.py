@@ -87,6 +87,9 @@ class RobotParams:
     #: and the spread of its slow random variation (1 sigma, first-order, 2 s).
     odometer_slip: float = 0.0005
     odometer_slip_noise: float = 0.0003
+    #: The motor driver's power stage holds the last valid motor command this long,
+    #: then brakes (the worm self-locks).
+    power_stage_timeout_s: float = 0.1
     # simulation
     substeps_per_period: int = 20
 
@@ -113,7 +116,7 @@ class RobotParams:
             "worm_ratio", "shaft_encoder_cpr", "sprocket_encoder_cpr", "substeps_per_period",
             "contact_length_mm", "traction_slip_scale", "slip_reference_speed_mm_s",
             "rolling_reference_speed_mm_s", "worm_friction_speed_rad_s",
-            "odometer_wheel_diameter_mm", "odometer_encoder_cpr",
+            "odometer_wheel_diameter_mm", "odometer_encoder_cpr", "power_stage_timeout_s",
         )
         for name in positive:
             if getattr(self, name) <= 0:

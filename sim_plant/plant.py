@@ -77,8 +77,11 @@ class Plant:
         """The robot's centre has reached L_R / 2 before the network's end."""
         return self.state.position_mm >= self.end_mm
 
-    def step(self, dt: float, drive: DriveInput) -> None:
-        n = self.params.substeps_per_period
+    def step(self, dt: float, drive: DriveInput, substeps: int | None = None) -> None:
+        """Integrate ``dt`` seconds in ``substeps`` equal steps (default: the parameters'
+        substeps per control period; a real-time plant integrating part of a period
+        passes fewer, keeping the step length)."""
+        n = self.params.substeps_per_period if substeps is None else substeps
         h = dt / n
         voltage = 0.0 if drive.brake else max(-1.0, min(1.0, drive.duty)) * \
             self.params.supply_voltage_v

@@ -1,8 +1,10 @@
 """``inpipe firmware``: the firmware model as its own process, serving a CAN bus.
 
-It handles frames as they arrive and steps on each SIM_Sync (lockstep); its SYNC
-watchdog latches SYNC_TIMEOUT and brakes when SIM_Sync stops, then it exits (see
-:mod:`hil.distributed` for the exit statuses).
+``--clock sim`` (lockstep): it handles frames as they arrive and steps on each SIM_Sync;
+its SYNC watchdog latches SYNC_TIMEOUT and brakes when SIM_Sync stops, then it exits (see
+:mod:`hil.distributed` for the exit statuses). ``--clock wall``: it runs its own control
+period on the monotonic clock (the robot's prototype bus needs no SIM_Sync) and exits
+once the bus has been silent for ``--idle-timeout`` (:mod:`hil.freerun`).
 """
 
 from __future__ import annotations
@@ -11,11 +13,17 @@ import argparse
 import sys
 from typing import Any
 
-from hil.buses import open_bus
-from hil.cli.options import add_node_bus_options, add_scenario_options, add_serve_options
+from hil.buses import open_node_bus
+from hil.cli.options import (
+    add_clock_option,
+    add_node_bus_options,
+    add_scenario_options,
+    add_serve_options,
+    node_bus_kwargs,
+)
 from hil.cli.run import scenario_from_args
 from hil.cli.safety_options import check_transmit
-from hil.distributed import ServeTimeouts, serve_firmware
+from hil.distributed import ServeTimeouts, say_stderr, serve_firmware
 from hil.lockstep import make_firmware, prepare_run
 
 
@@ -28,6 +36,7 @@ def add_subparser(subparsers: Any) -> None:
     add_scenario_options(parser)
     add_node_bus_options(parser)
     add_serve_options(parser)
+    add_clock_option(parser)
     parser.set_defaults(func=_do_firmware)
 
 
@@ -35,10 +44,17 @@ def _do_firmware(args: argparse.Namespace) -> int:
     check_transmit(args.interface, args.allow_transmit)
     scenario = scenario_from_args(args)
     setup = prepare_run(scenario, None, None)
-    bus = open_bus(args.interface, args.channel, args.bitrate, receive_own_messages=False)
+    bus = open_node_bus("FW", setup.codec, args.interface, args.channel, args.bitrate,
+                        **node_bus_kwargs(args))
     try:
         firmware = make_firmware(scenario, setup.params, setup.network, setup.codec, bus)
         print(f"inpipe firmware: listening on {bus.channel_info}", file=sys.stderr, flush=True)
+        if scenario.clock == "wall":
+            from hil.freerun import serve_firmware_wall
+
+            return serve_firmware_wall(firmware, bus, start_s=args.start_timeout,
+                                       idle_s=args.idle_timeout,
+                                       say=say_stderr("inpipe firmware"))
         return serve_firmware(firmware, bus, timeouts=ServeTimeouts(args.start_timeout,
                                                                     args.idle_timeout))
     finally:

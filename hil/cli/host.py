@@ -1,5 +1,6 @@
 """``inpipe host``: the operator node as its own process: arms the firmware and commands
-the scenario's target speed, paced by SIM_Sync, until SIM_Sync stops."""
+the scenario's target speed, paced by SIM_Sync (``--clock sim``) or by its own command
+period (``--clock wall``), until SIM_Sync (the bus) stops."""
 
 from __future__ import annotations
 
@@ -8,11 +9,17 @@ import sys
 from typing import Any
 
 from dbc import load_codec
-from hil.buses import open_bus
-from hil.cli.options import add_node_bus_options, add_scenario_options, add_serve_options
+from hil.buses import open_node_bus
+from hil.cli.options import (
+    add_clock_option,
+    add_node_bus_options,
+    add_scenario_options,
+    add_serve_options,
+    node_bus_kwargs,
+)
 from hil.cli.run import scenario_from_args
 from hil.cli.safety_options import check_transmit
-from hil.distributed import ServeTimeouts, serve_host
+from hil.distributed import ServeTimeouts, say_stderr, serve_host
 from hil.nodes import HostNode
 
 
@@ -25,6 +32,7 @@ def add_subparser(subparsers: Any) -> None:
     add_scenario_options(parser)
     add_node_bus_options(parser)
     add_serve_options(parser)
+    add_clock_option(parser)
     parser.set_defaults(func=_do_host)
 
 
@@ -33,10 +41,16 @@ def _do_host(args: argparse.Namespace) -> int:
     scenario = scenario_from_args(args)
     scenario.validate()
     codec = load_codec()
-    bus = open_bus(args.interface, args.channel, args.bitrate, receive_own_messages=False)
+    bus = open_node_bus("HOST", codec, args.interface, args.channel, args.bitrate,
+                        **node_bus_kwargs(args))
     try:
         host = HostNode(bus, codec, scenario.target)
         print(f"inpipe host: listening on {bus.channel_info}", file=sys.stderr, flush=True)
+        if scenario.clock == "wall":
+            from hil.freerun import serve_host_wall
+
+            return serve_host_wall(host, bus, start_s=args.start_timeout,
+                                   idle_s=args.idle_timeout, say=say_stderr("inpipe host"))
         return serve_host(host, bus, timeouts=ServeTimeouts(args.start_timeout,
                                                             args.idle_timeout))
     finally:

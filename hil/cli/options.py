@@ -7,6 +7,7 @@ import math
 from pathlib import Path
 
 from hil.buses import DEFAULT_INTERFACE
+from hil.lockstep import CLOCKS
 from sim_plant import DIFFERENTIALS
 
 
@@ -49,6 +50,22 @@ def add_scenario_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--param", type=param, action="append", default=[],
                         metavar="NAME=VALUE", help="override a robot parameter "
                         "(see sim_plant/params.py); repeatable")
+
+
+def add_clock_option(parser: argparse.ArgumentParser) -> None:
+    """``--clock sim|wall`` of every command that runs a node."""
+    parser.add_argument("--clock", choices=CLOCKS, default="sim",
+                        help="sim: lockstep, the plant's SIM_Sync is the clock (default); "
+                             "wall: every node runs free on its own wall clock")
+
+
+def node_bus_kwargs(args: argparse.Namespace) -> dict[str, bool]:
+    """python-can options of a node's bus: on the wall clock a virtual bus stamps frames
+    when they are sent (their arrival), where lockstep keeps the sender's stamps."""
+    kwargs = {"receive_own_messages": False}
+    if getattr(args, "clock", "sim") == "wall" and args.interface == "virtual":
+        kwargs["preserve_timestamps"] = False
+    return kwargs
 
 
 def add_odometer_option(parser: argparse.ArgumentParser) -> None:

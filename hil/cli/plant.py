@@ -10,18 +10,22 @@ import argparse
 import sys
 from typing import Any
 
-from hil.buses import open_bus
+from dbc import load_codec
+from hil.buses import open_node_bus
 from hil.cli.options import (
+    add_clock_option,
     add_node_bus_options,
     add_odometer_option,
     add_scenario_options,
+    node_bus_kwargs,
     output_path,
     positive_seconds,
 )
 from hil.cli.run import check_outputs, scenario_from_args, write_json_atomic
 from hil.cli.safety_options import check_transmit
 from hil.distributed import PlantTimeouts, run_plant
-from hil.report import format_table
+from hil.report import format_realtime, format_table
+from inpipe.errors import ConfigError
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -47,6 +51,10 @@ def add_subparser(subparsers: Any) -> None:
     parser.add_argument("--realtime", action="store_true",
                         help="pace the cycles on the wall clock (one control period each) "
                              "and report the period jitter and deadline misses")
+    add_clock_option(parser)
+    parser.add_argument("--robot-frames-only", action="store_true",
+                        help="send only what the robot sends: no SIM_* frame (no SYNC, no "
+                             "truth); needs --clock wall")
     parser.add_argument("--wait-stdin", action="store_true",
                         help="once the bus is open, print 'ready' on stderr and start the "
                              "run only when a line arrives on stdin (lets a harness start "
@@ -64,14 +72,28 @@ def _do_plant(args: argparse.Namespace) -> int:
         print(f"  {done * 100:5.1f} % of travel, t = {sim_time:6.2f} s", file=sys.stderr,
               flush=True)
 
-    bus = open_bus(args.interface, args.channel, args.bitrate, receive_own_messages=False)
+    if scenario.clock == "wall" and args.realtime:
+        raise ConfigError("--realtime paces the lockstep; with --clock wall the plant "
+                          "always runs in real time")
+    scenario.validate()
+    bus = open_node_bus("PLANT", load_codec(), args.interface, args.channel, args.bitrate,
+                        **node_bus_kwargs(args))
     if args.wait_stdin:
         print("inpipe plant: ready", file=sys.stderr, flush=True)
         sys.stdin.readline()
     try:
-        report = run_plant(scenario, bus, log_path=args.log,
-                           timeouts=PlantTimeouts(args.firmware_timeout, args.host_timeout),
-                           realtime=args.realtime, progress=None if args.quiet else progress)
+        if scenario.clock == "wall":
+            from hil.freerun import run_plant_wall
+
+            report = run_plant_wall(scenario, bus, log_path=args.log,
+                                    firmware_timeout_s=args.firmware_timeout,
+                                    progress=None if args.quiet else progress)
+        else:
+            report = run_plant(scenario, bus, log_path=args.log,
+                               timeouts=PlantTimeouts(args.firmware_timeout,
+                                                      args.host_timeout),
+                               realtime=args.realtime,
+                               progress=None if args.quiet else progress)
     except BaseException:
         if args.log is not None and args.log.is_file():
             args.log.unlink()  # nothing half-written
@@ -79,6 +101,8 @@ def _do_plant(args: argparse.Namespace) -> int:
     finally:
         bus.shutdown()
     print(format_table(report))
+    if report.get("realtime", {}).get("clock") == "wall":
+        print(format_realtime(report))
     if args.json is not None:
         write_json_atomic(args.json, report)
     if "error" in report:

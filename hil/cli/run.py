@@ -12,6 +12,7 @@ from typing import Any
 
 from hil.cli.options import (
     add_bus_options,
+    add_clock_option,
     add_odometer_option,
     add_scenario_options,
     output_path,
@@ -19,7 +20,7 @@ from hil.cli.options import (
 from hil.cli.safety_options import add_safety_options, apply_safety_options
 from hil.estimation import format_estimation
 from hil.lockstep import Scenario, run_lockstep
-from hil.report import format_table
+from hil.report import format_realtime, format_table
 from inpipe.errors import ConfigError
 from sim_plant import PAPER_ROBOT
 
@@ -33,6 +34,7 @@ def add_subparser(subparsers: Any) -> None:
     add_bus_options(parser)
     add_safety_options(parser)
     add_odometer_option(parser)
+    add_clock_option(parser)
     parser.add_argument("--log", type=output_path, metavar="FILE",
                         help="bus log; the suffix picks the format (.log candump, .asc, .blf)")
     parser.add_argument("--json", type=output_path, metavar="FILE", help="JSON report")
@@ -71,7 +73,9 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     params = PAPER_ROBOT.with_overrides(dict(args.param)) if args.param else PAPER_ROBOT
     return Scenario(network=args.network, orientation_deg=args.orientation,
                     differential=args.differential, seed=args.seed, params=params,
-                    odometer=not getattr(args, "no_odometer", False))
+                    odometer=not getattr(args, "no_odometer", False),
+                    clock=getattr(args, "clock", "sim"),
+                    robot_frames_only=getattr(args, "robot_frames_only", False))
 
 
 def check_outputs(args: argparse.Namespace) -> None:
@@ -91,16 +95,27 @@ def _do_run(args: argparse.Namespace) -> int:
         print(f"  {done * 100:5.1f} % of travel, t = {sim_time:6.2f} s", file=sys.stderr,
               flush=True)
 
+    if scenario.clock == "wall" and (args.interface != "virtual" or args.channel):
+        raise ConfigError("--clock wall runs the three nodes in one process on the virtual "
+                          "bus; on another interface run inpipe firmware, host and plant")
     try:
-        result = run_lockstep(scenario, interface=args.interface, channel=args.channel,
-                              log_path=args.log,
+        if scenario.clock == "wall":
+            from hil.freerun import run_wall
+
+            result = run_wall(scenario, log_path=args.log,
                               progress=None if args.quiet else progress)
+        else:
+            result = run_lockstep(scenario, interface=args.interface, channel=args.channel,
+                                  log_path=args.log,
+                                  progress=None if args.quiet else progress)
     except BaseException:
         if args.log is not None and args.log.is_file():
             args.log.unlink()  # nothing half-written
         raise
     print(format_table(result.report))
     print(format_estimation(result.report))
+    if "realtime" in result.report:
+        print(format_realtime(result.report))
     if args.json is not None:
         write_json_atomic(args.json, result.report)
     if args.plot is not None:

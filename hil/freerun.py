@@ -1,0 +1,433 @@
+"""Free-running nodes on the wall clock (``--clock wall``): nobody waits for anybody.
+
+- :class:`FreeRunningPlant`: integrates the physics in real time, in ticks of a quarter
+  control period (absolute deadlines; a late tick is caught up, so simulated time stays
+  wall time), sends each sensor frame at its DBC cycle time and no SIM_Sync, applies the
+  latest valid motor command (zero-order hold) and brakes once the last one is older than
+  the power stage's 100 ms. It measures its own loop, the motor commands' period, their
+  latency (from the period's first sensor frame to the command that follows it) and the
+  periods in which no new command came.
+- :func:`run_host`: the host on its own command period (HostNode: the ARM token
+  handshake from the heartbeats, then the target speed).
+- :func:`run_wall`: the three nodes in one process, each on its own thread, on the
+  virtual bus; the log is stamped with wall time from the run's start.
+
+The firmware runs under :class:`hil.drivers.WallClockDriver`. Decisions and figures:
+docs/wall-clock.md.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+from dbc import Codec
+from firmware_model import Firmware
+from firmware_model.firmware import Fault
+from firmware_model.ports import BusPort, Clock
+from hil.buses import fresh_virtual_channel, open_node_bus
+from hil.distributed import FirmwareWatch
+from hil.drivers import (
+    Deadlines,
+    MonotonicClock,
+    PeriodStats,
+    ReceiveTime,
+    Scheduling,
+    WallClockDriver,
+    percentiles_ms,
+    realtime_scheduling,
+)
+from hil.faults import FaultPlan
+from hil.lockstep import (
+    CycleEnd,
+    FaultWatch,
+    Progress,
+    RunResult,
+    Scenario,
+    build_report,
+    make_firmware,
+    make_plant_node,
+    prepare_run,
+    run_limits,
+)
+from hil.nodes import HostNode, PlantNode
+from inpipe.errors import WaitTimeoutError
+from sim_plant import DriveInput
+
+#: The plant's integration ticks per control period.
+TICKS_PER_PERIOD = 4
+#: GIL switch interval while the nodes share one process (CPython's default is 5 ms,
+#: longer than a node may wait for its turn).
+SWITCH_INTERVAL_S = 0.0002
+
+
+@dataclass
+class CommandTiming:
+    """The motor commands as the plant sees them; times in seconds from the run's start
+    (the log's stamps)."""
+
+    period_s: float
+    stamps: list[float] = field(default_factory=list)
+    latencies_s: list[float] = field(default_factory=list)
+    #: Sensor periods (after the first command) in which no new command arrived.
+    missed: int = 0
+    #: Power-stage timeouts: (last valid command, brake applied).
+    brakes: list[tuple[float, float]] = field(default_factory=list)
+    _sensors_s: float | None = None
+    _answered = False
+
+    def sensors_sent(self, stamp_s: float) -> None:
+        if self.stamps and self._sensors_s is not None and not self._answered:
+            self.missed += 1
+        self._sensors_s, self._answered = stamp_s, False
+
+    def command(self, stamp_s: float) -> None:
+        self.stamps.append(stamp_s)
+        if self._sensors_s is not None and not self._answered:
+            self.latencies_s.append(stamp_s - self._sensors_s)
+            self._answered = True
+
+    def summary(self) -> dict[str, Any]:
+        periods = [b - a for a, b in zip(self.stamps, self.stamps[1:], strict=False)]
+        return {
+            "command_period_jitter_ms": percentiles_ms(
+                [abs(p - self.period_s) for p in periods]),
+            "command_latency_ms": percentiles_ms(self.latencies_s),
+            "missed_commands": self.missed,
+            "commands": len(self.stamps),
+            "power_stage_brakes": [{"last_command_s": round(a, 4), "braked_s": round(b, 4),
+                                    "after_ms": round((b - a) * 1000.0, 2)}
+                                   for a, b in self.brakes],
+        }
+
+
+class FreeRunningPlant:
+    """The plant node on the wall clock (see the module docstring)."""
+
+    def __init__(self, node: PlantNode, clock: Clock, *, power_stage_timeout_s: float,
+                 ticks_per_period: int = TICKS_PER_PERIOD, spin_s: float = 0.001) -> None:
+        substeps = node.plant.params.substeps_per_period
+        if substeps % ticks_per_period:
+            raise ValueError("the substeps per period must divide into the ticks")
+        self.node = node
+        self.clock = clock
+        self.ticks = ticks_per_period
+        self.substeps = substeps // ticks_per_period
+        self.tick_s = node.period_s / ticks_per_period
+        self.power_stage_timeout_s = power_stage_timeout_s
+        self.deadlines = Deadlines(self.tick_s, clock, spin_s=spin_s, catch_up=True)
+        self.t0 = self.deadlines.t0
+        self.rx_time = ReceiveTime()
+        self.timing = CommandTiming(node.period_s)
+        #: Stamp of the last valid motor command (None: none yet).
+        self.last_command_s: float | None = None
+        #: Stamp of the last frame received from another node.
+        self.last_frame_s: float | None = None
+        self._timed_out = False
+        node.sync = False
+        node.wall_stamp = self.stamp
+        node.recorder.hold()
+
+    def stamp(self) -> float:
+        return self.clock.now() - self.t0
+
+    def _on_frame(self, msg: can.Message, arrival: float) -> None:
+        node = self.node
+        t = self.rx_time(msg, arrival) - self.t0
+        msg.timestamp = t
+        msg.is_rx = True
+        self.last_frame_s = t
+        node.recorder.record(msg)
+        if node.take_command(msg, t):
+            self.last_command_s = t
+            self.timing.command(t)
+
+    def _power_stage(self, now_s: float) -> DriveInput:
+        """The drive for the next tick: the last valid command, or the brake once it is
+        older than the power stage's timeout."""
+        last = self.last_command_s
+        if last is not None and now_s - last <= self.power_stage_timeout_s:
+            self._timed_out = False
+            return self.node.drive
+        if last is not None and not self._timed_out:
+            self._timed_out = True
+            self.timing.brakes.append((last, now_s))
+        return DriveInput(brake=True)
+
+    def run(self, ends: CycleEnd, safe_stopped: Callable[[float], bool], max_cycles: int,
+            silence_s: float | None = None, stop: Callable[[], bool] | None = None) -> str:
+        """Run until the traverse ends; returns the outcome. ``silence_s``: end as
+        ``failed`` once no valid motor command has come for this long (the firmware is
+        gone; the power stage braked long before)."""
+        node, plant = self.node, self.node.plant
+        pending: list[DriveInput] = []  # ticks to integrate, each with its drive
+        tick = 0
+        while True:
+            start = self.deadlines.serve(node.bus, self._on_frame, stop)
+            if stop is not None and stop():
+                return "stopped"
+            now = start - self.t0
+            # the drive from now to the next tick: zero-order hold of the last command
+            pending.append(self._power_stage(now))
+            if tick % self.ticks == 0:  # the state at this tick was integrated ahead
+                cycle = tick // self.ticks
+                outcome = ends.check(safe_stopped) if cycle > 0 else None
+                if outcome is None and cycle >= max_cycles:
+                    outcome = "timeout"
+                if outcome is None and silence_s is not None and \
+                        now - (self.last_command_s or 0.0) > silence_s:
+                    outcome = "failed"
+                if outcome is not None:
+                    return outcome
+                node.cycle = cycle
+                node.send_cycle()
+                self.timing.sensors_sent(node.encoder_sent_s)
+            else:  # the firmware's step is past: integrate up to the next tick, record
+                for drive in pending:
+                    plant.step(self.tick_s, drive, self.substeps)
+                pending.clear()
+                node.recorder.flush()
+            tick += 1
+
+    def summary(self) -> dict[str, Any]:
+        return {**self.timing.summary(), "plant_loop": self.deadlines.stats.summary()}
+
+
+def run_host(host: HostNode, bus: BusPort, clock: Clock, t0: float,
+             stop: Callable[[], bool]) -> PeriodStats:
+    """The host on its own command period from ``t0``, until ``stop()``."""
+    deadlines = Deadlines(host.period_s, clock)
+    deadlines.t0 = t0
+
+    def on_frame(msg: can.Message, arrival: float) -> None:
+        host.handle(msg)
+
+    while not stop():
+        start = deadlines.serve(bus, on_frame, stop)
+        if stop():
+            break
+        host.on_time(start - t0)
+    return deadlines.stats
+
+
+@contextmanager
+def switch_interval(seconds: float) -> Iterator[None]:
+    """CPython's GIL switch interval set to ``seconds`` for the block."""
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(seconds)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(before)
+
+
+class _Node(threading.Thread):
+    """A node's loop on its own thread, asking for real-time scheduling first; an
+    exception is kept for the caller."""
+
+    def __init__(self, name: str, body: Callable[[], object], realtime: bool) -> None:
+        super().__init__(name=name, daemon=True)
+        self.body = body
+        self.realtime = realtime
+        self.scheduling: Scheduling | None = None
+        self.error: BaseException | None = None
+        self.result: object = None
+
+    def run(self) -> None:
+        if self.realtime:
+            self.scheduling = realtime_scheduling()
+        try:
+            self.result = self.body()
+        except BaseException as err:  # re-raised by the caller
+            self.error = err
+
+
+def realtime_report(plant: FreeRunningPlant, nodes: dict[str, dict[str, Any]],
+                    scheduling: list[Scheduling | None], sim_sync_frames: int) -> dict[str, Any]:
+    """The report's ``realtime`` section."""
+    granted = [s for s in scheduling if s is not None]
+    loops = {"plant_loop": plant.deadlines.stats.summary(), **nodes}
+    return {
+        "clock": "wall",
+        **plant.timing.summary(),
+        "overruns": sum(int(loop["overruns"]) for loop in loops.values()),
+        "realtime_scheduling": bool(granted) and len(granted) == len(scheduling) and
+        all(s.realtime for s in granted),
+        "scheduling": sorted({s.detail for s in granted}) or ["not requested"],
+        "sim_sync_frames": sim_sync_frames,
+        **loops,
+    }
+
+
+def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec | None = None,
+             progress: Progress | None = None, realtime: bool = True) -> RunResult:
+    """Run ``scenario`` with the three nodes free-running on the wall clock, each on its
+    own thread, on a fresh virtual bus; returns the report (with ``realtime``)."""
+    setup = prepare_run(scenario, codec, log_path)
+    codec, plant = setup.codec, setup.plant
+    channel = fresh_virtual_channel()
+    # the virtual bus stamps each frame when it is sent: the receivers' arrival times
+    buses: list[can.BusABC] = [
+        open_node_bus(node, codec, "virtual", channel, receive_own_messages=False,
+                      preserve_timestamps=False) for node in ("PLANT", "HOST", "FW")]
+    plant_bus, host_bus, fw_bus = buses
+    clock = MonotonicClock()
+    watch = FaultWatch(FaultPlan("none"))  # the safe-stop rule and the truth figures
+    done = threading.Event()
+    wall0 = time.perf_counter()
+    try:
+        node = make_plant_node(setup, scenario, plant_bus)
+        node.truth_frames = not scenario.robot_frames_only
+        host = HostNode(host_bus, codec, scenario.target)
+        firmware = make_firmware(scenario, setup.params, setup.network, codec, fw_bus)
+        driver = WallClockDriver(firmware, fw_bus, clock=clock)
+        free = FreeRunningPlant(node, clock,
+                                power_stage_timeout_s=setup.params.power_stage_timeout_s)
+        travel, _, max_cycles = run_limits(scenario, plant, setup.period)
+        ends = CycleEnd(plant, travel, progress)
+
+        def safe_stopped(now: float) -> bool:
+            return watch.update(firmware, now, plant, host)
+
+        threads = [
+            _Node("firmware", lambda: driver.run(done.is_set), realtime),
+            _Node("host", lambda: run_host(host, host_bus, clock, free.t0, done.is_set),
+                  realtime),
+            _Node("plant", lambda: free.run(ends, safe_stopped, max_cycles, stop=done.is_set),
+                  realtime),
+        ]
+        with switch_interval(SWITCH_INTERVAL_S):
+            for t in threads:
+                t.start()
+            threads[2].join()
+            done.set()
+            for t in threads[:2]:
+                t.join(timeout=10.0)
+    finally:
+        done.set()
+        for bus in buses:
+            bus.shutdown()
+        setup.recorder.close()
+    for t in threads:
+        if t.error is not None:
+            raise t.error
+    wall = time.perf_counter() - wall0
+    outcome = str(threads[2].result)
+    report = build_report(scenario, setup, outcome, host.first_command_s, firmware, wall)
+    report["safety"] = watch.safety()
+    host_stats = threads[1].result
+    loops = {"firmware_loop": driver.summary()}
+    if isinstance(host_stats, PeriodStats):
+        loops["host_loop"] = host_stats.summary()
+    report["realtime"] = realtime_report(free, loops, [t.scheduling for t in threads],
+                                         setup.collector.by_name.get("SIM_Sync", 0))
+    return RunResult(report, setup.collector, setup.network, firmware)
+
+
+# -- the nodes as separate processes ----------------------------------------------------
+class ActivityWatch:
+    """A bus port that notes when frames arrive; ``idle()`` ends a serving node once the
+    bus has been silent for ``idle_s`` (after a first frame, which must come within
+    ``start_s``)."""
+
+    def __init__(self, bus: BusPort, clock: Clock, start_s: float, idle_s: float) -> None:
+        self.bus = bus
+        self.clock = clock
+        self.start_s = start_s
+        self.idle_s = idle_s
+        self.started = clock.now()
+        self.last_frame: float | None = None
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.bus.send(msg, timeout)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        msg = self.bus.recv(timeout)
+        if msg is not None:
+            self.last_frame = self.clock.now()
+        return msg
+
+    def idle(self) -> bool:
+        now = self.clock.now()
+        if self.last_frame is None:
+            if now - self.started > self.start_s:
+                raise WaitTimeoutError(f"no frame on the bus within {self.start_s:g} s; "
+                                       "is the plant (or the robot) running?")
+            return False
+        return now - self.last_frame > self.idle_s
+
+
+def serve_firmware_wall(firmware: Firmware, bus: BusPort, *, start_s: float, idle_s: float,
+                        say: Callable[[str], None], realtime: bool = True) -> int:
+    """Serve the firmware on its own clock until the bus has been silent for ``idle_s``;
+    returns the exit status (4 when a fault was latched while the bus was alive)."""
+    sched = realtime_scheduling() if realtime else None
+    clock = MonotonicClock()
+    watch = ActivityWatch(bus, clock, start_s, idle_s)
+    driver = WallClockDriver(firmware, watch, clock=clock)
+    driver.run(watch.idle)
+    loop = driver.summary()
+    jitter = loop["period_jitter_ms"]
+    say(f"bus silent for {idle_s:g} s; state {firmware.state.value}, fault "
+        f"{firmware.fault.value}, {firmware.steps} steps; period jitter median "
+        f"{jitter['median']} p99 {jitter['p99']} max {jitter['max']} ms, "
+        f"{loop['overruns']} overruns; "
+        f"{'SCHED_FIFO' if sched is not None and sched.realtime else 'normal scheduling'}")
+    if driver.fault_latched_s is not None and firmware.fault is Fault.HOST_TIMEOUT:
+        say(f"HOST_TIMEOUT latched {driver.fault_latched_s - firmware.last_host_command_s:.3f}"
+            f" s after the last host command (monotonic {driver.fault_latched_s:.4f})")
+    return 0 if driver.fault_at_last_frame is Fault.NONE else 4
+
+
+def serve_host_wall(host: HostNode, bus: BusPort, *, start_s: float, idle_s: float,
+                    say: Callable[[str], None], realtime: bool = True) -> int:
+    """Serve the host on its own command period until the bus has been silent."""
+    if realtime:
+        realtime_scheduling()
+    clock = MonotonicClock()
+    watch = ActivityWatch(bus, clock, start_s, idle_s)
+    stats = run_host(host, watch, clock, clock.now(), watch.idle)
+    say(f"bus silent for {idle_s:g} s after {len(stats.starts)} periods; firmware last "
+        f"seen {host.fw_state or 'never'}; exiting")
+    return 0
+
+
+def run_plant_wall(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = None,
+                   codec: Codec | None = None, firmware_timeout_s: float = 2.0,
+                   progress: Progress | None = None, realtime: bool = True) -> dict[str, Any]:
+    """The free-running plant node of a multi-process run; returns the report. With no
+    valid motor command for ``firmware_timeout_s`` the run ends ``failed`` (the power
+    stage braked 100 ms after the last one)."""
+    sched = realtime_scheduling() if realtime else None
+    setup = prepare_run(scenario, codec, log_path)
+    watch = FirmwareWatch(setup.codec)
+    setup.recorder.sinks.append(watch)
+    plant = setup.plant
+    travel, _, max_cycles = run_limits(scenario, plant, setup.period)
+    wall0 = time.perf_counter()
+    try:
+        node = make_plant_node(setup, scenario, bus)
+        node.truth_frames = not scenario.robot_frames_only
+        free = FreeRunningPlant(node, MonotonicClock(),
+                                power_stage_timeout_s=setup.params.power_stage_timeout_s)
+        outcome = free.run(CycleEnd(plant, travel, progress), watch.safe_stopped, max_cycles,
+                           silence_s=firmware_timeout_s)
+    finally:
+        setup.recorder.close()
+    wall = time.perf_counter() - wall0
+    report = build_report(scenario, setup, outcome, watch.first_command_s, watch, wall)
+    if outcome == "failed":
+        report["error"] = (f"no valid FW_MotorCommand for {firmware_timeout_s:g} s (the "
+                           "power stage braked 100 ms after the last one); ended the run")
+    report["realtime"] = realtime_report(free, {}, [sched],
+                                         setup.collector.by_name.get("SIM_Sync", 0))
+    report["realtime"]["t0_monotonic_s"] = round(free.t0, 6)
+    return report
