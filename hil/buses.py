@@ -54,9 +54,9 @@ class OwnFrameFilter(can.BusABC):
         self.own_ids = own_ids
         #: Frames dropped as the node's own.
         self.dropped = 0
-        self.channel_info = getattr(inner, "channel_info", "?")
         super().__init__(channel=str(getattr(inner, "channel", None) or "own-filter"),
                          **kwargs)
+        self.channel_info = getattr(inner, "channel_info", "?")
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self.inner.send(msg, timeout)

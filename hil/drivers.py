@@ -292,9 +292,12 @@ class WallClockDriver:
         name = self.config.phase_frame
         self._phase_id = None if name is None else firmware.codec.info(name).frame_id
         self.locked = False
+        self._robot_ids = frozenset(m.frame_id for m in firmware.codec.messages
+                                    if "PLANT" in m.senders)
         #: Monotonic time of the last frame received (None: none yet).
         self.last_frame_s: float | None = None
-        #: The firmware's fault when the last frame arrived (what the bus saw it do).
+        #: The firmware's fault when the robot's last frame arrived (a fault latched
+        #: while the robot was still on the bus, not because it went away).
         self.fault_at_last_frame = Fault.NONE
         #: Monotonic time the first fault was latched (None: none).
         self.fault_latched_s: float | None = None
@@ -307,7 +310,8 @@ class WallClockDriver:
         now = self.rx_time(msg, arrival)
         self.last_frame_s = arrival
         self.firmware.handle(msg, now)
-        self.fault_at_last_frame = self.firmware.fault
+        if msg.arbitration_id in self._robot_ids:
+            self.fault_at_last_frame = self.firmware.fault
         if msg.arbitration_id == self._phase_id and not msg.is_error_frame:
             self._lock_phase(now)
 

@@ -338,6 +338,11 @@ def replay_frames(frames: Iterable[can.Message], firmware_config: Any,
 def format_estimation(report: dict[str, Any]) -> str:
     """One block of text for the run's ``estimation`` section."""
     est = report.get("estimation") or {}
+    if "needs_truth" in est:
+        return (f"estimation (no truth on the bus): estimated distance "
+                f"{est['estimated_distance_mm']:.1f} mm (naive odometry "
+                f"{est['naive_distance_mm']:.1f} mm), final one-sigma "
+                f"{est['final_distance_std_mm']:.1f} mm; errors need the truth frames")
     if "slip_rmse" not in est:
         return "estimation: no estimates"
 

@@ -33,7 +33,7 @@ from dbc import Codec
 from firmware_model import Firmware
 from firmware_model.firmware import Fault
 from firmware_model.ports import BusPort, Clock
-from hil.buses import fresh_virtual_channel, open_node_bus
+from hil.buses import fresh_virtual_channel, open_node_bus, own_ids
 from hil.distributed import FirmwareWatch
 from hil.drivers import (
     Deadlines,
@@ -334,12 +334,15 @@ def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec |
 
 # -- the nodes as separate processes ----------------------------------------------------
 class ActivityWatch:
-    """A bus port that notes when frames arrive; ``idle()`` ends a serving node once the
-    bus has been silent for ``idle_s`` (after a first frame, which must come within
-    ``start_s``)."""
+    """A bus port that notes when the robot's (the plant's) frames arrive; ``idle()``
+    ends a serving node once they have been silent for ``idle_s`` (after a first one,
+    which must come within ``start_s``). Firmware and host keep each other's frames
+    coming, so only the robot's count."""
 
-    def __init__(self, bus: BusPort, clock: Clock, start_s: float, idle_s: float) -> None:
+    def __init__(self, bus: BusPort, clock: Clock, start_s: float, idle_s: float,
+                 robot_ids: frozenset[int]) -> None:
         self.bus = bus
+        self.robot_ids = robot_ids
         self.clock = clock
         self.start_s = start_s
         self.idle_s = idle_s
@@ -351,7 +354,7 @@ class ActivityWatch:
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         msg = self.bus.recv(timeout)
-        if msg is not None:
+        if msg is not None and msg.arbitration_id in self.robot_ids:
             self.last_frame = self.clock.now()
         return msg
 
@@ -359,8 +362,8 @@ class ActivityWatch:
         now = self.clock.now()
         if self.last_frame is None:
             if now - self.started > self.start_s:
-                raise WaitTimeoutError(f"no frame on the bus within {self.start_s:g} s; "
-                                       "is the plant (or the robot) running?")
+                raise WaitTimeoutError(f"no sensor frame on the bus within {self.start_s:g} "
+                                       "s; is the plant (or the robot) running?")
             return False
         return now - self.last_frame > self.idle_s
 
@@ -371,12 +374,12 @@ def serve_firmware_wall(firmware: Firmware, bus: BusPort, *, start_s: float, idl
     returns the exit status (4 when a fault was latched while the bus was alive)."""
     sched = realtime_scheduling() if realtime else None
     clock = MonotonicClock()
-    watch = ActivityWatch(bus, clock, start_s, idle_s)
+    watch = ActivityWatch(bus, clock, start_s, idle_s, own_ids(firmware.codec, "PLANT"))
     driver = WallClockDriver(firmware, watch, clock=clock)
     driver.run(watch.idle)
     loop = driver.summary()
     jitter = loop["period_jitter_ms"]
-    say(f"bus silent for {idle_s:g} s; state {firmware.state.value}, fault "
+    say(f"sensor frames silent for {idle_s:g} s; state {firmware.state.value}, fault "
         f"{firmware.fault.value}, {firmware.steps} steps; period jitter median "
         f"{jitter['median']} p99 {jitter['p99']} max {jitter['max']} ms, "
         f"{loop['overruns']} overruns; "
@@ -393,9 +396,9 @@ def serve_host_wall(host: HostNode, bus: BusPort, *, start_s: float, idle_s: flo
     if realtime:
         realtime_scheduling()
     clock = MonotonicClock()
-    watch = ActivityWatch(bus, clock, start_s, idle_s)
+    watch = ActivityWatch(bus, clock, start_s, idle_s, own_ids(host.codec, "PLANT"))
     stats = run_host(host, watch, clock, clock.now(), watch.idle)
-    say(f"bus silent for {idle_s:g} s after {len(stats.starts)} periods; firmware last "
+    say(f"sensor frames silent for {idle_s:g} s after {len(stats.starts)} periods; firmware last "
         f"seen {host.fw_state or 'never'}; exiting")
     return 0
 

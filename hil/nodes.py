@@ -205,7 +205,8 @@ class HostNode:
 
     Requests are levels, sent with every command while they stand: ARM (with the token
     the firmware's heartbeat offers) while the firmware is IDLE and the operator wants it
-    armed; DISARM on every command from ``disarm_at_s`` on (the operator's stop), so a
+    armed and the robot is on the bus (its encoder frames seen); DISARM on every command
+    from ``disarm_at_s`` on (the operator's stop), so a
     lost or refused frame delays the DISARM by one period, never loses it.
     """
 
@@ -219,6 +220,8 @@ class HostNode:
         self.fw_state: str | None = None
         self.fw_ack: str | None = None
         self.arm_token: int | None = None
+        #: The robot's sensor frames have been seen: only then is there a robot to arm.
+        self.robot_seen = False
         self.first_command_s: float | None = None
         #: The operator's actions: (time, "ARM" | "DISARM"), each when first sent.
         self.actions: list[tuple[float, str]] = []
@@ -239,7 +242,9 @@ class HostNode:
             d = self.codec.decode(msg)
         except FrameError:
             return
-        if d.name == "FW_Heartbeat":
+        if d.name == "PLANT_MotorEncoder":
+            self.robot_seen = True
+        elif d.name == "FW_Heartbeat":
             self.fw_state = self._states.get(int(d.signals["State"]))
             self.fw_ack = self._acks.get(int(d.signals["AckRequest"]))
             self.arm_token = int(d.signals["ArmToken"])
@@ -254,7 +259,7 @@ class HostNode:
         target = 0.0 if disarmed else self.target_mm_s
         if disarmed:
             request = "DISARM"
-        elif self.fw_state == "IDLE" and self.arm_token is not None:
+        elif self.fw_state == "IDLE" and self.arm_token is not None and self.robot_seen:
             request = "ARM"
         else:
             request = "NONE"
