@@ -222,6 +222,10 @@ class Deadlines:
             if left <= 0.0:
                 if first and self.k > 0:
                     self.stats.overruns += 1
+                    if not self.catch_up:  # start at the latest deadline passed
+                        skip = math.floor(-left / self.period_s)
+                        self.k += skip
+                        self.stats.skipped += skip
                 break
             first = False
             if stop is not None and stop():
@@ -235,11 +239,6 @@ class Deadlines:
         self.stats.starts.append(start)
         due = self.deadline
         self.k += 1
-        late = start - self.deadline
-        if late > 0.0 and not self.catch_up:
-            skip = math.ceil(late / self.period_s)
-            self.k += skip
-            self.stats.skipped += skip
         return due
 
 

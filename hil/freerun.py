@@ -194,7 +194,7 @@ class FreeRunningPlant:
                 for drive in pending:
                     plant.step(self.tick_s, drive, self.substeps)
                 pending.clear()
-                node.recorder.flush()
+                node.recorder.flush(before=now - self.tick_s)
             tick += 1
 
     def summary(self) -> dict[str, Any]:

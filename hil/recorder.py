@@ -6,6 +6,7 @@ get here, so a log written here is the same bytes for the same seed.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Protocol
 
@@ -53,13 +54,17 @@ class Recorder:
         if self._held is None:
             self._held = []
 
-    def flush(self) -> None:
-        """Record the held frames in the order of their stamps."""
+    def flush(self, before: float = math.inf) -> None:
+        """Record the held frames stamped before ``before`` in the order of their stamps
+        (later ones stay held: a frame still on its way may belong before them)."""
         held, self._held = self._held, None
-        for msg in sorted(held or (), key=lambda m: m.timestamp):
+        if held is None:
+            return
+        held.sort(key=lambda m: m.timestamp)
+        due = sum(1 for m in held if m.timestamp < before)
+        for msg in held[:due]:
             self.record(msg)
-        if held is not None:
-            self._held = []
+        self._held = held[due:]
 
     def record(self, msg: can.Message) -> None:
         if self._held is not None:

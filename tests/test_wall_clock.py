@@ -1,0 +1,140 @@
+"""The wall-clock side: deadlines, the own-frame filter, free-running runs (loose)."""
+
+from __future__ import annotations
+
+import itertools
+import threading
+
+import can
+import pytest
+
+from dbc import E2EState
+from hil.buses import OwnFrameFilter, fresh_virtual_channel, open_bus, own_ids
+from hil.cli import main
+from hil.drivers import Deadlines, realtime_scheduling
+from hil.freerun import CommandTiming, run_wall
+from hil.lockstep import Scenario
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 10.0
+
+    def now(self) -> float:
+        return self.t
+
+
+class SleepingBus:
+    """Nothing to receive; a recv with a timeout lets that much fake time pass."""
+
+    def __init__(self, clock: FakeClock) -> None:
+        self.clock = clock
+
+    def send(self, msg, timeout=None):
+        pass
+
+    def recv(self, timeout=None):
+        self.clock.t += timeout or 0.0
+        return None
+
+
+def test_deadlines_are_absolute_and_count_overruns():
+    clock = FakeClock()
+    dl = Deadlines(0.02, clock, spin_s=0.0)
+    bus = SleepingBus(clock)
+    starts = []
+    for k in range(100):
+        starts.append(dl.serve(bus, lambda m, a: None))
+        clock.t += 0.045 if k == 50 else 0.003  # the work; one period overruns
+    assert starts[:51] == pytest.approx([10.0 + 0.02 * k for k in range(51)])
+    assert dl.stats.overruns == 1 and dl.stats.skipped == 1  # 11.02 skipped
+    assert starts[51] == pytest.approx(11.04)
+    assert starts[-1] == pytest.approx(10.0 + 0.02 * 100)  # no drift after the overrun
+
+
+def test_own_frames_are_dropped(codec):
+    channel = fresh_virtual_channel()
+    inner = open_bus("virtual", channel, receive_own_messages=True)
+    other = open_bus("virtual", channel)
+    bus = OwnFrameFilter(inner, own_ids(codec, "HOST"))
+    try:
+        bus.send(codec.message("HOST_Command", {"Request": 0, "TargetSpeed": 0.0,
+                                                "ArmToken": 0}, E2EState()))
+        other.send(can.Message(arbitration_id=0x200, data=bytes(5), is_extended_id=False))
+        got = bus.recv(timeout=1.0)
+        assert got is not None and got.arbitration_id == 0x200
+        assert bus.recv(timeout=0.05) is None and bus.dropped == 1
+    finally:
+        bus.shutdown()
+        other.shutdown()
+
+
+def test_command_timing_latency_and_missed_periods():
+    timing = CommandTiming(0.02)
+    timing.sensors_sent(0.0)
+    timing.command(0.003)
+    timing.command(0.004)  # a second command in the period: no new latency
+    timing.sensors_sent(0.02)
+    timing.sensors_sent(0.04)  # the period from 0.02 had no command
+    timing.command(0.0425)
+    assert timing.latencies_s == pytest.approx([0.003, 0.0025])
+    assert timing.missed == 1
+
+
+def test_wall_clock_options_are_checked(capsys):
+    assert main(["run", "--clock", "wall", "--interface", "socketcan", "--channel", "vcan0",
+                 "--allow-transmit"]) == 1
+    assert "virtual bus" in capsys.readouterr().err
+    assert main(["run", "--clock", "wall", "--faults", "drop5-flip1"]) == 1
+    assert "lockstep only" in capsys.readouterr().err
+
+
+def _realtime_allowed() -> bool:
+    """Whether this machine grants SCHED_FIFO (probed on a throwaway thread): on a
+    loaded machine normal scheduling stalls a Python process for longer than the
+    firmware's 100 ms host timeout."""
+    out: list[bool] = []
+    probe = threading.Thread(target=lambda: out.append(realtime_scheduling().realtime))
+    probe.start()
+    probe.join()
+    return out == [True]
+
+
+needs_realtime = pytest.mark.skipif(not _realtime_allowed(),
+                                    reason="SCHED_FIFO not permitted here")
+
+
+@pytest.mark.slow
+@needs_realtime
+def test_wall_run_completes_without_sync(short_network, tmp_path):
+    log = tmp_path / "wall.log"
+    result = run_wall(Scenario(network=short_network, clock="wall"), log_path=log)
+    report = result.report
+    assert report["outcome"] == "completed"
+    assert "SIM_Sync" not in report["bus"]["by_message"]
+    rt = report["realtime"]
+    assert rt["sim_sync_frames"] == 0 and rt["commands"] > 500
+    assert set(rt["command_latency_ms"]) == {"median", "p99", "max"}
+    assert rt["realtime_scheduling"] is True
+    stamps = [float(line.split(")")[0][1:]) for line in log.read_text().splitlines()]
+    inversions = sum(1 for a, b in itertools.pairwise(stamps) if b < a)
+    assert inversions <= len(stamps) // 100  # in time order, bar frames held up in transit
+    assert 10.0 < stamps[-1] < 60.0  # wall time from the run's start
+    for row in report["sections"]:
+        if row["steady"]:
+            assert row["ape_percent"] < 1.0
+
+
+@pytest.mark.slow
+@needs_realtime
+def test_robot_frames_only(short_network):
+    result = run_wall(Scenario(network=short_network, clock="wall", robot_frames_only=True))
+    report = result.report
+    assert report["outcome"] == "completed"
+    assert not any(name.startswith("SIM_") for name in report["bus"]["by_message"])
+    assert report["bus"]["by_message"]["FW_SlipEstimate"] > 500  # the estimator ran
+    assert report["traverse_start_s"] > 3.0  # armed, calibrated, then drove
+    assert report["sections"] == [] and "sections" in report["needs_truth"]
+    speeds = report["encoder_track_speeds"]["mean_track_speed_mm_s"]
+    assert all(40.0 < v < 60.0 for v in speeds.values())
+    assert "needs_truth" in report["estimation"]
