@@ -298,8 +298,10 @@ class WallClockDriver:
         #: The firmware's fault when the robot's last frame arrived (a fault latched
         #: while the robot was still on the bus, not because it went away).
         self.fault_at_last_frame = Fault.NONE
-        #: Monotonic time the first fault was latched (None: none).
+        #: Monotonic time the first fault was latched (None: none), and the firmware
+        #: time of the last host command before it.
         self.fault_latched_s: float | None = None
+        self.host_before_fault_s: float | None = None
 
     @property
     def stats(self) -> PeriodStats:
@@ -334,9 +336,11 @@ class WallClockDriver:
         deadline = self.deadlines.serve(self.bus, self._on_frame, stop)
         if stop is not None and stop():
             return
+        host_before = self.firmware.last_host_command_s
         self.firmware.step(deadline)
         if self.fault_latched_s is None and self.firmware.fault_latched:
             self.fault_latched_s = self.clock.now()
+            self.host_before_fault_s = host_before
 
     def run(self, stop: Callable[[], bool]) -> None:
         """Run periods until ``stop()``."""

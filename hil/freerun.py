@@ -384,9 +384,11 @@ def serve_firmware_wall(firmware: Firmware, bus: BusPort, *, start_s: float, idl
         f"{jitter['median']} p99 {jitter['p99']} max {jitter['max']} ms, "
         f"{loop['overruns']} overruns; "
         f"{'SCHED_FIFO' if sched is not None and sched.realtime else 'normal scheduling'}")
-    if driver.fault_latched_s is not None and firmware.fault is Fault.HOST_TIMEOUT:
-        say(f"HOST_TIMEOUT latched {driver.fault_latched_s - firmware.last_host_command_s:.3f}"
-            f" s after the last host command (monotonic {driver.fault_latched_s:.4f})")
+    latched, host_before = driver.fault_latched_s, driver.host_before_fault_s
+    if latched is not None and host_before is not None and \
+            firmware.fault is Fault.HOST_TIMEOUT:
+        say(f"HOST_TIMEOUT latched {latched - host_before:.3f} s after the last host "
+            f"command (monotonic {latched:.4f})")
     return 0 if driver.fault_at_last_frame is Fault.NONE else 4
 
 
