@@ -67,14 +67,14 @@ step: several times the cost on a motor-driver MCU for no accuracy the sensors c
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 
 from dbc import Codec, Decoded
-from dbc.codec import Value
+from dbc.codec import COUNTER_MODULO, Value
 from firmware_model.encoder import Encoder
 
 Array = NDArray[np.float64]
@@ -88,6 +88,19 @@ ESTIMATOR_INPUTS = ("PLANT_MotorEncoder", "PLANT_TrackEncoders", "PLANT_ImuGyro"
 ESTIMATE_FRAMES = ("FW_SlipEstimate", "FW_SlipStd", "FW_OdometryEstimate",
                    "FW_BendEstimate")
 _MAX_SLIP = 0.9
+#: Chi-square quantiles at 99.9 % for 1, 2 and 3 degrees of freedom (the gate).
+_CHI2_GATE = {1: 10.828, 2: 13.816, 3: 16.266}
+
+
+@dataclass
+class _Group:
+    """One sensor's measurement rows: values, predictions, Jacobian rows, variances."""
+
+    name: str
+    z: list[float]
+    hx: list[float]
+    rows: list[Array]
+    r: list[float]
 
 
 @dataclass(frozen=True)
@@ -135,6 +148,25 @@ class EstimatorConfig:
     #: track, 0.020 common at the defaults): only measurements bring them there.
     valid_std: float = 0.01
     common_valid_std: float = 0.006
+    #: Innovation gate: the chi-square test allows, on top of the prior, a slip step of
+    #: this one-sigma (a track running onto an oil patch slips 0.2 within two periods),
+    #: a speed jump and a curvature jump of these; a frozen encoder (0 against 50 mm/s)
+    #: is far outside.
+    gate_slip_std: float = 0.1
+    gate_speed_std_mm_s: float = 5.0
+    gate_curvature_std_per_mm: float = 2.0e-4
+    #: Longest span between two samples a count speed is taken over (lost frames).
+    max_span_periods: int = 5
+    #: An input that gave no accepted measurement for this long makes the estimates
+    #: that rest on it invalid (sensor silence, a frozen or implausible value).
+    input_timeout_s: float = 0.1
+    #: A track rejected by the gate this long while its encoder moves is re-acquired:
+    #: its slip variance is widened to ``reacquire_slip_std^2`` (a real large slip).
+    reacquire_s: float = 0.5
+    reacquire_slip_std: float = 0.3
+    #: A slip estimate beyond this is at the model's limit (s = 1 is a track that
+    #: does not move the body): not valid.
+    plausible_slip: float = 0.8
     #: Curvature is reported as a bend when it exceeds this many sigmas and 0.2 1/m.
     bend_sigmas: float = 3.0
     bend_min_per_mm: float = 0.0002
@@ -154,13 +186,21 @@ class EstimatorConfig:
 
 @dataclass(frozen=True)
 class Measurements:
-    """One control period's measurements; None where the frame did not arrive."""
+    """One control period's measurements; None where no fresh sample arrived.
 
-    track_speed_mm_s: tuple[float, float, float] | None = None
+    Count speeds are count differences over the span of the two samples they came from,
+    ``*_periods`` control periods (more than one after lost frames; the alive counters
+    give the span), ending this period. ``track_speed_mm_s`` entries are None for a
+    track whose sample is missing."""
+
+    track_speed_mm_s: tuple[float | None, float | None, float | None] | None = None
+    track_periods: tuple[int, int, int] = (1, 1, 1)
     #: Input-shaft speed expressed as r_s w_u / G (mm/s).
     shaft_speed_mm_s: float | None = None
+    shaft_periods: int = 1
     gyro_yz_rad_s: tuple[float, float] | None = None
     odometer_speed_mm_s: float | None = None
+    odometer_periods: int = 1
     #: The encoders show standstill (no count on any sprocket, the input shaft or the
     #: odometer wheel this period): a zero-velocity update (ZUPT) replaces the speed
     #: measurements, see :meth:`SlipEstimator.step`.
@@ -212,6 +252,11 @@ class SlipEstimator:
         self._h: Array = np.zeros((0, DIM_X))
         self._hx: Array = np.zeros((0, 1))
         self._dt = 0.02
+        q = np.zeros(DIM_X)
+        q[_V] = cfg.gate_speed_std_mm_s ** 2
+        q[_C1] = q[_C2] = cfg.gate_curvature_std_per_mm ** 2
+        q[_S:_S + 3] = cfg.gate_slip_std ** 2
+        self._gate_q = np.diag(q)
 
     # -- model -----------------------------------------------------------------------
     def _predict(self, dt: float, standstill: bool = False) -> None:
@@ -241,17 +286,24 @@ class SlipEstimator:
         ekf.Q = q
         ekf.predict()
 
-    def _model(self, m: Measurements) -> tuple[Array, Array, Array, Array]:
-        """Measurement vector, prediction, Jacobian and noise for what arrived."""
+    def _span_noise(self, mm_per_count: float, periods: int) -> float:
+        """Variance of a count speed over ``periods`` control periods taken as this
+        period's mean speed: quantisation (difference of two floors, 1/6 count^2) over
+        the span, model error, and the speed's walk inside the span (the mean over n
+        periods differs from the last one's by ``q (n - 1)(2n - 1) / 6n``)."""
+        cfg = self.config
+        n = max(periods, 1)
+        quant = mm_per_count / (n * self._dt)
+        walk = cfg.speed_walk_mm_s ** 2 * (n - 1) * (2 * n - 1) / (6.0 * n)
+        return quant * quant / 6.0 + cfg.speed_model_noise_mm_s ** 2 + walk
+
+    def _model(self, m: Measurements) -> list[_Group]:
+        """Measurement groups (one per sensor, gated one by one) for what arrived."""
         cfg = self.config
         x = self.ekf.x[:, 0]
         v, c1, c2 = float(x[_V]), float(x[_C1]), float(x[_C2])
         r = cfg.pipe_inner_radius_mm
-        rows: list[Array] = []
-        pred: list[float] = []
-        meas: list[float] = []
-        noise: list[float] = []
-        dt_noise = math.sqrt(1.0 / 6.0)  # difference of two floor quantisations, counts
+        groups: list[_Group] = []
         track_pred = []
         track_rows = []
         for j, (u1, u2) in enumerate(self._track_units):
@@ -268,53 +320,69 @@ class SlipEstimator:
         if m.standstill:  # ZUPT: v = 0 instead of the (all zero) encoder speeds
             row = np.zeros(DIM_X)
             row[_V] = 1.0
-            rows.append(row)
-            pred.append(v)
-            meas.append(0.0)
-            noise.append(cfg.zupt_speed_std_mm_s ** 2)
+            groups.append(_Group("zupt", [0.0], [v], [row], [cfg.zupt_speed_std_mm_s ** 2]))
         if m.track_speed_mm_s is not None and not m.standstill:
-            sigma = math.hypot(dt_noise * cfg.sprocket_mm_per_count / self._dt,
-                               cfg.speed_model_noise_mm_s)
-            for j in range(3):
-                rows.append(track_rows[j])
-                pred.append(track_pred[j])
-                meas.append(m.track_speed_mm_s[j])
-                noise.append(sigma * sigma)
+            for j, speed in enumerate(m.track_speed_mm_s):
+                if speed is None:
+                    continue
+                groups.append(_Group(
+                    TRACK_NAMES[j], [speed], [track_pred[j]], [track_rows[j]],
+                    [self._span_noise(cfg.sprocket_mm_per_count, m.track_periods[j])]))
         if m.shaft_speed_mm_s is not None and not m.standstill:
             rs = cfg.sprocket_diameter_mm / 2.0
-            sigma = math.hypot(dt_noise * cfg.shaft_rad_per_count * rs
-                               / cfg.differential_ratio / self._dt,
-                               cfg.speed_model_noise_mm_s)
-            rows.append(sum(w * row for w, row in zip(self._weights, track_rows,
-                                                     strict=True)))
-            pred.append(float(self._weights @ np.asarray(track_pred)))
-            meas.append(m.shaft_speed_mm_s)
-            noise.append(sigma * sigma)
+            row = sum(w * row for w, row in zip(self._weights, track_rows, strict=True))
+            groups.append(_Group(
+                "shaft", [m.shaft_speed_mm_s], [float(self._weights @ np.asarray(track_pred))],
+                [np.asarray(row)],
+                [self._span_noise(cfg.shaft_rad_per_count * rs / cfg.differential_ratio,
+                                  m.shaft_periods)]))
         if m.gyro_yz_rad_s is not None:
             gy = np.zeros(DIM_X)
             gy[_V], gy[_C2], gy[_BY] = -c2, -v, 1.0
             gz = np.zeros(DIM_X)
             gz[_V], gz[_C1], gz[_BZ] = c1, v, 1.0
-            rows += [gy, gz]
-            pred += [-v * c2 + float(x[_BY]), v * c1 + float(x[_BZ])]
-            meas += list(m.gyro_yz_rad_s)
-            noise += [cfg.gyro_noise_rad_s ** 2] * 2
+            groups.append(_Group("gyro", list(m.gyro_yz_rad_s),
+                                 [-v * c2 + float(x[_BY]), v * c1 + float(x[_BZ])],
+                                 [gy, gz], [cfg.gyro_noise_rad_s ** 2] * 2))
         if m.odometer_speed_mm_s is not None and not m.standstill:
             u1, u2 = self._odo_unit
             k = 1.0 - r * (c1 * u1 + c2 * u2)
             row = np.zeros(DIM_X)
             row[_V], row[_C1], row[_C2] = k, -r * u1 * v, -r * u2 * v
-            rows.append(row)
-            pred.append(k * v)
-            meas.append(m.odometer_speed_mm_s)
-            sigma = math.hypot(dt_noise * cfg.odometer_mm_per_count / self._dt,
-                               cfg.speed_model_noise_mm_s)
-            noise.append(sigma * sigma)
-        return (np.asarray(meas).reshape(-1, 1), np.asarray(pred).reshape(-1, 1),
-                np.vstack(rows) if rows else np.zeros((0, DIM_X)), np.diag(noise))
+            groups.append(_Group("odometer", [m.odometer_speed_mm_s], [k * v], [row],
+                                 [self._span_noise(cfg.odometer_mm_per_count,
+                                                   m.odometer_periods)]))
+        return groups
 
-    def step(self, dt: float, m: Measurements) -> None:
-        """Predict over ``dt`` seconds, then update with the measurements given.
+    def _gate(self, groups: list[_Group]) -> tuple[list[_Group], list[str]]:
+        """Innovation gating: a group whose squared Mahalanobis distance, against the
+        prior's innovation covariance widened by the largest plausible change in one
+        period (``gate_*``: a slip step, a speed jump), exceeds the chi-square quantile
+        ``gate_probability`` for its size is rejected (not used)."""
+        p = self.ekf.P + self._gate_q
+        accepted: list[_Group] = []
+        rejected: list[str] = []
+        for grp in groups:
+            h = np.vstack(grp.rows)
+            y = np.asarray(grp.z) - np.asarray(grp.hx)
+            s = h @ p @ h.T + np.diag(grp.r)
+            d2 = float(y @ np.linalg.solve(s, y))
+            if d2 <= _CHI2_GATE[len(grp.z)]:
+                accepted.append(grp)
+            else:
+                rejected.append(grp.name)
+        return accepted, rejected
+
+    def inflate_slip(self, track: int, std: float) -> None:
+        """Widen one track's slip variance to ``std^2`` (re-acquiring a track whose
+        measurements the gate rejected for long while its encoder kept moving)."""
+        i = _S + track
+        self.ekf.P[i, i] = max(float(self.ekf.P[i, i]), std * std)
+
+    def step(self, dt: float, m: Measurements) -> list[str]:
+        """Predict over ``dt`` seconds, then update with the measurements that pass the
+        innovation gate; returns the names of the rejected groups (``A``, ``B``, ``C``,
+        ``shaft``, ``gyro``, ``odometer``, ``zupt``).
 
         At standstill (``m.standstill``) this is a zero-velocity update: curvature and
         slips are held in the prediction, and the measurement ``v = 0`` replaces the
@@ -324,13 +392,17 @@ class SlipEstimator:
         before it moves; any later standstill is used the same way."""
         self._dt = dt
         self._predict(dt, m.standstill)
-        z, hx, h, r = self._model(m)
-        if z.shape[0]:
-            self._h, self._hx = h, hx
+        accepted, rejected = self._gate(self._model(m))
+        if accepted:
+            self._h = np.vstack([row for g in accepted for row in g.rows])
+            self._hx = np.asarray([v for g in accepted for v in g.hx]).reshape(-1, 1)
+            z = np.asarray([v for g in accepted for v in g.z]).reshape(-1, 1)
+            r = np.diag([v for g in accepted for v in g.r])
             self.ekf.update(z, self._jacobian, self._prediction, R=r)
         x = self.ekf.x
         for j in range(3):
             x[_S + j, 0] = min(max(float(x[_S + j, 0]), -_MAX_SLIP), _MAX_SLIP)
+        return rejected
 
     def _jacobian(self, _x: Array) -> Array:
         return self._h
@@ -369,21 +441,113 @@ class SlipEstimator:
 
 
 @dataclass
-class _Latest:
-    """What arrived since the last step (None: nothing new)."""
+class _Sample:
+    """One accepted sample of a counting sensor: unwrapped totals and the control period
+    it was taken in (from the alive counter)."""
 
-    shaft: int | None = None
-    tracks: tuple[int, int, int] | None = None
-    gyro: tuple[float, float] | None = None
-    odometer: int | None = None
+    totals: tuple[int, ...]
+    period: int
+
+
+class _SampleClock:
+    """The control period of each sample of one message, from its alive counter.
+
+    A frame's counter steps by one per period it was sent in; the steps since the last
+    accepted frame (mod 15) give how many periods lie between the two samples, the
+    firmware's step count at arrival resolves whole wraps of the counter (15 periods
+    or more of loss). A late frame (delayed into a later period) keeps the period it
+    was sent in."""
+
+    def __init__(self) -> None:
+        self.counter: int | None = None
+        self.period = 0
+        self.arrival = 0
+
+    def period_of(self, counter: int | None, step: int) -> int | None:
+        """The sample's period; None for a repeat of the last counter."""
+        if self.counter is None or counter is None:
+            period = step
+        else:
+            delta = (counter - self.counter) % COUNTER_MODULO
+            if delta == 0:
+                return None
+            wraps = max(0, round((step - self.arrival - delta) / COUNTER_MODULO))
+            period = self.period + delta + COUNTER_MODULO * wraps
+        self.counter, self.period, self.arrival = counter, period, step
+        return period
+
+
+class _CountInput:
+    """A counting sensor (input shaft, the three sprockets, the odometer wheel)."""
+
+    def __init__(self, moduli: tuple[int, ...]) -> None:
+        self.encoders = tuple(Encoder(m) for m in moduli)
+        self.clock = _SampleClock()
+        self.latest: _Sample | None = None  # newest sample since the last step
+        self.used: _Sample | None = None  # the sample the last speed ended at
+        #: Consecutive samples in which each channel's count did not change.
+        self.still = [0] * len(moduli)
+        self.seen = False
+
+    def on_frame(self, raws: tuple[int, ...], counter: int | None, step: int) -> None:
+        period = self.clock.period_of(counter, step)
+        if period is None:
+            return
+        totals = tuple(e.update(r) for e, r in zip(self.encoders, raws, strict=True))
+        self.latest = _Sample(totals, period)
+        self.seen = True
+
+    def take(self, step: int, max_periods: int) -> tuple[tuple[int, ...], int] | None:
+        """Count differences since the last used sample and their span in periods, if a
+        fresh sample (taken this period) arrived; a late or too distant one only becomes
+        the new reference."""
+        latest, self.latest = self.latest, None
+        if latest is None:
+            return None
+        used, self.used = self.used, latest
+        if used is None:
+            return None
+        n = latest.period - used.period
+        if n <= 0 or n > max_periods or latest.period != step:
+            return None
+        moved = tuple(a - b for a, b in zip(latest.totals, used.totals, strict=True))
+        for j, delta in enumerate(moved):
+            self.still[j] = self.still[j] + n if delta == 0 else 0
+        return moved, n
+
+
+#: Inputs whose health the front end follows (measurement group names).
+HEALTH_INPUTS = ("A", "B", "C", "shaft", "gyro", "odometer")
 
 
 @dataclass
-class _Previous:
-    shaft: int | None = None
-    tracks: tuple[int, int, int] | None = None
-    odometer: int | None = None
-    history: list[Estimate] = field(default_factory=list)
+class InputHealth:
+    """Per input: measurements rejected by the gate, in all and in a row, and control
+    periods since the last accepted measurement."""
+
+    rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(HEALTH_INPUTS, 0))
+    rejected_run: dict[str, int] = field(
+        default_factory=lambda: dict.fromkeys(HEALTH_INPUTS, 0))
+    since_accepted: dict[str, int] = field(
+        default_factory=lambda: dict.fromkeys(HEALTH_INPUTS, 10 ** 6))
+    since_rejected: dict[str, int] = field(
+        default_factory=lambda: dict.fromkeys(HEALTH_INPUTS, 10 ** 6))
+
+    def end_step(self, used: set[str], rejected: list[str]) -> None:
+        for name in HEALTH_INPUTS:
+            self.since_accepted[name] += 1
+            self.since_rejected[name] += 1
+            if name in rejected:
+                self.rejected[name] += 1
+                self.rejected_run[name] += 1
+                self.since_rejected[name] = 0
+            elif name in used:
+                self.rejected_run[name] = 0
+                self.since_accepted[name] = 0
+
+    def healthy(self, name: str, periods: int) -> bool:
+        """An accepted measurement and no rejection within the last ``periods``."""
+        return self.since_accepted[name] <= periods and self.since_rejected[name] > periods
 
 
 class EstimatorFrontEnd:
@@ -392,74 +556,123 @@ class EstimatorFrontEnd:
     ``on_frame`` takes every accepted, decoded frame (others are ignored); ``step(now)``
     runs once per control period and returns the estimate; ``frame_signals()`` gives the
     DBC signals of the estimate frames to send.
+
+    Count speeds span the periods between the samples they came from (alive counters,
+    :class:`_SampleClock`), so a lost frame stretches the next span instead of doubling
+    its speed, a duplicate is ignored and a late frame is not taken as this period's.
+    Validity is dropped (whatever the covariance says) for a track whose encoder gave
+    no accepted measurement for ``input_timeout_s`` or had one rejected by the gate
+    within it (silence, a frozen or implausible value), whose count stood still for
+    that long while the robot moved, or whose slip estimate sits at the model's limit;
+    and for every track and the common mode when the odometer wheel, once seen, is
+    quiet or rejected in that time (the tracks and the wheel disagree: the sliding
+    robot, whose body moves against its tracks).
     """
 
-    def __init__(self, config: EstimatorConfig, codec: Codec) -> None:
+    def __init__(self, config: EstimatorConfig, codec: Codec, period_s: float = 0.02) -> None:
         self.config = config
         self.filter = SlipEstimator(config)
-        self._shaft = Encoder(codec.wrap_modulus("PLANT_MotorEncoder", "ShaftCount"))
-        modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
-        self._tracks = (Encoder(modulus), Encoder(modulus), Encoder(modulus))
-        self._odometer = Encoder(codec.wrap_modulus("PLANT_Odometer", "OdometerCount"))
-        self._new = _Latest()
-        self._prev = _Previous()
+        track = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
+        self._shaft = _CountInput((codec.wrap_modulus("PLANT_MotorEncoder", "ShaftCount"),))
+        self._tracks = _CountInput((track, track, track))
+        self._odometer = _CountInput((codec.wrap_modulus("PLANT_Odometer", "OdometerCount"),))
+        self._gyro_clock = _SampleClock()
+        self._gyro: tuple[tuple[float, float], int] | None = None
+        self._period_s = period_s
+        self._timeout = max(1, round(config.input_timeout_s / period_s))
         self._last_time: float | None = None
+        self.health = InputHealth()
         self.last: Estimate | None = None
         self.steps = 0
 
     def on_frame(self, d: Decoded) -> None:
         s = d.signals
         if d.name == "PLANT_MotorEncoder":
-            self._new.shaft = self._shaft.update(int(s["ShaftCount"]))
+            self._shaft.on_frame((int(s["ShaftCount"]),), d.counter, self.steps)
         elif d.name == "PLANT_TrackEncoders":
-            self._new.tracks = (self._tracks[0].update(int(s["CountA"])),
-                                self._tracks[1].update(int(s["CountB"])),
-                                self._tracks[2].update(int(s["CountC"])))
+            self._tracks.on_frame((int(s["CountA"]), int(s["CountB"]), int(s["CountC"])),
+                                  d.counter, self.steps)
         elif d.name == "PLANT_ImuGyro":
-            self._new.gyro = (float(s["GyroY"]), float(s["GyroZ"]))
+            period = self._gyro_clock.period_of(d.counter, self.steps)
+            if period is not None:
+                self._gyro = ((float(s["GyroY"]), float(s["GyroZ"])), period)
         elif d.name == "PLANT_Odometer":
-            self._new.odometer = self._odometer.update(int(s["OdometerCount"]))
+            self._odometer.on_frame((int(s["OdometerCount"]),), d.counter, self.steps)
 
-    def _measurements(self, dt: float) -> Measurements:
+    def _measurements(self) -> Measurements:
         cfg = self.config
-        new, prev = self._new, self._prev
-        tracks = None
-        if new.tracks is not None and prev.tracks is not None:
-            tracks = tuple((a - b) * cfg.sprocket_mm_per_count / dt
-                           for a, b in zip(new.tracks, prev.tracks, strict=True))
-        shaft = None
-        if new.shaft is not None and prev.shaft is not None:
-            shaft = ((new.shaft - prev.shaft) * cfg.shaft_rad_per_count / dt
+        dt = self._period_s
+        step, span = self.steps, cfg.max_span_periods
+        tracks = shaft = odometer = None
+        track_periods = 1
+        got = self._tracks.take(step, span)
+        if got is not None:
+            moved, track_periods = got
+            tracks = tuple(c * cfg.sprocket_mm_per_count / (track_periods * dt)
+                           for c in moved)
+        shaft_periods = odometer_periods = 1
+        got = self._shaft.take(step, span)
+        if got is not None:
+            moved, shaft_periods = got
+            shaft = (moved[0] * cfg.shaft_rad_per_count / (shaft_periods * dt)
                      * cfg.sprocket_diameter_mm / 2.0 / cfg.differential_ratio)
-        odometer = None
-        if new.odometer is not None and prev.odometer is not None:
-            odometer = (new.odometer - prev.odometer) * cfg.odometer_mm_per_count / dt
+        got = self._odometer.take(step, span)
+        if got is not None:
+            moved, odometer_periods = got
+            odometer = moved[0] * cfg.odometer_mm_per_count / (odometer_periods * dt)
+        gyro = None
+        if self._gyro is not None and self._gyro[1] == step:
+            gyro = self._gyro[0]
+        self._gyro = None
         standstill = (tracks is not None and all(t == 0.0 for t in tracks)
                       and shaft in (None, 0.0) and odometer in (None, 0.0))
         return Measurements(
             track_speed_mm_s=None if tracks is None else (tracks[0], tracks[1], tracks[2]),
+            track_periods=(track_periods,) * 3,
             shaft_speed_mm_s=shaft,
-            gyro_yz_rad_s=new.gyro,
+            shaft_periods=shaft_periods,
+            gyro_yz_rad_s=gyro,
             odometer_speed_mm_s=odometer,
+            odometer_periods=odometer_periods,
             standstill=standstill,
         )
 
     def step(self, now: float) -> Estimate:
+        health = self.health
         if self._last_time is not None and now > self._last_time:
             dt = now - self._last_time
-            self.filter.step(dt, self._measurements(dt))
+            self._period_s = dt
+            for j, name in enumerate(TRACK_NAMES):
+                if health.rejected_run[name] >= self._reacquire_periods() and \
+                        not self._frozen(j):
+                    self.filter.inflate_slip(j, self.config.reacquire_slip_std)
+            m = self._measurements()
+            rejected = self.filter.step(dt, m)
+            health.end_step(_used(m), rejected)
         self._last_time = now
-        new, prev = self._new, self._prev
-        if new.tracks is not None:
-            prev.tracks = new.tracks
-        if new.shaft is not None:
-            prev.shaft = new.shaft
-        if new.odometer is not None:
-            prev.odometer = new.odometer
-        self._new = _Latest()
-        self.last = self.filter.estimate(now)
+        self.last = self._validated(self.filter.estimate(now))
         self.steps += 1
         return self.last
+
+    def _reacquire_periods(self) -> int:
+        return max(1, round(self.config.reacquire_s / self._period_s))
+
+    def _frozen(self, track: int) -> bool:
+        """The track's count stood still for the input timeout while another sprocket
+        or the input shaft moved."""
+        still = self._tracks.still
+        moving = any(n == 0 for n in still) or self._shaft.still[0] == 0
+        return still[track] >= self._timeout and moving
+
+    def _validated(self, est: Estimate) -> Estimate:
+        health, limit = self.health, self._timeout
+        odometer_ok = not self._odometer.seen or health.healthy("odometer", limit)
+        valid = tuple(
+            ok and odometer_ok and health.healthy(name, limit)
+            and not self._frozen(j) and abs(est.slip[j]) < self.config.plausible_slip
+            for j, (name, ok) in enumerate(zip(TRACK_NAMES, est.slip_valid, strict=True)))
+        return replace(est, slip_valid=(valid[0], valid[1], valid[2]),
+                       common_mode_observable=est.common_mode_observable and odometer_ok)
 
     def frame_signals(self) -> list[tuple[str, dict[str, Value]]]:
         """The estimate frames' signals (physical values), in send order."""
@@ -467,6 +680,23 @@ class EstimatorFrontEnd:
         if est is None:
             return []
         return estimate_signals(est)
+
+
+def _used(m: Measurements) -> set[str]:
+    """The inputs a step's measurements came from (a ZUPT stands for all count inputs)."""
+    used: set[str] = set()
+    if m.standstill:
+        used |= {"A", "B", "C", "shaft", "odometer"}
+    if m.track_speed_mm_s is not None:
+        used |= {n for n, v in zip(TRACK_NAMES, m.track_speed_mm_s, strict=True)
+                 if v is not None}
+    if m.shaft_speed_mm_s is not None:
+        used.add("shaft")
+    if m.odometer_speed_mm_s is not None:
+        used.add("odometer")
+    if m.gyro_yz_rad_s is not None:
+        used.add("gyro")
+    return used
 
 
 def estimate_signals(est: Estimate) -> list[tuple[str, dict[str, Value]]]:
