@@ -76,6 +76,13 @@ from numpy.typing import NDArray
 from dbc import Codec, Decoded
 from dbc.codec import COUNTER_MODULO, Value
 from firmware_model.encoder import Encoder
+from firmware_model.map_match import (
+    DistanceFix,
+    MapEventKind,
+    MapMatchConfig,
+    MapMatcher,
+    PipeMap,
+)
 
 Array = NDArray[np.float64]
 TRACK_NAMES = ("A", "B", "C")
@@ -84,9 +91,13 @@ _D, _V, _C1, _C2, _S, _BY, _BZ = 0, 1, 2, 3, 4, 7, 8
 #: Frames the estimator reads (the firmware forwards every accepted frame).
 ESTIMATOR_INPUTS = ("PLANT_MotorEncoder", "PLANT_TrackEncoders", "PLANT_ImuGyro",
                     "PLANT_ImuAccel", "PLANT_Odometer")
-#: Frames the estimator sends each control period, in this order.
+#: Frames the estimator sends each control period, in this order (after MAP_FRAMES).
 ESTIMATE_FRAMES = ("FW_SlipEstimate", "FW_SlipStd", "FW_OdometryEstimate",
                    "FW_BendEstimate")
+#: Frames sent each control period before those when the firmware has the pipe map.
+MAP_FRAMES = ("FW_MapEstimate", "FW_MapEvent")
+#: Segment signal value for "unknown".
+_NO_SEGMENT = 255
 _MAX_SLIP = 0.9
 #: Chi-square quantiles at 99.9 % for 1, 2 and 3 degrees of freedom (the gate).
 _CHI2_GATE = {1: 10.828, 2: 13.816, 3: 16.266}
@@ -132,7 +143,12 @@ class EstimatorConfig:
     slip_correlation_s: float = 2.0
     gyro_bias_walk_rad_s: float = 2.0e-6
     #: Model error added to the quantisation noise of every speed measurement.
-    speed_model_noise_mm_s: float = 0.1
+    speed_model_noise_mm_s: float = 0.07
+    #: Variance of the quantisation of a count difference (counts^2) as the filter sees
+    #: it: 1/6 for two independent floors, but consecutive differences share a floor
+    #: and their errors cancel over the filter's memory; 1/12 brings the fault-free
+    #: NEES from 0.29-0.38 to about 0.5 at the same slip RMSE (docs/estimator-noise.md).
+    count_quantisation_var: float = 1.0 / 12.0
     #: One-sigma of the zero-velocity update at standstill (mm/s): the braked robot is
     #: held by the self-locking worm; zero counts bound |v| to one count per period.
     zupt_speed_std_mm_s: float = 0.05
@@ -167,6 +183,17 @@ class EstimatorConfig:
     #: A slip estimate beyond this is at the model's limit (s = 1 is a track that
     #: does not move the body): not valid.
     plausible_slip: float = 0.8
+    #: Relative calibration uncertainty of the distance's speed reference: the
+    #: odometer wheel's scale and slip (with the wheel), the common-mode slip the tracks
+    #: cannot see (without it). It is a systematic error, so it adds to the distance's
+    #: one-sigma in proportion to the distance since the last map fix (the filter's
+    #: random walks alone gave 1.2 mm for a true error of 4 mm), and a map fix weighs
+    #: against that.
+    odometer_scale_std: float = 0.002
+    track_scale_std: float = 0.05
+    #: The pipe map (firmware_model/map_match.py), given at configuration time; None:
+    #: no map matching (dead reckoning only, ``--no-map``).
+    pipe_map: PipeMap | None = None
     #: Curvature is reported as a bend when it exceeds this many sigmas and 0.2 1/m.
     bend_sigmas: float = 3.0
     bend_min_per_mm: float = 0.0002
@@ -201,6 +228,9 @@ class Measurements:
     gyro_yz_rad_s: tuple[float, float] | None = None
     odometer_speed_mm_s: float | None = None
     odometer_periods: int = 1
+    #: The map's curvature magnitude here and its one-sigma (1/mm), where the map
+    #: matcher is sure of the segment (firmware_model/map_match.py); None elsewhere.
+    map_curvature: tuple[float, float] | None = None
     #: The encoders show standstill (no count on any sprocket, the input shaft or the
     #: odometer wheel this period): a zero-velocity update (ZUPT) replaces the speed
     #: measurements, see :meth:`SlipEstimator.step`.
@@ -223,6 +253,26 @@ class Estimate:
     slip_std: tuple[float, float, float]
     slip_valid: tuple[bool, bool, bool]
     common_mode_observable: bool
+    #: The distance rests on inputs that are present and consistent.
+    distance_valid: bool = True
+    #: Map-matched position (None without the pipe map).
+    map: MapPosition | None = None
+
+
+@dataclass(frozen=True)
+class MapPosition:
+    """Where the map matcher puts the robot, and its latest event."""
+
+    network_distance_mm: float
+    network_distance_std_mm: float
+    segment: int
+    matched: bool
+    mismatch: bool
+    event: MapEventKind
+    event_seq: int
+    event_segment: int
+    event_correction_mm: float
+    event_fix_std_mm: float
 
 
 def _units(roll_deg: float) -> tuple[float, float]:
@@ -295,7 +345,7 @@ class SlipEstimator:
         n = max(periods, 1)
         quant = mm_per_count / (n * self._dt)
         walk = cfg.speed_walk_mm_s ** 2 * (n - 1) * (2 * n - 1) / (6.0 * n)
-        return quant * quant / 6.0 + cfg.speed_model_noise_mm_s ** 2 + walk
+        return quant * quant * cfg.count_quantisation_var + cfg.speed_model_noise_mm_s ** 2 + walk
 
     def _model(self, m: Measurements) -> list[_Group]:
         """Measurement groups (one per sensor, gated one by one) for what arrived."""
@@ -344,6 +394,8 @@ class SlipEstimator:
             groups.append(_Group("gyro", list(m.gyro_yz_rad_s),
                                  [-v * c2 + float(x[_BY]), v * c1 + float(x[_BZ])],
                                  [gy, gz], [cfg.gyro_noise_rad_s ** 2] * 2))
+        if m.map_curvature is not None:
+            groups.extend(self._map_group(m.map_curvature, c1, c2))
         if m.odometer_speed_mm_s is not None and not m.standstill:
             u1, u2 = self._odo_unit
             k = 1.0 - r * (c1 * u1 + c2 * u2)
@@ -353,6 +405,35 @@ class SlipEstimator:
                                  [self._span_noise(cfg.odometer_mm_per_count,
                                                    m.odometer_periods)]))
         return groups
+
+    @staticmethod
+    def _map_group(prior: tuple[float, float], c1: float, c2: float) -> list[_Group]:
+        """The map's curvature as a pseudo-measurement: ``c = 0`` in straight pipe,
+        ``|c| = K`` in a bend's plateau (none while the estimate is still near 0)."""
+        value, std = prior
+        if value == 0.0:
+            r1 = np.zeros(DIM_X)
+            r1[_C1] = 1.0
+            r2 = np.zeros(DIM_X)
+            r2[_C2] = 1.0
+            return [_Group("map", [0.0, 0.0], [c1, c2], [r1, r2], [std * std] * 2)]
+        kappa = math.hypot(c1, c2)
+        if kappa < 0.5 * value:
+            return []
+        row = np.zeros(DIM_X)
+        row[_C1], row[_C2] = c1 / kappa, c2 / kappa
+        return [_Group("map", [value], [kappa], [row], [std * std])]
+
+    def update_distance(self, distance_mm: float, std_mm: float,
+                        systematic_std_mm: float = 0.0) -> None:
+        """A direct measurement of ``d`` (a map-matched position fix); the distance's
+        systematic one-sigma (not in ``P``) is added to its variance first."""
+        self.ekf.P[_D, _D] += systematic_std_mm ** 2
+        h = np.zeros((1, DIM_X))
+        h[0, _D] = 1.0
+        self._h, self._hx = h, self.ekf.x[_D:_D + 1, :].copy()
+        self.ekf.update(np.array([[distance_mm]]), self._jacobian, self._prediction,
+                        R=np.array([[std_mm * std_mm]]))
 
     def _gate(self, groups: list[_Group]) -> tuple[list[_Group], list[str]]:
         """Innovation gating: a group whose squared Mahalanobis distance, against the
@@ -403,6 +484,12 @@ class SlipEstimator:
         for j in range(3):
             x[_S + j, 0] = min(max(float(x[_S + j, 0]), -_MAX_SLIP), _MAX_SLIP)
         return rejected
+
+    def kinematics(self) -> tuple[float, float, float, float, float, float]:
+        """Distance and its one-sigma, speed and its one-sigma, gyro biases y and z."""
+        x, p = self.ekf.x[:, 0], self.ekf.P
+        return (float(x[_D]), math.sqrt(max(float(p[_D, _D]), 0.0)), float(x[_V]),
+                math.sqrt(max(float(p[_V, _V]), 0.0)), float(x[_BY]), float(x[_BZ]))
 
     def _jacobian(self, _x: Array) -> Array:
         return self._h
@@ -582,8 +669,13 @@ class EstimatorFrontEnd:
         self._timeout = max(1, round(config.input_timeout_s / period_s))
         self._last_time: float | None = None
         self.health = InputHealth()
+        self.matcher = None if config.pipe_map is None else MapMatcher(
+            config.pipe_map, MapMatchConfig(gyro_noise_rad_s=config.gyro_noise_rad_s))
         self.last: Estimate | None = None
         self.steps = 0
+        #: Systematic part of the distance's one-sigma (mm), see ``odometer_scale_std``.
+        self._scale_std_mm = 0.0
+        self._last_distance = 0.0
 
     def on_frame(self, d: Decoded) -> None:
         s = d.signals
@@ -626,6 +718,10 @@ class EstimatorFrontEnd:
         self._gyro = None
         standstill = (tracks is not None and all(t == 0.0 for t in tracks)
                       and shaft in (None, 0.0) and odometer in (None, 0.0))
+        prior = None
+        if self.matcher is not None and not standstill:
+            d, d_std, *_ = self.filter.kinematics()
+            prior = self.matcher.curvature_prior(d, d_std)
         return Measurements(
             track_speed_mm_s=None if tracks is None else (tracks[0], tracks[1], tracks[2]),
             track_periods=(track_periods,) * 3,
@@ -635,6 +731,7 @@ class EstimatorFrontEnd:
             odometer_speed_mm_s=odometer,
             odometer_periods=odometer_periods,
             standstill=standstill,
+            map_curvature=prior,
         )
 
     def step(self, now: float) -> Estimate:
@@ -649,10 +746,50 @@ class EstimatorFrontEnd:
             m = self._measurements()
             rejected = self.filter.step(dt, m)
             health.end_step(_used(m), rejected)
+            self._grow_scale_std()
+            self._match(now, m)
         self._last_time = now
         self.last = self._validated(self.filter.estimate(now))
         self.steps += 1
         return self.last
+
+    def _grow_scale_std(self) -> None:
+        d = self.filter.kinematics()[0]
+        odometer = self._odometer.seen and self.health.healthy("odometer", self._timeout)
+        scale = self.config.odometer_scale_std if odometer else self.config.track_scale_std
+        self._scale_std_mm += scale * abs(d - self._last_distance)
+        self._last_distance = d
+
+    def _match(self, now: float, m: Measurements) -> DistanceFix | None:
+        """Map matching on this period's gyro sample; a matched joint corrects ``d``."""
+        if self.matcher is None:
+            return None
+        d, d_std, v, v_std, by, bz = self.filter.kinematics()
+        rate = None
+        if m.gyro_yz_rad_s is not None and not m.standstill:
+            rate = math.hypot(m.gyro_yz_rad_s[0] - by, m.gyro_yz_rad_s[1] - bz)
+        fix = self.matcher.step(now, d, d_std, v, v_std, rate)
+        if fix is not None:
+            self.filter.update_distance(fix.distance_mm, fix.std_mm, self._scale_std_mm)
+            self._scale_std_mm = 0.0
+            self._last_distance = self.filter.kinematics()[0]
+        return fix
+
+    def _map_position(self, est: Estimate) -> MapPosition | None:
+        matcher = self.matcher
+        if matcher is None:
+            return None
+        s, segment = matcher.position(est.distance_mm)
+        events = matcher.events
+        last = events[-1] if events else None
+        return MapPosition(
+            network_distance_mm=s, network_distance_std_mm=est.distance_std_mm,
+            segment=segment, matched=matcher.matched, mismatch=matcher.mismatch,
+            event=MapEventKind.NONE if last is None else last.kind,
+            event_seq=len(events) % 256,
+            event_segment=_NO_SEGMENT if last is None else last.segment,
+            event_correction_mm=0.0 if last is None else last.correction_mm,
+            event_fix_std_mm=0.0 if last is None else last.fix_std_mm)
 
     def _reacquire_periods(self) -> int:
         return max(1, round(self.config.reacquire_s / self._period_s))
@@ -671,8 +808,13 @@ class EstimatorFrontEnd:
             ok and odometer_ok and health.healthy(name, limit)
             and not self._frozen(j) and abs(est.slip[j]) < self.config.plausible_slip
             for j, (name, ok) in enumerate(zip(TRACK_NAMES, est.slip_valid, strict=True)))
-        return replace(est, slip_valid=(valid[0], valid[1], valid[2]),
-                       common_mode_observable=est.common_mode_observable and odometer_ok)
+        distance_ok = odometer_ok if self._odometer.seen else any(
+            health.healthy(name, limit) for name in TRACK_NAMES)
+        est = replace(est, slip_valid=(valid[0], valid[1], valid[2]),
+                      common_mode_observable=est.common_mode_observable and odometer_ok,
+                      distance_valid=distance_ok,
+                      distance_std_mm=math.hypot(est.distance_std_mm, self._scale_std_mm))
+        return replace(est, map=self._map_position(est))
 
     def frame_signals(self) -> list[tuple[str, dict[str, Value]]]:
         """The estimate frames' signals (physical values), in send order."""
@@ -699,9 +841,32 @@ def _used(m: Measurements) -> set[str]:
     return used
 
 
-def estimate_signals(est: Estimate) -> list[tuple[str, dict[str, Value]]]:
-    va, vb, vc = est.slip_valid
+def _clamp(value: float, low: float, high: float) -> float:
+    return min(max(value, low), high)
+
+
+def map_signals(pos: MapPosition, distance_valid: bool) -> list[tuple[str, dict[str, Value]]]:
+    """FW_MapEstimate and FW_MapEvent (values clamped to their DBC ranges)."""
     return [
+        ("FW_MapEstimate", {"MapMatched": int(pos.matched), "MapMismatch": int(pos.mismatch),
+                            "DistanceValid": int(distance_valid),
+                            "Segment": min(pos.segment, _NO_SEGMENT),
+                            "NetworkDistance": _clamp(pos.network_distance_mm, 0.0, 167772.15),
+                            "NetworkDistanceStd": _clamp(pos.network_distance_std_mm, 0.0,
+                                                         655.35)}),
+        ("FW_MapEvent", {"Event": pos.event.value, "EventSeq": pos.event_seq,
+                         "Segment": min(pos.event_segment, _NO_SEGMENT),
+                         "Correction": _clamp(pos.event_correction_mm, -327.68, 327.67),
+                         "FixStd": _clamp(pos.event_fix_std_mm, 0.0, 655.35)}),
+    ]
+
+
+def estimate_signals(est: Estimate) -> list[tuple[str, dict[str, Value]]]:
+    """The estimate frames' signals: MAP_FRAMES (with the map), then ESTIMATE_FRAMES."""
+    va, vb, vc = est.slip_valid
+    head = [] if est.map is None else map_signals(est.map, est.distance_valid)
+    return [
+        *head,
         ("FW_SlipEstimate", {"ValidA": int(va), "ValidB": int(vb), "ValidC": int(vc),
                              "CommonModeObservable": int(est.common_mode_observable),
                              "SlipA": est.slip[0], "SlipB": est.slip[1],

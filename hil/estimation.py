@@ -27,7 +27,8 @@ import numpy as np
 
 from dbc import Codec, load_codec
 from firmware_model import Firmware
-from firmware_model.estimator import ESTIMATE_FRAMES, EstimatorConfig
+from firmware_model.estimator import ESTIMATE_FRAMES, MAP_FRAMES, EstimatorConfig
+from firmware_model.map_match import MapSegment, PipeMap
 from hil.report import startup_end_index
 from inpipe.errors import ConfigError, FrameError
 from sim_plant.drivetrain import DIFFERENTIALS
@@ -39,9 +40,22 @@ REARM_THRESHOLD = 0.04
 MATCH_WINDOW_S = 1.0
 
 
-def estimator_config_for(params: RobotParams, network: Network,
-                         differential: str) -> EstimatorConfig:
-    """What the firmware is told: robot calibration, pipe radius, differential law."""
+def pipe_map_for(network: Network, params: RobotParams) -> PipeMap:
+    """The network as the firmware's map: segment lengths and curvatures, the robot's
+    launch position (its centre L_R / 2 into the first segment, as the plant starts it)
+    and its contact length (over which the turn rate ramps at a joint)."""
+    return PipeMap(
+        segments=tuple(MapSegment(seg.name, seg.s_start_mm, seg.length_mm,
+                                  0.0 if seg.radius_mm is None else 1.0 / seg.radius_mm)
+                       for seg in network.segments),
+        start_mm=params.robot_length_mm / 2.0,
+        contact_length_mm=params.contact_length_mm)
+
+
+def estimator_config_for(params: RobotParams, network: Network, differential: str,
+                         map_matching: bool = True) -> EstimatorConfig:
+    """What the firmware is told: robot calibration, pipe radius, differential law and,
+    with ``map_matching``, the pipe map."""
     weights = DIFFERENTIALS.get(differential)
     if differential not in DIFFERENTIALS:
         raise ConfigError(f"unknown differential {differential!r}")
@@ -57,6 +71,7 @@ def estimator_config_for(params: RobotParams, network: Network,
         odometer_roll_deg=params.odometer_roll_deg,
         gyro_noise_rad_s=params.gyro_noise_rad_s,
         initial_gyro_bias_std_rad_s=max(params.gyro_bias_rad_s, 1e-5),
+        pipe_map=pipe_map_for(network, params) if map_matching else None,
     )
 
 
@@ -78,6 +93,14 @@ class EstimationSeries:
     curvature_per_m: list[float] = field(default_factory=list)
     orientation_deg: list[float] = field(default_factory=list)
     bend_valid: list[bool] = field(default_factory=list)
+    true_segment: list[int] = field(default_factory=list)
+    #: From FW_MapEstimate (NaN / -1 where that frame did not come this cycle).
+    network_distance_mm: list[float] = field(default_factory=list)
+    segment: list[int] = field(default_factory=list)
+    map_matched: list[bool] = field(default_factory=list)
+    map_mismatch: list[bool] = field(default_factory=list)
+    #: Map-matching events as FW_MapEvent announced them (one per new EventSeq).
+    map_events: list[dict[str, Any]] = field(default_factory=list)
 
 
 class EstimationCollector:
@@ -93,7 +116,11 @@ class EstimationCollector:
         self._position = math.nan
         self._slip = (math.nan, math.nan, math.nan)
         self._time = math.nan
+        self._segment = -1
         self._est: dict[str, dict[str, float]] = {}
+        self._event_seq = 0
+        self._event_names = codec.choices("FW_MapEvent", "Event")
+        self.map_frames = 0
 
     def on_message_received(self, msg: can.Message) -> None:
         try:
@@ -113,19 +140,45 @@ class EstimationCollector:
             self.odometer_frames += 1
         elif d.name == "SIM_TruthBody":
             self._position = float(s["Position"])
+            self._segment = int(s["Segment"])
         elif d.name == "SIM_TruthSlip":
             self._slip = (float(s["SlipA"]), float(s["SlipB"]), float(s["SlipC"]))
         elif d.name == "SIM_Sync":
             self._time = float(s["SimTime"])
             self._est = {}
+        elif d.name in MAP_FRAMES:
+            self._est[d.name] = {k: float(v) for k, v in s.items()}
+            self.map_frames += 1
+            if d.name == "FW_MapEvent":
+                self._on_event(self._est[d.name])
         elif d.name in ESTIMATE_FRAMES:
             self._est[d.name] = {k: float(v) for k, v in s.items()}
             if all(name in self._est for name in ESTIMATE_FRAMES):
                 self._push()
                 self._est = {}
 
+    def _on_event(self, event: dict[str, float]) -> None:
+        seq = int(event["EventSeq"])
+        if seq == self._event_seq:
+            return
+        self._event_seq = seq
+        self.series.map_events.append({
+            "time_s": round(self._time, 3),
+            "event": self._event_names.get(int(event["Event"]), str(int(event["Event"]))),
+            "segment": int(event["Segment"]),
+            "correction_mm": round(event["Correction"], 2),
+            "fix_std_mm": round(event["FixStd"], 2),
+            "true_position_mm": round(self._position, 2),
+        })
+
     def _push(self) -> None:
         ser = self.series
+        pos = self._est.get("FW_MapEstimate")
+        ser.true_segment.append(self._segment)
+        ser.network_distance_mm.append(math.nan if pos is None else pos["NetworkDistance"])
+        ser.segment.append(-1 if pos is None else int(pos["Segment"]))
+        ser.map_matched.append(pos is not None and pos["MapMatched"] == 1)
+        ser.map_mismatch.append(pos is not None and pos["MapMismatch"] == 1)
         slip = self._est["FW_SlipEstimate"]
         std = self._est["FW_SlipStd"]
         odo = self._est["FW_OdometryEstimate"]
@@ -168,8 +221,50 @@ def _round(value: float | None, digits: int = 5) -> float | None:
     return round(value, digits)
 
 
+def map_metrics(ser: EstimationSeries, network: Network | None,
+                params: RobotParams) -> dict[str, Any]:
+    """Distance errors after each bend exit, segment correctness and the map events.
+
+    ``distance_error_after_exit_mm``: estimated minus true distance travelled at the
+    first cycle the true centre is a contact length past each bend's end (the exit
+    ramp over, the firmware has seen all of it), or at the last cycle when the run
+    ends before that. ``segment_correct_percent``: share of
+    the cycles from the first bend's end on whose FW_MapEstimate segment is the true
+    one (null without the map)."""
+    pos = np.asarray(ser.true_position_mm)
+    est = np.asarray(ser.distance_mm)
+    err = (est - est[0]) - (pos - pos[0])
+    out: dict[str, Any] = {}
+    if network is not None:
+        exits = []
+        for seg in network.segments:
+            if seg.radius_mm is None:
+                continue
+            after = np.nonzero(pos >= seg.s_end_mm + params.contact_length_mm)[0]
+            if after.size == 0 and pos.size and pos[-1] > seg.s_end_mm:
+                after = np.array([pos.size - 1])  # the run ended before: its last cycle
+            exits.append({"segment": seg.name, "error_mm": None if after.size == 0
+                          else round(float(err[after[0]]), 3)})
+        out["distance_error_after_exit_mm"] = exits
+        bends = [seg for seg in network.segments if seg.radius_mm is not None]
+        seg_est = np.asarray(ser.segment)
+        have = seg_est >= 0
+        if bends and have.any():
+            from_first = (pos >= bends[0].s_end_mm) & have
+            hits = seg_est[from_first] == np.asarray(ser.true_segment)[from_first]
+            out["segment_correct_percent"] = round(float(hits.mean()) * 100.0, 3) \
+                if hits.size else None
+        else:
+            out["segment_correct_percent"] = None
+    if any(s >= 0 for s in ser.segment):
+        out["map_matched_fraction"] = round(float(np.mean(ser.map_matched)), 4)
+        out["map_mismatch_fraction"] = round(float(np.mean(ser.map_mismatch)), 4)
+        out["map_events"] = list(ser.map_events)
+    return out
+
+
 def estimation_metrics(collector: EstimationCollector, params: RobotParams,
-                       target_mm_s: float) -> dict[str, Any]:
+                       target_mm_s: float, network: Network | None = None) -> dict[str, Any]:
     """The report's ``estimation`` section (definitions in the module docstring)."""
     ser = collector.series
     n = len(ser.time_s)
@@ -233,6 +328,8 @@ def estimation_metrics(collector: EstimationCollector, params: RobotParams,
         "final_distance_std_mm": round(float(ser.distance_std_mm[-1]), 2),
         "distance_error_percent": _round((distance - true_distance) / true_distance * 100.0,
                                          4) if true_distance else None,
+        "distance_error_mm": round(distance - true_distance, 3),
+        **map_metrics(ser, network, params),
         "naive_distance_mm": round(naive, 2),
         "naive_distance_error_percent": _round((naive - true_distance) / true_distance
                                                * 100.0, 4) if true_distance else None,
@@ -294,7 +391,7 @@ def replay_frames(frames: Iterable[can.Message], firmware_config: Any,
     firmware = Firmware(bus, firmware_config, codec)
     if firmware.estimator is None:
         raise ConfigError("replay: the firmware configuration has no estimator")
-    estimate_ids = {codec.info(name).frame_id for name in ESTIMATE_FRAMES}
+    estimate_ids = {codec.info(name).frame_id for name in MAP_FRAMES + ESTIMATE_FRAMES}
     fw_ids = {i.frame_id for i in codec.messages if "FW" in i.senders}
     collector = EstimationCollector(codec)
     live: list[can.Message] = []

@@ -52,6 +52,8 @@ class Scenario:
     odometer: bool = True
     #: Faults injected into every node's transmissions (hil.faults); None: a clean bus.
     faults: FaultPlan | None = None
+    #: Give the firmware the pipe map for map-matched localisation (``--no-map``: False).
+    map_matching: bool = True
 
     def validate(self) -> None:
         if self.differential not in DIFFERENTIALS:
@@ -229,7 +231,8 @@ def make_firmware(scenario: Scenario, params: RobotParams, network: Network, cod
                   fw_bus: BusPort) -> Firmware:
     """The firmware as a run configures it (calibration and estimator from the plant's
     parameters and network)."""
-    estimator = estimator_config_for(params, network, scenario.differential)
+    estimator = estimator_config_for(params, network, scenario.differential,
+                                     scenario.map_matching)
     return Firmware(fw_bus, firmware_config_from(params, codec, estimator=estimator), codec)
 
 
@@ -284,7 +287,7 @@ def build_report(scenario: Scenario, setup: RunSetup, outcome: str,
             "rejected_frames": firmware.counters.rejected,
         },
         "robot_overrides": applied_overrides(params, network),
-        "estimation": estimation_metrics(estimation, params, scenario.target),
+        "estimation": estimation_metrics(estimation, params, scenario.target, network),
         "sim_time_s": round(sim_time, 3),
         "wall_time_s": round(wall, 3),
         "real_time_factor": round(sim_time / wall, 2) if wall > 0 else None,

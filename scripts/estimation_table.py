@@ -1,22 +1,31 @@
-"""Print the README's slip-estimation table (markdown) from fresh lockstep runs.
+"""Print the README's estimation tables (markdown) from fresh lockstep runs.
 
     python scripts/estimation_table.py [--seeds 1 2 3] > /tmp/estimation.md
+    python scripts/estimation_table.py --table faults --seeds 1 2 3 4 5 6 7 8 9 10
+    python scripts/estimation_table.py --table map --seeds 1 2 3
 
-Every scenario of issue 3 (the paper at mu 0, 30, 60; the oil patch and the weak preload,
-with and without the odometer wheel; the cascade and locked drives), each on the
-virtual bus; one row per scenario and seed, with the figures of the run report's
-``estimation`` section. Runs two at a time (the machines have 2 cores).
+``slip`` (the default): every slip scenario (the paper at mu 0, 30, 60; the oil patch
+and the weak preload, with and without the odometer wheel; the cascade and locked
+drives). ``faults``: the paper traverse under the fault plans ``drop5-flip1`` and
+``jitter`` (``--plans`` for others), with and without the map. ``map``: map-matched
+localisation in every paper scenario with and without the odometer wheel, and in the
+networks of other geometry. One row per scenario and seed, with the figures of the run
+report's ``estimation`` section, on the virtual bus. Runs two at a time (the machines
+have 2 cores).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from dbc import load_codec
+from hil.faults import load_plan
 from hil.lockstep import Scenario, run_lockstep
 
 NETWORKS = Path(__file__).resolve().parents[1] / "sim_plant" / "networks"
@@ -29,6 +38,8 @@ class Case:
     orientation_deg: float = 0.0
     differential: str = "three_output"
     odometer: bool = True
+    faults: str | None = None
+    map_matching: bool = True
 
 
 CASES = (
@@ -43,14 +54,35 @@ CASES = (
     Case("paper, `--differential locked`", differential="locked"),
     Case("paper, `--no-odometer`", odometer=False),
 )
+#: The paper scenarios of the map table (each also without the odometer wheel), then
+#: the networks of other geometry.
+MAP_CASES = (
+    Case("paper, mu 0"),
+    Case("paper, mu 30", orientation_deg=30.0),
+    Case("paper, mu 60", orientation_deg=60.0),
+    Case("oil patch", "paper-oil-patch"),
+    Case("weak preload", "paper-weak-preload"),
+    Case("cascade", differential="cascade"),
+    Case("locked", differential="locked"),
+)
+OTHER_NETWORKS = (
+    Case("bends-45-out-of-plane", "bends-45-out-of-plane"),
+    Case("bends-45-out-of-plane, mu 45", "bends-45-out-of-plane", orientation_deg=45.0),
+    Case("s-bend-horizontal", "s-bend-horizontal"),
+)
+FAULT_PLANS = ("drop5-flip1", "jitter")
 
 
 def _run(case: Case, seed: int) -> dict[str, Any]:
     network: str | Path = case.network if case.network == "paper" else \
         NETWORKS / f"{case.network}.toml"
+    plan = None if case.faults is None else load_plan(case.faults, load_codec())
     scenario = Scenario(network=network, orientation_deg=case.orientation_deg,
-                        differential=case.differential, seed=seed, odometer=case.odometer)
-    est: dict[str, Any] = run_lockstep(scenario).report["estimation"]
+                        differential=case.differential, seed=seed, odometer=case.odometer,
+                        faults=plan, map_matching=case.map_matching)
+    report = run_lockstep(scenario).report
+    est: dict[str, Any] = dict(report["estimation"])
+    est["outcome"] = report["outcome"]
     return est
 
 
@@ -66,27 +98,88 @@ def _max_slip(est: dict[str, Any]) -> str:
     return f"{worst} {slips[worst]:.3f}"
 
 
-def row(case: Case, seed: int, est: dict[str, Any]) -> str:
+def _rmse(est: dict[str, Any]) -> str:
     valid = min(est["slip_valid_fraction"].values())
-    rmse = _tracks(est["slip_rmse"]) if valid > 0 else \
+    return _tracks(est["slip_rmse"]) if valid > 0 else \
         f"not valid ({valid * 100:.0f} % of cycles)"
+
+
+def _nees(est: dict[str, Any]) -> str:
+    return "-" if est["nees_mean"] is None else f"{est['nees_mean']:.2f}"
+
+
+SLIP_HEADER = ("| scenario | seed | true max slip | slip RMSE A / B / C [points] | latency [s] "
+               "| false alarms | distance error | naive error | naive / estimator | NEES |")
+
+
+def slip_row(case: Case, seed: int, est: dict[str, Any]) -> str:
     latency = ", ".join(f"{k} {v:.2f}" for k, v in est["detection_latency_s"].items()
                         if v is not None) or "-"
     err, naive = est["distance_error_percent"], est["naive_distance_error_percent"]
     ratio = f"{abs(naive) / abs(err):.1f}x" if case.odometer and err != 0 else "-"
-    nees = f"{est['nees_mean']:.2f}" if valid > 0 else "-"
-    return (f"| {case.label} | {seed} | {_max_slip(est)} | {rmse} | {latency} | "
-            f"{est['false_alarms']} | {err:+.3f} % | {naive:+.3f} % | {ratio} | {nees} |")
+    return (f"| {case.label} | {seed} | {_max_slip(est)} | {_rmse(est)} | {latency} | "
+            f"{est['false_alarms']} | {err:+.3f} % | {naive:+.3f} % | {ratio} | "
+            f"{_nees(est)} |")
+
+
+FAULT_HEADER = ("| plan | map | seed | outcome | estimator distance error | slip RMSE A / B / C "
+                "[points] | valid A / B / C [%] | false alarms | NEES |")
+
+
+def fault_row(case: Case, seed: int, est: dict[str, Any]) -> str:
+    return (f"| {case.faults} | {'yes' if case.map_matching else 'no'} | {seed} | "
+            f"{est['outcome']} | {est['distance_error_percent']:+.3f} % | {_rmse(est)} | "
+            f"{_tracks(est['slip_valid_fraction'], 100.0)} | {est['false_alarms']} | "
+            f"{_nees(est)} |")
+
+
+MAP_HEADER = ("| scenario | odometer | seed | final distance error [mm] | error after each "
+              "bend exit [mm] | segment correct [%] | map events |")
+
+
+def map_row(case: Case, seed: int, est: dict[str, Any]) -> str:
+    exits = " / ".join("-" if e["error_mm"] is None else f"{e['error_mm']:+.2f}"
+                       for e in est.get("distance_error_after_exit_mm", []))
+    events: dict[str, int] = {}
+    for event in est.get("map_events", []):
+        events[event["event"]] = events.get(event["event"], 0) + 1
+    listed = ", ".join(f"{n} {k.lower()}" for k, n in events.items()) or "-"
+    seg = est.get("segment_correct_percent")
+    return (f"| {case.label} | {'yes' if case.odometer else 'no'} | {seed} | "
+            f"{est['distance_error_mm']:+.2f} | {exits} | "
+            f"{'-' if seg is None else f'{seg:.2f}'} | {listed} |")
+
+
+def _jobs(table: str, seeds: Sequence[int], plans: Sequence[str]) -> list[tuple[Case, int]]:
+    if table == "slip":
+        return [(case, seed) for seed in seeds for case in CASES]
+    if table == "faults":
+        cases = [Case(f"paper, {plan}", faults=plan, map_matching=m)
+                 for m in (False, True) for plan in plans]
+        return [(case, seed) for case in cases for seed in seeds]
+    cases = [c for case in MAP_CASES for c in (case, replace(case, odometer=False))]
+    cases += [c for case in OTHER_NETWORKS for c in (case, replace(case, odometer=False))]
+    return [(case, seed) for case in cases for seed in seeds]
+
+
+TABLES: dict[str, tuple[str, Callable[[Case, int, dict[str, Any]], str]]] = {
+    "slip": (SLIP_HEADER, slip_row),
+    "faults": (FAULT_HEADER, fault_row),
+    "map": (MAP_HEADER, map_row),
+}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[1], metavar="N")
+    parser.add_argument("--table", choices=tuple(TABLES), default="slip")
+    parser.add_argument("--plans", nargs="+", default=list(FAULT_PLANS), metavar="PLAN",
+                        help="fault plans of the faults table (default: drop5-flip1 jitter)")
     args = parser.parse_args(argv)
-    jobs = [(case, seed) for seed in args.seeds for case in CASES]
-    print("| scenario | seed | true max slip | slip RMSE A / B / C [points] | latency [s] "
-          "| false alarms | distance error | naive error | naive / estimator | NEES |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    header, row = TABLES[args.table]
+    jobs = _jobs(args.table, args.seeds, args.plans)
+    print(header)
+    print("|" + " --- |" * header.count(" | ") + " --- |")
     with ProcessPoolExecutor(max_workers=2) as pool:
         futures = [pool.submit(_run, case, seed) for case, seed in jobs]
         for (case, seed), future in zip(jobs, futures, strict=True):

@@ -3,6 +3,7 @@ observability flags with and without the odometer wheel."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -20,8 +21,13 @@ from hil.estimation import estimator_config_for
 from sim_plant import PAPER_ROBOT
 from sim_plant.network import load_network
 
-#: The paper robot's calibration, as a run configures the firmware.
-CONFIG = estimator_config_for(PAPER_ROBOT, load_network("paper"), "three_output")
+#: The paper robot's calibration, as a run configures the firmware; the measurements
+#: below carry white noise of 0.3 mm/s, so the filter is told independent quantisation
+#: (1/6 count^2 per difference, what 0.3 mm/s is) instead of the correlated floors of
+#: real counts it assumes by default.
+CONFIG = dataclasses.replace(
+    estimator_config_for(PAPER_ROBOT, load_network("paper"), "three_output"),
+    count_quantisation_var=1.0 / 6.0, speed_model_noise_mm_s=0.1)
 R_PIPE = CONFIG.pipe_inner_radius_mm
 DT = 0.02
 

@@ -47,7 +47,7 @@ def test_every_estimate_frame_is_sent_each_cycle(short_run):
     by_name = result.report["bus"]["by_message"]
     cycles = by_name["SIM_Sync"]
     for name in ("FW_SlipEstimate", "FW_SlipStd", "FW_OdometryEstimate", "FW_BendEstimate",
-                 "PLANT_Odometer"):
+                 "FW_MapEstimate", "FW_MapEvent", "PLANT_Odometer"):
         assert by_name[name] == cycles, name
 
 
@@ -82,10 +82,12 @@ def _replay(log, differential="three_output"):
 def test_replay_gives_the_same_estimates(short_run):
     result, log = short_run
     replay = _replay(log)
-    assert len(replay.live) == 4 * result.report["bus"]["by_message"]["SIM_Sync"]
+    # the four estimate frames and, with the pipe map, FW_MapEstimate and FW_MapEvent
+    assert len(replay.live) == 6 * result.report["bus"]["by_message"]["SIM_Sync"]
     assert replay.identical
     metrics = estimation_metrics(replay.collector, PAPER_ROBOT,
-                                 PAPER_ROBOT.nominal_track_speed_mm_s)
+                                 PAPER_ROBOT.nominal_track_speed_mm_s,
+                                 load_network(DATA / "short.toml"))
     assert metrics == result.report["estimation"]
 
 

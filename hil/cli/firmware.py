@@ -12,7 +12,12 @@ import sys
 from typing import Any
 
 from hil.buses import open_bus
-from hil.cli.options import add_node_bus_options, add_scenario_options, add_serve_options
+from hil.cli.options import (
+    add_map_option,
+    add_node_bus_options,
+    add_scenario_options,
+    add_serve_options,
+)
 from hil.cli.run import scenario_from_args
 from hil.cli.safety_options import check_transmit
 from hil.distributed import ServeTimeouts, serve_firmware
@@ -26,6 +31,7 @@ def add_subparser(subparsers: Any) -> None:
                     "scenario options configure it as 'inpipe run' does (calibration from "
                     "--param, estimator from --network and --differential).")
     add_scenario_options(parser)
+    add_map_option(parser)
     add_node_bus_options(parser)
     add_serve_options(parser)
     parser.set_defaults(func=_do_firmware)

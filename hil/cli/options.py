@@ -58,6 +58,13 @@ def add_odometer_option(parser: argparse.ArgumentParser) -> None:
                              "report common-mode slip as not observable")
 
 
+def add_map_option(parser: argparse.ArgumentParser) -> None:
+    """``--no-map`` of the commands that configure the firmware (run, replay, firmware)."""
+    parser.add_argument("--no-map", action="store_true",
+                        help="do not give the firmware the pipe map: no map-matched "
+                             "localisation, the distance is dead reckoning only")
+
+
 def add_bus_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--interface", default=DEFAULT_INTERFACE,
                         help="python-can interface (default virtual)")

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from dbc import load_codec
-from hil.cli.options import add_scenario_options, output_path
+from hil.cli.options import add_map_option, add_scenario_options, output_path
 from hil.estimation import (
     estimation_metrics,
     estimator_config_for,
@@ -36,6 +36,7 @@ def add_subparser(subparsers: Any) -> None:
                     "and print the estimation metrics.")
     parser.add_argument("log", type=Path, metavar="LOG", help="bus log of an inpipe run")
     add_scenario_options(parser)
+    add_map_option(parser)
     parser.add_argument("--json", type=output_path, metavar="FILE",
                         help="write the recomputed estimation section as JSON")
     parser.set_defaults(func=_do_replay)
@@ -46,10 +47,12 @@ def _do_replay(args: argparse.Namespace) -> int:
     network = load_network(args.network)
     params = PAPER_ROBOT.with_overrides(dict(args.param)) if args.param else PAPER_ROBOT
     params = apply_network_overrides(params, network)
-    estimator = estimator_config_for(params, network, args.differential)
+    estimator = estimator_config_for(params, network, args.differential,
+                                     map_matching=not args.no_map)
     result = replay_frames(read_log(args.log),
                            firmware_config_from(params, codec, estimator=estimator), codec)
-    metrics = estimation_metrics(result.collector, params, params.nominal_track_speed_mm_s)
+    metrics = estimation_metrics(result.collector, params, params.nominal_track_speed_mm_s,
+                                 network)
     print(format_estimation({"estimation": metrics}))
     same = result.identical
     print(f"replay: {len(result.replayed)} estimate frames recomputed, "
@@ -59,7 +62,7 @@ def _do_replay(args: argparse.Namespace) -> int:
         args.json.write_text(json.dumps({"identical": same, "estimation": metrics},
                                         indent=2) + "\n", encoding="utf-8")
     if not same:
-        print("replay: the estimates differ from the log (wrong --network, --differential "
-              "or --param?)", file=sys.stderr)
+        print("replay: the estimates differ from the log (wrong --network, --differential, "
+              "--param or --no-map?)", file=sys.stderr)
         return 4
     return 0

@@ -12,6 +12,7 @@ from typing import Any
 
 from hil.cli.options import (
     add_bus_options,
+    add_map_option,
     add_odometer_option,
     add_scenario_options,
     output_path,
@@ -33,6 +34,7 @@ def add_subparser(subparsers: Any) -> None:
     add_bus_options(parser)
     add_safety_options(parser)
     add_odometer_option(parser)
+    add_map_option(parser)
     parser.add_argument("--log", type=output_path, metavar="FILE",
                         help="bus log; the suffix picks the format (.log candump, .asc, .blf)")
     parser.add_argument("--json", type=output_path, metavar="FILE", help="JSON report")
@@ -71,7 +73,8 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     params = PAPER_ROBOT.with_overrides(dict(args.param)) if args.param else PAPER_ROBOT
     return Scenario(network=args.network, orientation_deg=args.orientation,
                     differential=args.differential, seed=args.seed, params=params,
-                    odometer=not getattr(args, "no_odometer", False))
+                    odometer=not getattr(args, "no_odometer", False),
+                    map_matching=not getattr(args, "no_map", False))
 
 
 def check_outputs(args: argparse.Namespace) -> None:
