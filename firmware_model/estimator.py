@@ -306,7 +306,11 @@ class SlipEstimator:
         q[_V] = cfg.gate_speed_std_mm_s ** 2
         q[_C1] = q[_C2] = cfg.gate_curvature_std_per_mm ** 2
         q[_S:_S + 3] = cfg.gate_slip_std ** 2
-        self._gate_q = np.diag(q)
+        self._gate_q_diag = q
+        self._eye = np.eye(DIM_X)
+        self._hp: Array = np.zeros((0, DIM_X))
+        self._hph: Array = np.zeros((0, 0))
+        self._keep = np.zeros(0, dtype=bool)
 
     # -- model -----------------------------------------------------------------------
     def _predict(self, dt: float, standstill: bool = False) -> None:
@@ -338,8 +342,8 @@ class SlipEstimator:
 
     def _span_noise(self, mm_per_count: float, periods: int) -> float:
         """Variance of a count speed over ``periods`` control periods taken as this
-        period's mean speed: quantisation (difference of two floors, 1/6 count^2) over
-        the span, model error, and the speed's walk inside the span (the mean over n
+        period's mean speed: quantisation (``count_quantisation_var``) over the span,
+        model error, and the speed's walk inside the span (the mean over n
         periods differs from the last one's by ``q (n - 1)(2n - 1) / 6n``)."""
         cfg = self.config
         n = max(periods, 1)
@@ -354,36 +358,34 @@ class SlipEstimator:
         v, c1, c2 = float(x[_V]), float(x[_C1]), float(x[_C2])
         r = cfg.pipe_inner_radius_mm
         groups: list[_Group] = []
-        track_pred = []
-        track_rows = []
+        track_rows = np.zeros((3, DIM_X))
+        track_pred = np.zeros(3)
         for j, (u1, u2) in enumerate(self._track_units):
             s = min(float(x[_S + j]), _MAX_SLIP)
             k = 1.0 - r * (c1 * u1 + c2 * u2)
             g = 1.0 / (1.0 - s)
-            row = np.zeros(DIM_X)
+            row = track_rows[j]
             row[_V] = k * g
             row[_C1] = -r * u1 * v * g
             row[_C2] = -r * u2 * v * g
             row[_S + j] = k * v * g * g
-            track_pred.append(k * v * g)
-            track_rows.append(row)
+            track_pred[j] = k * v * g
         if m.standstill:  # ZUPT: v = 0 instead of the (all zero) encoder speeds
             row = np.zeros(DIM_X)
             row[_V] = 1.0
             groups.append(_Group("zupt", [0.0], [v], [row], [cfg.zupt_speed_std_mm_s ** 2]))
         if m.track_speed_mm_s is not None and not m.standstill:
+            noise = {n: self._span_noise(cfg.sprocket_mm_per_count, n)
+                     for n in set(m.track_periods)}
             for j, speed in enumerate(m.track_speed_mm_s):
-                if speed is None:
-                    continue
-                groups.append(_Group(
-                    TRACK_NAMES[j], [speed], [track_pred[j]], [track_rows[j]],
-                    [self._span_noise(cfg.sprocket_mm_per_count, m.track_periods[j])]))
+                if speed is not None:
+                    groups.append(_Group(TRACK_NAMES[j], [speed], [float(track_pred[j])],
+                                         [track_rows[j]], [noise[m.track_periods[j]]]))
         if m.shaft_speed_mm_s is not None and not m.standstill:
             rs = cfg.sprocket_diameter_mm / 2.0
-            row = sum(w * row for w, row in zip(self._weights, track_rows, strict=True))
             groups.append(_Group(
-                "shaft", [m.shaft_speed_mm_s], [float(self._weights @ np.asarray(track_pred))],
-                [np.asarray(row)],
+                "shaft", [m.shaft_speed_mm_s], [float(self._weights @ track_pred)],
+                [self._weights @ track_rows],
                 [self._span_noise(cfg.shaft_rad_per_count * rs / cfg.differential_ratio,
                                   m.shaft_periods)]))
         if m.gyro_yz_rad_s is not None:
@@ -435,24 +437,37 @@ class SlipEstimator:
         self.ekf.update(np.array([[distance_mm]]), self._jacobian, self._prediction,
                         R=np.array([[std_mm * std_mm]]))
 
-    def _gate(self, groups: list[_Group]) -> tuple[list[_Group], list[str]]:
+    def _gate(self, groups: list[_Group]) -> tuple[Array, Array, Array, Array, list[str]]:
         """Innovation gating: a group whose squared Mahalanobis distance, against the
         prior's innovation covariance widened by the largest plausible change in one
         period (``gate_*``: a slip step, a speed jump), exceeds the chi-square quantile
-        ``gate_probability`` for its size is rejected (not used)."""
-        p = self.ekf.P + self._gate_q
-        accepted: list[_Group] = []
+        at 99.9 % for its size is rejected (not used). Returns the accepted rows (H, z,
+        h(x), R's diagonal) and the names of the rejected groups."""
+        h = np.vstack([row for g in groups for row in g.rows])
+        z = np.asarray([v for g in groups for v in g.z])
+        hx = np.asarray([v for g in groups for v in g.hx])
+        r = np.asarray([v for g in groups for v in g.r])
+        hp = h @ self.ekf.P
+        self._hp, self._hph = hp, hp @ h.T
+        s = self._hph + (h * self._gate_q_diag) @ h.T
+        y = z - hx
+        keep = np.ones(z.size, dtype=bool)
         rejected: list[str] = []
+        i = 0
         for grp in groups:
-            h = np.vstack(grp.rows)
-            y = np.asarray(grp.z) - np.asarray(grp.hx)
-            s = h @ p @ h.T + np.diag(grp.r)
-            d2 = float(y @ np.linalg.solve(s, y))
-            if d2 <= _CHI2_GATE[len(grp.z)]:
-                accepted.append(grp)
-            else:
+            n = len(grp.z)
+            if n == 1:
+                d2 = y[i] * y[i] / (s[i, i] + r[i])
+            else:  # the two gyro axes, or the map's two curvature components
+                a, b, c = s[i, i] + r[i], s[i, i + 1], s[i + 1, i + 1] + r[i + 1]
+                y0, y1 = y[i], y[i + 1]
+                d2 = (c * y0 * y0 - 2.0 * b * y0 * y1 + a * y1 * y1) / (a * c - b * b)
+            if d2 > _CHI2_GATE[n]:
+                keep[i:i + n] = False
                 rejected.append(grp.name)
-        return accepted, rejected
+            i += n
+        self._keep = keep
+        return h[keep], z[keep], hx[keep], r[keep], rejected
 
     def inflate_slip(self, track: int, std: float) -> None:
         """Widen one track's slip variance to ``std^2`` (re-acquiring a track whose
@@ -473,13 +488,13 @@ class SlipEstimator:
         before it moves; any later standstill is used the same way."""
         self._dt = dt
         self._predict(dt, m.standstill)
-        accepted, rejected = self._gate(self._model(m))
-        if accepted:
-            self._h = np.vstack([row for g in accepted for row in g.rows])
-            self._hx = np.asarray([v for g in accepted for v in g.hx]).reshape(-1, 1)
-            z = np.asarray([v for g in accepted for v in g.z]).reshape(-1, 1)
-            r = np.diag([v for g in accepted for v in g.r])
-            self.ekf.update(z, self._jacobian, self._prediction, R=r)
+        groups = self._model(m)
+        if not groups:
+            return []
+        h, z, hx, r, rejected = self._gate(groups)
+        if z.size:
+            keep = self._keep
+            self._update(h, z - hx, r, self._hp[keep], self._hph[np.ix_(keep, keep)])
         x = self.ekf.x
         for j in range(3):
             x[_S + j, 0] = min(max(float(x[_S + j, 0]), -_MAX_SLIP), _MAX_SLIP)
@@ -490,6 +505,17 @@ class SlipEstimator:
         x, p = self.ekf.x[:, 0], self.ekf.P
         return (float(x[_D]), math.sqrt(max(float(p[_D, _D]), 0.0)), float(x[_V]),
                 math.sqrt(max(float(p[_V, _V]), 0.0)), float(x[_BY]), float(x[_BZ]))
+
+    def _update(self, h: Array, y: Array, r: Array, hp: Array, hph: Array) -> None:
+        """The EKF update (filterpy's equations, Joseph form) reusing the gate's
+        ``H P`` and ``H P H^T``: ``K = P H^T S^-1``, ``x += K y``,
+        ``P = (I - K H) P (I - K H)^T + K R K^T``; shapes (m, 9), (m,), (m,), (m, 9),
+        (m, m)."""
+        ekf = self.ekf
+        k = np.linalg.solve(hph + np.diag(r), hp).T
+        ekf.x = ekf.x + (k @ y).reshape(-1, 1)
+        i_kh = self._eye - k @ h
+        ekf.P = i_kh @ ekf.P @ i_kh.T + (k * r) @ k.T
 
     def _jacobian(self, _x: Array) -> Array:
         return self._h

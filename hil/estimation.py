@@ -339,6 +339,25 @@ def estimation_metrics(collector: EstimationCollector, params: RobotParams,
     }
 
 
+#: Estimator columns of a campaign row (``inpipe faults``), from the run report.
+CAMPAIGN_COLUMNS = ("estimator_distance_error_percent", "slip_rmse_max", "false_alarms",
+                    "nees_mean")
+
+
+def campaign_columns(report: dict[str, Any]) -> dict[str, Any]:
+    """The estimator's figures for a campaign row: its distance error (not the sprocket
+    odometry's), the worst track's slip RMSE over its valid cycles (null when no track
+    was ever valid), false alarms and mean NEES."""
+    est = report.get("estimation") or {}
+    rmse = [v for v in (est.get("slip_rmse") or {}).values() if v is not None]
+    return {
+        "estimator_distance_error_percent": est.get("distance_error_percent"),
+        "slip_rmse_max": max(rmse) if rmse else None,
+        "false_alarms": est.get("false_alarms"),
+        "nees_mean": est.get("nees_mean"),
+    }
+
+
 # -- replay ----------------------------------------------------------------------------
 class _CaptureBus:
     """A bus port that keeps what the firmware sends and never receives anything."""
@@ -430,8 +449,20 @@ def format_estimation(report: dict[str, Any]) -> str:
         f"{est['common_mode_observable_fraction'] * 100.0:.0f} %",
         f"  detection latency [s] {tracks(est['detection_latency_s'], 1.0, 3)}; false alarms "
         f"{est['false_alarms']}; mean NEES {est['nees_mean']}",
-        f"  distance error {est['distance_error_percent']:+.3f} % (naive odometry "
+        f"  distance error {est['distance_error_percent']:+.3f} % "
+        f"({est['distance_error_mm']:+.2f} mm; naive odometry "
         f"{est['naive_distance_error_percent']:+.3f} %), final one-sigma "
         f"{est['final_distance_std_mm']:.1f} mm",
     ]
+    if "map_events" in est:
+        exits = ", ".join(f"{e['segment']} {'-' if e['error_mm'] is None else e['error_mm']}"
+                          for e in est.get("distance_error_after_exit_mm", []))
+        kinds: dict[str, int] = {}
+        for event in est["map_events"]:
+            kinds[event["event"]] = kinds.get(event["event"], 0) + 1
+        seg = est.get("segment_correct_percent")
+        lines.append(
+            f"  map: error after bend exits [mm] {exits or '-'}; segment correct "
+            f"{'-' if seg is None else f'{seg:.2f}'} %; map events "
+            f"{', '.join(f'{n} {k}' for k, n in kinds.items()) or 'none'}")
     return "\n".join(lines)
