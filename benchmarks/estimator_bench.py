@@ -61,7 +61,7 @@ def bench_matcher(steps: int, seed: int = 7) -> list[float]:
         kappa = math.hypot(*network.mean_curvature(100.0 + d, 122.0))
         rate = abs(50.0 * kappa + float(rng.normal(0.0, 0.002)))
         t0 = time.perf_counter_ns()
-        matcher.step(k * 0.02, d, 1.0, 50.0, 0.1, rate)
+        matcher.step(k * 0.02, d, 1.0, 50.0, 0.002, rate)
         times.append((time.perf_counter_ns() - t0) / 1000.0)
     return times
 

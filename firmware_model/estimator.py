@@ -702,6 +702,7 @@ class EstimatorFrontEnd:
         #: Systematic part of the distance's one-sigma (mm), see ``odometer_scale_std``.
         self._scale_std_mm = 0.0
         self._last_distance = 0.0
+        self._pinned = False
 
     def on_frame(self, d: Decoded) -> None:
         s = d.signals
@@ -747,7 +748,7 @@ class EstimatorFrontEnd:
         prior = None
         if self.matcher is not None and not standstill:
             d, d_std, *_ = self.filter.kinematics()
-            prior = self.matcher.curvature_prior(d, d_std)
+            prior = self.matcher.curvature_prior(d, math.hypot(d_std, self._scale_std_mm))
         return Measurements(
             track_speed_mm_s=None if tracks is None else (tracks[0], tracks[1], tracks[2]),
             track_periods=(track_periods,) * 3,
@@ -772,17 +773,31 @@ class EstimatorFrontEnd:
             m = self._measurements()
             rejected = self.filter.step(dt, m)
             health.end_step(_used(m), rejected)
-            self._grow_scale_std()
+            pinned = m.map_curvature is not None and m.map_curvature[0] > 0.0 \
+                and "map" not in rejected
+            self._grow_scale_std(pinned)
             self._match(now, m)
         self._last_time = now
         self.last = self._validated(self.filter.estimate(now))
         self.steps += 1
         return self.last
 
-    def _grow_scale_std(self) -> None:
+    def _speed_scale_std(self, pinned: bool) -> float:
+        """Relative one-sigma of the speed's scale: the odometer wheel's calibration, or
+        without it the common-mode slip the tracks cannot see; 0 where the map's
+        curvature pins the speed through the gyro (``v = |g| / K``; the filter's P
+        holds that error)."""
+        cfg = self.config
+        if self._odometer.seen and self.health.healthy("odometer", self._timeout):
+            return cfg.odometer_scale_std
+        return 0.0 if pinned else cfg.track_scale_std
+
+    def _grow_scale_std(self, pinned: bool) -> None:
+        """The systematic part of the distance's one-sigma grows with the distance at
+        the speed's scale uncertainty."""
         d = self.filter.kinematics()[0]
-        odometer = self._odometer.seen and self.health.healthy("odometer", self._timeout)
-        scale = self.config.odometer_scale_std if odometer else self.config.track_scale_std
+        self._pinned = pinned
+        scale = self._speed_scale_std(pinned)
         self._scale_std_mm += scale * abs(d - self._last_distance)
         self._last_distance = d
 
@@ -794,7 +809,8 @@ class EstimatorFrontEnd:
         rate = None
         if m.gyro_yz_rad_s is not None and not m.standstill:
             rate = math.hypot(m.gyro_yz_rad_s[0] - by, m.gyro_yz_rad_s[1] - bz)
-        fix = self.matcher.step(now, d, d_std, v, v_std, rate)
+        rel = max(self._speed_scale_std(self._pinned), v_std / max(abs(v), 1.0))
+        fix = self.matcher.step(now, d, math.hypot(d_std, self._scale_std_mm), v, rel, rate)
         if fix is not None:
             self.filter.update_distance(fix.distance_mm, fix.std_mm, self._scale_std_mm)
             self._scale_std_mm = 0.0

@@ -81,6 +81,17 @@ class PipeMap:
                 return i
         return len(self.segments) - 1
 
+    def mean_curvature(self, s_mm: float) -> float:
+        """Curvature magnitude averaged over the contact length centred at ``s_mm`` (the
+        turn rate over the speed, as the body sees it; 1/mm)."""
+        lc = self.contact_length_mm
+        lo, hi = s_mm - lc / 2.0, s_mm + lc / 2.0
+        total = 0.0
+        for seg in self.segments:
+            if seg.is_bend and seg.end_mm > lo and seg.start_mm < hi:
+                total += seg.curvature_per_mm * (min(hi, seg.end_mm) - max(lo, seg.start_mm))
+        return total / lc
+
     def landmark(self, index: int) -> bool:
         """Whether the joints of bend ``index`` can be matched (the bend and its
         neighbours at least a contact length long)."""
@@ -109,6 +120,8 @@ class MapMatchConfig:
     #: fit's) plus ``gate_margin_mm`` of the map's position.
     gate_sigmas: float = 3.0
     gate_margin_mm: float = 10.0
+    #: Samples the plateau level is averaged over (about 20 mm at 1 mm per period).
+    plateau_samples: int = 20
     #: Floor of a fix's one-sigma (the map's own accuracy, the ramp model's error).
     fix_floor_mm: float = 0.3
     #: A turn rate above this many gyro sigmas for ``unknown_samples`` samples where the
@@ -225,7 +238,8 @@ class MapMatcher:
     def curvature_prior(self, distance_mm: float, std_mm: float) -> tuple[float, float] | None:
         """The map's curvature magnitude and its one-sigma where the robot's whole
         contact is surely (3 sigma of the distance) in one segment and the map matches;
-        None elsewhere."""
+        None elsewhere (in a joint's ramp the curvature depends on the distance, which
+        the joint's own fix corrects)."""
         if self.mismatch or self._phase is _Phase.UNKNOWN:
             return None
         cfg, lc = self.config, self.pipe_map.contact_length_mm
@@ -242,7 +256,7 @@ class MapMatcher:
 
     # -- the step ----------------------------------------------------------------------
     def step(self, time_s: float, distance_mm: float, distance_std_mm: float,
-             speed_mm_s: float, speed_std_mm_s: float,
+             speed_mm_s: float, speed_rel_std: float,
              turn_rate_rad_s: float | None) -> DistanceFix | None:
         """One control period: the turn-rate magnitude (None: no fresh gyro sample) at
         the filter's distance and speed. Returns a fix when a joint matched."""
@@ -251,7 +265,7 @@ class MapMatcher:
         kappa = turn_rate_rad_s / speed_mm_s
         self._samples.append((distance_mm, kappa, time_s))
         ctx = _Context(time_s, distance_mm, distance_std_mm, speed_mm_s,
-                       speed_std_mm_s, kappa)
+                       speed_rel_std, kappa)
         if self._phase is _Phase.UNKNOWN:
             self._step_unknown(ctx)
             return None
@@ -379,20 +393,28 @@ class MapMatcher:
         if fit is None:
             self._event(MapEventKind.GEOMETRY_MISMATCH, index, ctx, expected=expected_mm)
             return None
-        travelled = ctx.d - fit.found_mm
-        std = math.sqrt(fit.std_mm ** 2 + cfg.fix_floor_mm ** 2
-                        + (travelled * ctx.v_std / max(ctx.v, 1e-6)) ** 2)
+        # the travel since the crossing, by the filter's distance, is off by its speed's
+        # scale error; the plateau's curvature (turn rate over the filter's speed) against
+        # the map's measures that error, v / v_filter = plateau / K: both combined
+        kappa = self.pipe_map.segments[index].curvature_per_mm
+        var_plateau = cfg.bend_curvature_rel_std ** 2 + \
+            (cfg.gyro_noise_rad_s / ctx.v / kappa) ** 2 / cfg.plateau_samples
+        var_filter = ctx.v_std ** 2
+        scale = (var_plateau + plateau / kappa * var_filter) / (var_plateau + var_filter)
+        travelled = (ctx.d - fit.found_mm) * scale
+        std = math.sqrt(fit.std_mm ** 2 + cfg.fix_floor_mm ** 2 + travelled ** 2
+                        * var_plateau * var_filter / (var_plateau + var_filter))
         gate = cfg.gate_sigmas * math.hypot(ctx.std, std) + cfg.gate_margin_mm
         if abs(fit.found_mm - expected_mm) > gate:
             self._event(MapEventKind.GEOMETRY_MISMATCH, index, ctx, expected=expected_mm,
                         found=fit.found_mm)
             return None
-        correction = expected_mm - fit.found_mm
+        correction = expected_mm + travelled - ctx.d
         self.mismatch = False
         self.matched = True
         self.events.append(MapEvent(kind, index, ctx.time, correction, std, fit.found_mm,
                                     expected_mm))
-        return DistanceFix(ctx.d + correction, std)
+        return DistanceFix(expected_mm + travelled, std)
 
     def _event(self, kind: MapEventKind, index: int, ctx: _Context,
                expected: float = math.nan, found: float = math.nan) -> None:
@@ -408,6 +430,7 @@ class _Context:
     d: float
     std: float
     v: float
+    #: Relative one-sigma of the filter's speed scale (its reference's calibration).
     v_std: float
     #: Curvature seen by the gyro: turn rate over the filter's speed (1/mm).
     rate: float

@@ -226,9 +226,9 @@ def map_metrics(ser: EstimationSeries, network: Network | None,
     """Distance errors after each bend exit, segment correctness and the map events.
 
     ``distance_error_after_exit_mm``: estimated minus true distance travelled at the
-    first cycle the true centre is a contact length past each bend's end (the exit
-    ramp over, the firmware has seen all of it), or at the last cycle when the run
-    ends before that. ``segment_correct_percent``: share of
+    first cycle the true centre is half a contact length past each bend's end (the
+    whole track contact out of the bend, the turn rate's exit ramp over), or at the
+    last cycle when the run ends before that. ``segment_correct_percent``: share of
     the cycles from the first bend's end on whose FW_MapEstimate segment is the true
     one (null without the map)."""
     pos = np.asarray(ser.true_position_mm)
@@ -240,7 +240,7 @@ def map_metrics(ser: EstimationSeries, network: Network | None,
         for seg in network.segments:
             if seg.radius_mm is None:
                 continue
-            after = np.nonzero(pos >= seg.s_end_mm + params.contact_length_mm)[0]
+            after = np.nonzero(pos >= seg.s_end_mm + params.contact_length_mm / 2.0)[0]
             if after.size == 0 and pos.size and pos[-1] > seg.s_end_mm:
                 after = np.array([pos.size - 1])  # the run ended before: its last cycle
             exits.append({"segment": seg.name, "error_mm": None if after.size == 0

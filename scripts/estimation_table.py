@@ -7,11 +7,11 @@
 ``slip`` (the default): every slip scenario (the paper at mu 0, 30, 60; the oil patch
 and the weak preload, with and without the odometer wheel; the cascade and locked
 drives). ``faults``: the paper traverse under the fault plans ``drop5-flip1`` and
-``jitter`` (``--plans`` for others), with and without the map. ``map``: map-matched
-localisation in every paper scenario with and without the odometer wheel, and in the
-networks of other geometry. One row per scenario and seed, with the figures of the run
-report's ``estimation`` section, on the virtual bus. Runs two at a time (the machines
-have 2 cores).
+``jitter`` (``--plans`` for others), with and without the map (``--no-map``: without
+only). ``map``: map-matched localisation in every paper scenario with and without the
+odometer wheel, and (at the first seed) in the networks of other geometry. One row per
+scenario and seed, with the figures of the run report's ``estimation`` section, on the
+virtual bus. Runs two at a time (the machines have 2 cores).
 """
 
 from __future__ import annotations
@@ -150,16 +150,21 @@ def map_row(case: Case, seed: int, est: dict[str, Any]) -> str:
             f"{'-' if seg is None else f'{seg:.2f}'} | {listed} |")
 
 
-def _jobs(table: str, seeds: Sequence[int], plans: Sequence[str]) -> list[tuple[Case, int]]:
+def _jobs(table: str, seeds: Sequence[int], plans: Sequence[str],
+          with_map: bool = True) -> list[tuple[Case, int]]:
     if table == "slip":
         return [(case, seed) for seed in seeds for case in CASES]
     if table == "faults":
         cases = [Case(f"paper, {plan}", faults=plan, map_matching=m)
                  for m in (False, True) for plan in plans]
+        if not with_map:
+            cases = [c for c in cases if not c.map_matching]
         return [(case, seed) for case in cases for seed in seeds]
     cases = [c for case in MAP_CASES for c in (case, replace(case, odometer=False))]
-    cases += [c for case in OTHER_NETWORKS for c in (case, replace(case, odometer=False))]
-    return [(case, seed) for case in cases for seed in seeds]
+    jobs = [(case, seed) for case in cases for seed in seeds]
+    # the networks of other geometry at the first seed
+    return jobs + [(c, seeds[0]) for case in OTHER_NETWORKS
+                   for c in (case, replace(case, odometer=False))]
 
 
 TABLES: dict[str, tuple[str, Callable[[Case, int, dict[str, Any]], str]]] = {
@@ -175,9 +180,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--table", choices=tuple(TABLES), default="slip")
     parser.add_argument("--plans", nargs="+", default=list(FAULT_PLANS), metavar="PLAN",
                         help="fault plans of the faults table (default: drop5-flip1 jitter)")
+    parser.add_argument("--no-map", action="store_true",
+                        help="faults table: only the runs without the map")
     args = parser.parse_args(argv)
     header, row = TABLES[args.table]
-    jobs = _jobs(args.table, args.seeds, args.plans)
+    jobs = _jobs(args.table, args.seeds, args.plans, not args.no_map)
     print(header)
     print("|" + " --- |" * header.count(" | ") + " --- |")
     with ProcessPoolExecutor(max_workers=2) as pool:

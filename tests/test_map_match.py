@@ -61,7 +61,7 @@ def _drive(real: Network, mapped: Network, offset_mm: float, drift: float = 0.0,
         s = start + travelled
         kappa = math.hypot(*real.mean_curvature(s, lc))
         rate = SPEED * kappa + float(rng.normal(0.0, GYRO_NOISE))
-        fix = matcher.step(t, travelled + error, 1.0, SPEED, 0.1, abs(rate))
+        fix = matcher.step(t, travelled + error, 1.0, SPEED, 0.002, abs(rate))
         if fix is not None:
             error = fix.distance_mm - travelled
         errors.append(error)
