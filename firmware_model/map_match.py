@@ -208,7 +208,8 @@ class MapMatcher:
     matched: bool = False
 
     def __post_init__(self) -> None:
-        self._bends = [i for i, s in enumerate(self.pipe_map.segments) if s.is_bend]
+        pm = self.pipe_map
+        self._bends = [i for i, s in enumerate(pm.segments) if s.is_bend and pm.landmark(i)]
         self._next = 0  # index into _bends of the bend to enter (or in)
         self._phase = _Phase.STRAIGHT
         self._ramp: _Ramp | None = None
@@ -259,7 +260,8 @@ class MapMatcher:
              speed_mm_s: float, speed_rel_std: float,
              turn_rate_rad_s: float | None) -> DistanceFix | None:
         """One control period: the turn-rate magnitude (None: no fresh gyro sample) at
-        the filter's distance and speed. Returns a fix when a joint matched."""
+        the filter's distance (and its total one-sigma), speed and the speed scale's
+        relative one-sigma. Returns a fix when a joint matched."""
         if turn_rate_rad_s is None or speed_mm_s < self.config.min_speed_mm_s:
             return None
         kappa = turn_rate_rad_s / speed_mm_s

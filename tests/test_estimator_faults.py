@@ -169,3 +169,15 @@ def test_sliding_robot_is_never_reported_valid():
     est = result.report["estimation"]
     assert max(est["slip_valid_fraction"].values()) == 0.0
     assert est["common_mode_observable_fraction"] == 0.0
+
+
+def test_campaign_columns_are_the_estimators(drop_run):
+    from hil.estimation import CAMPAIGN_COLUMNS, campaign_columns
+
+    cols = campaign_columns(drop_run.report)
+    est = drop_run.report["estimation"]
+    assert tuple(cols) == CAMPAIGN_COLUMNS
+    assert cols["estimator_distance_error_percent"] == est["distance_error_percent"]
+    assert cols["slip_rmse_max"] == max(est["slip_rmse"].values())
+    assert cols["false_alarms"] == 0 and cols["nees_mean"] == est["nees_mean"]
+    assert campaign_columns({"estimation": {"samples": 1}})["slip_rmse_max"] is None

@@ -141,3 +141,15 @@ def test_no_map_option_sends_no_map_frames(tmp_path, capsys):
     assert "segment_correct_percent" in report["estimation"]  # computed, but no map
     assert report["estimation"]["segment_correct_percent"] is None
     assert "map events" not in capsys.readouterr().out
+
+
+def test_joints_next_to_short_segments_are_not_landmarks():
+    from firmware_model.map_match import MapSegment, PipeMap
+
+    segs = (MapSegment("a", 0.0, 500.0, 0.0), MapSegment("b", 500.0, 300.0, 1 / 400),
+            MapSegment("c", 800.0, 80.0, 0.0), MapSegment("d", 880.0, 300.0, 1 / 400),
+            MapSegment("e", 1180.0, 500.0, 0.0))
+    pm = PipeMap(segs, start_mm=100.0, contact_length_mm=122.0)
+    assert not pm.landmark(1) and not pm.landmark(3)  # 80 mm between them
+    assert pm.mean_curvature(500.0) == pytest.approx(0.5 / 400)  # half way up the ramp
+    assert pm.segment_index(880.0) == 3 and pm.segment_index(5000.0) == 4
