@@ -99,6 +99,8 @@ MAP_FRAMES = ("FW_MapEstimate", "FW_MapEvent")
 #: Segment signal value for "unknown".
 _NO_SEGMENT = 255
 _MAX_SLIP = 0.9
+#: Measurement groups that measure the speed (re-acquired together, see ``step``).
+_SPEED_GROUPS = ("A", "B", "C", "shaft", "odometer")
 #: Chi-square quantiles at 99.9 % for 1, 2 and 3 degrees of freedom (the gate).
 _CHI2_GATE = {1: 10.828, 2: 13.816, 3: 16.266}
 
@@ -180,6 +182,10 @@ class EstimatorConfig:
     #: its slip variance is widened to ``reacquire_slip_std^2`` (a real large slip).
     reacquire_s: float = 0.5
     reacquire_slip_std: float = 0.3
+    #: When every speed measurement was rejected this many periods in a row, the speed
+    #: variance is widened to ``reacquire_speed_std_mm_s^2`` and the gate retried.
+    speed_reacquire_periods: int = 3
+    reacquire_speed_std_mm_s: float = 100.0
     #: A slip estimate beyond this is at the model's limit (s = 1 is a track that
     #: does not move the body): not valid.
     plausible_slip: float = 0.8
@@ -311,6 +317,7 @@ class SlipEstimator:
         self._hp: Array = np.zeros((0, DIM_X))
         self._hph: Array = np.zeros((0, 0))
         self._keep = np.zeros(0, dtype=bool)
+        self._speed_lost = 0  # consecutive steps with every speed measurement rejected
 
     # -- model -----------------------------------------------------------------------
     def _predict(self, dt: float, standstill: bool = False) -> None:
@@ -469,6 +476,11 @@ class SlipEstimator:
         self._keep = keep
         return h[keep], z[keep], hx[keep], r[keep], rejected
 
+    def inflate_speed(self, std_mm_s: float) -> None:
+        """Widen the speed's variance to ``std_mm_s^2`` (every speed measurement was
+        rejected: the speed estimate, not the sensors, is what is off)."""
+        self.ekf.P[_V, _V] = max(float(self.ekf.P[_V, _V]), std_mm_s * std_mm_s)
+
     def inflate_slip(self, track: int, std: float) -> None:
         """Widen one track's slip variance to ``std^2`` (re-acquiring a track whose
         measurements the gate rejected for long while its encoder kept moving)."""
@@ -492,6 +504,15 @@ class SlipEstimator:
         if not groups:
             return []
         h, z, hx, r, rejected = self._gate(groups)
+        speeds = [g.name for g in groups if g.name in _SPEED_GROUPS]
+        self._speed_lost = self._speed_lost + 1 \
+            if speeds and all(n in rejected for n in speeds) else 0
+        if self._speed_lost >= self.config.speed_reacquire_periods:
+            # every speed sensor disagrees with the speed estimate: it is the estimate
+            # that is off (a start or a recovery after a long silence): widen and retry
+            self.inflate_speed(self.config.reacquire_speed_std_mm_s)
+            self._speed_lost = 0
+            h, z, hx, r, rejected = self._gate(groups)
         if z.size:
             keep = self._keep
             self._update(h, z - hx, r, self._hp[keep], self._hph[np.ix_(keep, keep)])
