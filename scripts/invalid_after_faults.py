@@ -76,7 +76,7 @@ def _row(label: str, ser: EstimationSeries, start_s: float) -> str:
     valid = np.asarray(ser.valid, dtype=bool)
     after = t >= start_s - 1e-9
     cells = []
-    for j, name in enumerate("ABC"):
+    for j in range(3):
         off = np.nonzero(after & ~valid[:, j])[0]
         first = f"invalid after {t[off[0]] - start_s:.2f} s" if off.size else "never invalid"
         cells.append(f"{first}, valid in {int((after & valid[:, j]).sum())} cycles after "
