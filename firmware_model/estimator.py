@@ -318,11 +318,29 @@ class SlipEstimator:
         self._hph: Array = np.zeros((0, 0))
         self._keep = np.zeros(0, dtype=bool)
         self._speed_lost = 0  # consecutive steps with every speed measurement rejected
+        self._process_cache: dict[tuple[float, bool], tuple[Array, Array]] = {}
 
     # -- model -----------------------------------------------------------------------
     def _predict(self, dt: float, standstill: bool = False) -> None:
-        cfg = self.config
         ekf = self.ekf
+        f, q = self._process(dt, standstill)
+        v = float(ekf.x[_V, 0])
+        if not standstill:  # the curvature walks with the distance travelled
+            cfg = self.config
+            q = q.copy()
+            q[_C1, _C1] = q[_C2, _C2] = (cfg.curvature_walk_per_mm2 * abs(v) * dt) ** 2 + \
+                cfg.curvature_walk_floor_per_mm ** 2
+        ekf.F = f
+        ekf.Q = q
+        ekf.predict()
+
+    def _process(self, dt: float, standstill: bool) -> tuple[Array, Array]:
+        """F and Q (without the curvature walk) for a period of ``dt``, cached."""
+        key = (dt, standstill)
+        cached = self._process_cache.get(key)
+        if cached is not None:
+            return cached
+        cfg = self.config
         f = np.eye(DIM_X)
         f[_D, _V] = dt
         # at standstill the curvature seen from the body cannot change and a slip is not
@@ -330,22 +348,19 @@ class SlipEstimator:
         decay = 1.0 if standstill else math.exp(-dt / cfg.slip_correlation_s)
         for j in range(3):
             f[_S + j, _S + j] = decay
-        ekf.F = f
-        v = float(ekf.x[_V, 0])
-        q_c = 0.0 if standstill else (cfg.curvature_walk_per_mm2 * abs(v) * dt) ** 2 + \
-            cfg.curvature_walk_floor_per_mm ** 2
         q = np.zeros((DIM_X, DIM_X))
         q_v = cfg.speed_walk_mm_s ** 2
         # v is the period-mean speed: d_k = d_(k-1) + (v_(k-1) + w) dt (docstring)
         q[_D, _D] = q_v * dt * dt
         q[_D, _V] = q[_V, _D] = q_v * dt
         q[_V, _V] = q_v
-        q[_C1, _C1] = q[_C2, _C2] = q_c
         for j in range(3):
             q[_S + j, _S + j] = 0.0 if standstill else cfg.slip_walk ** 2
         q[_BY, _BY] = q[_BZ, _BZ] = cfg.gyro_bias_walk_rad_s ** 2
-        ekf.Q = q
-        ekf.predict()
+        if len(self._process_cache) > 8:  # a real-time clock's periods all differ
+            self._process_cache.clear()
+        self._process_cache[key] = (f, q)
+        return f, q
 
     def _span_noise(self, mm_per_count: float, periods: int) -> float:
         """Variance of a count speed over ``periods`` control periods taken as this
