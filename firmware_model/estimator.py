@@ -67,7 +67,7 @@ step: several times the cost on a motor-driver MCU for no accuracy the sensors c
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -76,6 +76,13 @@ from numpy.typing import NDArray
 from dbc import Codec, Decoded
 from dbc.codec import COUNTER_MODULO, Value
 from firmware_model.encoder import Encoder
+from firmware_model.map_match import (
+    DistanceFix,
+    MapEventKind,
+    MapMatchConfig,
+    MapMatcher,
+    PipeMap,
+)
 
 Array = NDArray[np.float64]
 TRACK_NAMES = ("A", "B", "C")
@@ -84,10 +91,29 @@ _D, _V, _C1, _C2, _S, _BY, _BZ = 0, 1, 2, 3, 4, 7, 8
 #: Frames the estimator reads (the firmware forwards every accepted frame).
 ESTIMATOR_INPUTS = ("PLANT_MotorEncoder", "PLANT_TrackEncoders", "PLANT_ImuGyro",
                     "PLANT_ImuAccel", "PLANT_Odometer")
-#: Frames the estimator sends each control period, in this order.
+#: Frames the estimator sends each control period, in this order (after MAP_FRAMES).
 ESTIMATE_FRAMES = ("FW_SlipEstimate", "FW_SlipStd", "FW_OdometryEstimate",
                    "FW_BendEstimate")
+#: Frames sent each control period before those when the firmware has the pipe map.
+MAP_FRAMES = ("FW_MapEstimate", "FW_MapEvent")
+#: Segment signal value for "unknown".
+_NO_SEGMENT = 255
 _MAX_SLIP = 0.9
+#: Measurement groups that measure the speed (re-acquired together, see ``step``).
+_SPEED_GROUPS = ("A", "B", "C", "shaft", "odometer")
+#: Chi-square quantiles at 99.9 % for 1, 2 and 3 degrees of freedom (the gate).
+_CHI2_GATE = {1: 10.828, 2: 13.816, 3: 16.266}
+
+
+@dataclass
+class _Group:
+    """One sensor's measurement rows: values, predictions, Jacobian rows, variances."""
+
+    name: str
+    z: list[float]
+    hx: list[float]
+    rows: list[Array]
+    r: list[float]
 
 
 @dataclass(frozen=True)
@@ -119,7 +145,12 @@ class EstimatorConfig:
     slip_correlation_s: float = 2.0
     gyro_bias_walk_rad_s: float = 2.0e-6
     #: Model error added to the quantisation noise of every speed measurement.
-    speed_model_noise_mm_s: float = 0.1
+    speed_model_noise_mm_s: float = 0.07
+    #: Variance of the quantisation of a count difference (counts^2) as the filter sees
+    #: it: 1/6 for two independent floors, but consecutive differences share a floor
+    #: and their errors cancel over the filter's memory; 1/12 brings the fault-free
+    #: NEES from 0.29-0.38 to about 0.5 at the same slip RMSE (docs/estimator-noise.md).
+    count_quantisation_var: float = 1.0 / 12.0
     #: One-sigma of the zero-velocity update at standstill (mm/s): the braked robot is
     #: held by the self-locking worm; zero counts bound |v| to one count per period.
     zupt_speed_std_mm_s: float = 0.05
@@ -135,6 +166,40 @@ class EstimatorConfig:
     #: track, 0.020 common at the defaults): only measurements bring them there.
     valid_std: float = 0.01
     common_valid_std: float = 0.006
+    #: Innovation gate: the chi-square test allows, on top of the prior, a slip step of
+    #: this one-sigma (a track running onto an oil patch slips 0.2 within two periods),
+    #: a speed jump and a curvature jump of these; a frozen encoder (0 against 50 mm/s)
+    #: is far outside.
+    gate_slip_std: float = 0.1
+    gate_speed_std_mm_s: float = 5.0
+    gate_curvature_std_per_mm: float = 2.0e-4
+    #: Longest span between two samples a count speed is taken over (lost frames).
+    max_span_periods: int = 5
+    #: An input that gave no accepted measurement for this long makes the estimates
+    #: that rest on it invalid (sensor silence, a frozen or implausible value).
+    input_timeout_s: float = 0.1
+    #: A track rejected by the gate this long while its encoder moves is re-acquired:
+    #: its slip variance is widened to ``reacquire_slip_std^2`` (a real large slip).
+    reacquire_s: float = 0.5
+    reacquire_slip_std: float = 0.3
+    #: When every speed measurement was rejected this many periods in a row, the speed
+    #: variance is widened to ``reacquire_speed_std_mm_s^2`` and the gate retried.
+    speed_reacquire_periods: int = 3
+    reacquire_speed_std_mm_s: float = 100.0
+    #: A slip estimate beyond this is at the model's limit (s = 1 is a track that
+    #: does not move the body): not valid.
+    plausible_slip: float = 0.8
+    #: Relative calibration uncertainty of the distance's speed reference: the
+    #: odometer wheel's scale and slip (with the wheel), the common-mode slip the tracks
+    #: cannot see (without it). It is a systematic error, so it adds to the distance's
+    #: one-sigma in proportion to the distance since the last map fix (the filter's
+    #: random walks alone gave 1.2 mm for a true error of 4 mm), and a map fix weighs
+    #: against that.
+    odometer_scale_std: float = 0.002
+    track_scale_std: float = 0.05
+    #: The pipe map (firmware_model/map_match.py), given at configuration time; None:
+    #: no map matching (dead reckoning only, ``--no-map``).
+    pipe_map: PipeMap | None = None
     #: Curvature is reported as a bend when it exceeds this many sigmas and 0.2 1/m.
     bend_sigmas: float = 3.0
     bend_min_per_mm: float = 0.0002
@@ -154,13 +219,24 @@ class EstimatorConfig:
 
 @dataclass(frozen=True)
 class Measurements:
-    """One control period's measurements; None where the frame did not arrive."""
+    """One control period's measurements; None where no fresh sample arrived.
 
-    track_speed_mm_s: tuple[float, float, float] | None = None
+    Count speeds are count differences over the span of the two samples they came from,
+    ``*_periods`` control periods (more than one after lost frames; the alive counters
+    give the span), ending this period. ``track_speed_mm_s`` entries are None for a
+    track whose sample is missing."""
+
+    track_speed_mm_s: tuple[float | None, float | None, float | None] | None = None
+    track_periods: tuple[int, int, int] = (1, 1, 1)
     #: Input-shaft speed expressed as r_s w_u / G (mm/s).
     shaft_speed_mm_s: float | None = None
+    shaft_periods: int = 1
     gyro_yz_rad_s: tuple[float, float] | None = None
     odometer_speed_mm_s: float | None = None
+    odometer_periods: int = 1
+    #: The map's curvature magnitude here and its one-sigma (1/mm), where the map
+    #: matcher is sure of the segment (firmware_model/map_match.py); None elsewhere.
+    map_curvature: tuple[float, float] | None = None
     #: The encoders show standstill (no count on any sprocket, the input shaft or the
     #: odometer wheel this period): a zero-velocity update (ZUPT) replaces the speed
     #: measurements, see :meth:`SlipEstimator.step`.
@@ -183,6 +259,26 @@ class Estimate:
     slip_std: tuple[float, float, float]
     slip_valid: tuple[bool, bool, bool]
     common_mode_observable: bool
+    #: The distance rests on inputs that are present and consistent.
+    distance_valid: bool = True
+    #: Map-matched position (None without the pipe map).
+    map: MapPosition | None = None
+
+
+@dataclass(frozen=True)
+class MapPosition:
+    """Where the map matcher puts the robot, and its latest event."""
+
+    network_distance_mm: float
+    network_distance_std_mm: float
+    segment: int
+    matched: bool
+    mismatch: bool
+    event: MapEventKind
+    event_seq: int
+    event_segment: int
+    event_correction_mm: float
+    event_fix_std_mm: float
 
 
 def _units(roll_deg: float) -> tuple[float, float]:
@@ -212,11 +308,39 @@ class SlipEstimator:
         self._h: Array = np.zeros((0, DIM_X))
         self._hx: Array = np.zeros((0, 1))
         self._dt = 0.02
+        q = np.zeros(DIM_X)
+        q[_V] = cfg.gate_speed_std_mm_s ** 2
+        q[_C1] = q[_C2] = cfg.gate_curvature_std_per_mm ** 2
+        q[_S:_S + 3] = cfg.gate_slip_std ** 2
+        self._gate_q_diag = q
+        self._eye = np.eye(DIM_X)
+        self._hp: Array = np.zeros((0, DIM_X))
+        self._hph: Array = np.zeros((0, 0))
+        self._keep = np.zeros(0, dtype=bool)
+        self._speed_lost = 0  # consecutive steps with every speed measurement rejected
+        self._process_cache: dict[tuple[float, bool], tuple[Array, Array]] = {}
 
     # -- model -----------------------------------------------------------------------
     def _predict(self, dt: float, standstill: bool = False) -> None:
-        cfg = self.config
         ekf = self.ekf
+        f, q = self._process(dt, standstill)
+        v = float(ekf.x[_V, 0])
+        if not standstill:  # the curvature walks with the distance travelled
+            cfg = self.config
+            q = q.copy()
+            q[_C1, _C1] = q[_C2, _C2] = (cfg.curvature_walk_per_mm2 * abs(v) * dt) ** 2 + \
+                cfg.curvature_walk_floor_per_mm ** 2
+        ekf.F = f
+        ekf.Q = q
+        ekf.predict()
+
+    def _process(self, dt: float, standstill: bool) -> tuple[Array, Array]:
+        """F and Q (without the curvature walk) for a period of ``dt``, cached."""
+        key = (dt, standstill)
+        cached = self._process_cache.get(key)
+        if cached is not None:
+            return cached
+        cfg = self.config
         f = np.eye(DIM_X)
         f[_D, _V] = dt
         # at standstill the curvature seen from the body cannot change and a slip is not
@@ -224,97 +348,164 @@ class SlipEstimator:
         decay = 1.0 if standstill else math.exp(-dt / cfg.slip_correlation_s)
         for j in range(3):
             f[_S + j, _S + j] = decay
-        ekf.F = f
-        v = float(ekf.x[_V, 0])
-        q_c = 0.0 if standstill else (cfg.curvature_walk_per_mm2 * abs(v) * dt) ** 2 + \
-            cfg.curvature_walk_floor_per_mm ** 2
         q = np.zeros((DIM_X, DIM_X))
         q_v = cfg.speed_walk_mm_s ** 2
         # v is the period-mean speed: d_k = d_(k-1) + (v_(k-1) + w) dt (docstring)
         q[_D, _D] = q_v * dt * dt
         q[_D, _V] = q[_V, _D] = q_v * dt
         q[_V, _V] = q_v
-        q[_C1, _C1] = q[_C2, _C2] = q_c
         for j in range(3):
             q[_S + j, _S + j] = 0.0 if standstill else cfg.slip_walk ** 2
         q[_BY, _BY] = q[_BZ, _BZ] = cfg.gyro_bias_walk_rad_s ** 2
-        ekf.Q = q
-        ekf.predict()
+        if len(self._process_cache) > 8:  # a real-time clock's periods all differ
+            self._process_cache.clear()
+        self._process_cache[key] = (f, q)
+        return f, q
 
-    def _model(self, m: Measurements) -> tuple[Array, Array, Array, Array]:
-        """Measurement vector, prediction, Jacobian and noise for what arrived."""
+    def _span_noise(self, mm_per_count: float, periods: int) -> float:
+        """Variance of a count speed over ``periods`` control periods taken as this
+        period's mean speed: quantisation (``count_quantisation_var``) over the span,
+        model error, and the speed's walk inside the span (the mean over n
+        periods differs from the last one's by ``q (n - 1)(2n - 1) / 6n``)."""
+        cfg = self.config
+        n = max(periods, 1)
+        quant = mm_per_count / (n * self._dt)
+        walk = cfg.speed_walk_mm_s ** 2 * (n - 1) * (2 * n - 1) / (6.0 * n)
+        return quant * quant * cfg.count_quantisation_var + cfg.speed_model_noise_mm_s ** 2 + walk
+
+    def _model(self, m: Measurements) -> list[_Group]:
+        """Measurement groups (one per sensor, gated one by one) for what arrived."""
         cfg = self.config
         x = self.ekf.x[:, 0]
         v, c1, c2 = float(x[_V]), float(x[_C1]), float(x[_C2])
         r = cfg.pipe_inner_radius_mm
-        rows: list[Array] = []
-        pred: list[float] = []
-        meas: list[float] = []
-        noise: list[float] = []
-        dt_noise = math.sqrt(1.0 / 6.0)  # difference of two floor quantisations, counts
-        track_pred = []
-        track_rows = []
+        groups: list[_Group] = []
+        track_rows = np.zeros((3, DIM_X))
+        track_pred = np.zeros(3)
         for j, (u1, u2) in enumerate(self._track_units):
             s = min(float(x[_S + j]), _MAX_SLIP)
             k = 1.0 - r * (c1 * u1 + c2 * u2)
             g = 1.0 / (1.0 - s)
-            row = np.zeros(DIM_X)
+            row = track_rows[j]
             row[_V] = k * g
             row[_C1] = -r * u1 * v * g
             row[_C2] = -r * u2 * v * g
             row[_S + j] = k * v * g * g
-            track_pred.append(k * v * g)
-            track_rows.append(row)
+            track_pred[j] = k * v * g
         if m.standstill:  # ZUPT: v = 0 instead of the (all zero) encoder speeds
             row = np.zeros(DIM_X)
             row[_V] = 1.0
-            rows.append(row)
-            pred.append(v)
-            meas.append(0.0)
-            noise.append(cfg.zupt_speed_std_mm_s ** 2)
+            groups.append(_Group("zupt", [0.0], [v], [row], [cfg.zupt_speed_std_mm_s ** 2]))
         if m.track_speed_mm_s is not None and not m.standstill:
-            sigma = math.hypot(dt_noise * cfg.sprocket_mm_per_count / self._dt,
-                               cfg.speed_model_noise_mm_s)
-            for j in range(3):
-                rows.append(track_rows[j])
-                pred.append(track_pred[j])
-                meas.append(m.track_speed_mm_s[j])
-                noise.append(sigma * sigma)
+            noise = {n: self._span_noise(cfg.sprocket_mm_per_count, n)
+                     for n in set(m.track_periods)}
+            for j, speed in enumerate(m.track_speed_mm_s):
+                if speed is not None:
+                    groups.append(_Group(TRACK_NAMES[j], [speed], [float(track_pred[j])],
+                                         [track_rows[j]], [noise[m.track_periods[j]]]))
         if m.shaft_speed_mm_s is not None and not m.standstill:
             rs = cfg.sprocket_diameter_mm / 2.0
-            sigma = math.hypot(dt_noise * cfg.shaft_rad_per_count * rs
-                               / cfg.differential_ratio / self._dt,
-                               cfg.speed_model_noise_mm_s)
-            rows.append(sum(w * row for w, row in zip(self._weights, track_rows,
-                                                     strict=True)))
-            pred.append(float(self._weights @ np.asarray(track_pred)))
-            meas.append(m.shaft_speed_mm_s)
-            noise.append(sigma * sigma)
+            groups.append(_Group(
+                "shaft", [m.shaft_speed_mm_s], [float(self._weights @ track_pred)],
+                [self._weights @ track_rows],
+                [self._span_noise(cfg.shaft_rad_per_count * rs / cfg.differential_ratio,
+                                  m.shaft_periods)]))
         if m.gyro_yz_rad_s is not None:
             gy = np.zeros(DIM_X)
             gy[_V], gy[_C2], gy[_BY] = -c2, -v, 1.0
             gz = np.zeros(DIM_X)
             gz[_V], gz[_C1], gz[_BZ] = c1, v, 1.0
-            rows += [gy, gz]
-            pred += [-v * c2 + float(x[_BY]), v * c1 + float(x[_BZ])]
-            meas += list(m.gyro_yz_rad_s)
-            noise += [cfg.gyro_noise_rad_s ** 2] * 2
+            groups.append(_Group("gyro", list(m.gyro_yz_rad_s),
+                                 [-v * c2 + float(x[_BY]), v * c1 + float(x[_BZ])],
+                                 [gy, gz], [cfg.gyro_noise_rad_s ** 2] * 2))
+        if m.map_curvature is not None:
+            groups.extend(self._map_group(m.map_curvature, c1, c2))
         if m.odometer_speed_mm_s is not None and not m.standstill:
             u1, u2 = self._odo_unit
             k = 1.0 - r * (c1 * u1 + c2 * u2)
             row = np.zeros(DIM_X)
             row[_V], row[_C1], row[_C2] = k, -r * u1 * v, -r * u2 * v
-            rows.append(row)
-            pred.append(k * v)
-            meas.append(m.odometer_speed_mm_s)
-            sigma = math.hypot(dt_noise * cfg.odometer_mm_per_count / self._dt,
-                               cfg.speed_model_noise_mm_s)
-            noise.append(sigma * sigma)
-        return (np.asarray(meas).reshape(-1, 1), np.asarray(pred).reshape(-1, 1),
-                np.vstack(rows) if rows else np.zeros((0, DIM_X)), np.diag(noise))
+            groups.append(_Group("odometer", [m.odometer_speed_mm_s], [k * v], [row],
+                                 [self._span_noise(cfg.odometer_mm_per_count,
+                                                   m.odometer_periods)]))
+        return groups
 
-    def step(self, dt: float, m: Measurements) -> None:
-        """Predict over ``dt`` seconds, then update with the measurements given.
+    @staticmethod
+    def _map_group(prior: tuple[float, float], c1: float, c2: float) -> list[_Group]:
+        """The map's curvature as a pseudo-measurement: ``c = 0`` in straight pipe,
+        ``|c| = K`` in a bend's plateau (none while the estimate is still near 0)."""
+        value, std = prior
+        if value == 0.0:
+            r1 = np.zeros(DIM_X)
+            r1[_C1] = 1.0
+            r2 = np.zeros(DIM_X)
+            r2[_C2] = 1.0
+            return [_Group("map", [0.0, 0.0], [c1, c2], [r1, r2], [std * std] * 2)]
+        kappa = math.hypot(c1, c2)
+        if kappa < 0.5 * value:
+            return []
+        row = np.zeros(DIM_X)
+        row[_C1], row[_C2] = c1 / kappa, c2 / kappa
+        return [_Group("map", [value], [kappa], [row], [std * std])]
+
+    def update_distance(self, distance_mm: float, std_mm: float,
+                        systematic_std_mm: float = 0.0) -> None:
+        """A direct measurement of ``d`` (a map-matched position fix); the distance's
+        systematic one-sigma (not in ``P``) is added to its variance first."""
+        self.ekf.P[_D, _D] += systematic_std_mm ** 2
+        h = np.zeros((1, DIM_X))
+        h[0, _D] = 1.0
+        self._h, self._hx = h, self.ekf.x[_D:_D + 1, :].copy()
+        self.ekf.update(np.array([[distance_mm]]), self._jacobian, self._prediction,
+                        R=np.array([[std_mm * std_mm]]))
+
+    def _gate(self, groups: list[_Group]) -> tuple[Array, Array, Array, Array, list[str]]:
+        """Innovation gating: a group whose squared Mahalanobis distance, against the
+        prior's innovation covariance widened by the largest plausible change in one
+        period (``gate_*``: a slip step, a speed jump), exceeds the chi-square quantile
+        at 99.9 % for its size is rejected (not used). Returns the accepted rows (H, z,
+        h(x), R's diagonal) and the names of the rejected groups."""
+        h = np.vstack([row for g in groups for row in g.rows])
+        z = np.asarray([v for g in groups for v in g.z])
+        hx = np.asarray([v for g in groups for v in g.hx])
+        r = np.asarray([v for g in groups for v in g.r])
+        hp = h @ self.ekf.P
+        self._hp, self._hph = hp, hp @ h.T
+        s = self._hph + (h * self._gate_q_diag) @ h.T
+        y = z - hx
+        keep = np.ones(z.size, dtype=bool)
+        rejected: list[str] = []
+        i = 0
+        for grp in groups:
+            n = len(grp.z)
+            if n == 1:
+                d2 = y[i] * y[i] / (s[i, i] + r[i])
+            else:  # the two gyro axes, or the map's two curvature components
+                a, b, c = s[i, i] + r[i], s[i, i + 1], s[i + 1, i + 1] + r[i + 1]
+                y0, y1 = y[i], y[i + 1]
+                d2 = (c * y0 * y0 - 2.0 * b * y0 * y1 + a * y1 * y1) / (a * c - b * b)
+            if d2 > _CHI2_GATE[n]:
+                keep[i:i + n] = False
+                rejected.append(grp.name)
+            i += n
+        self._keep = keep
+        return h[keep], z[keep], hx[keep], r[keep], rejected
+
+    def inflate_speed(self, std_mm_s: float) -> None:
+        """Widen the speed's variance to ``std_mm_s^2`` (every speed measurement was
+        rejected: the speed estimate, not the sensors, is what is off)."""
+        self.ekf.P[_V, _V] = max(float(self.ekf.P[_V, _V]), std_mm_s * std_mm_s)
+
+    def inflate_slip(self, track: int, std: float) -> None:
+        """Widen one track's slip variance to ``std^2`` (re-acquiring a track whose
+        measurements the gate rejected for long while its encoder kept moving)."""
+        i = _S + track
+        self.ekf.P[i, i] = max(float(self.ekf.P[i, i]), std * std)
+
+    def step(self, dt: float, m: Measurements) -> list[str]:
+        """Predict over ``dt`` seconds, then update with the measurements that pass the
+        innovation gate; returns the names of the rejected groups (``A``, ``B``, ``C``,
+        ``shaft``, ``gyro``, ``odometer``, ``zupt``).
 
         At standstill (``m.standstill``) this is a zero-velocity update: curvature and
         slips are held in the prediction, and the measurement ``v = 0`` replaces the
@@ -324,13 +515,43 @@ class SlipEstimator:
         before it moves; any later standstill is used the same way."""
         self._dt = dt
         self._predict(dt, m.standstill)
-        z, hx, h, r = self._model(m)
-        if z.shape[0]:
-            self._h, self._hx = h, hx
-            self.ekf.update(z, self._jacobian, self._prediction, R=r)
+        groups = self._model(m)
+        if not groups:
+            return []
+        h, z, hx, r, rejected = self._gate(groups)
+        speeds = [g.name for g in groups if g.name in _SPEED_GROUPS]
+        self._speed_lost = self._speed_lost + 1 \
+            if speeds and all(n in rejected for n in speeds) else 0
+        if self._speed_lost >= self.config.speed_reacquire_periods:
+            # every speed sensor disagrees with the speed estimate: it is the estimate
+            # that is off (a start or a recovery after a long silence): widen and retry
+            self.inflate_speed(self.config.reacquire_speed_std_mm_s)
+            self._speed_lost = 0
+            h, z, hx, r, rejected = self._gate(groups)
+        if z.size:
+            keep = self._keep
+            self._update(h, z - hx, r, self._hp[keep], self._hph[np.ix_(keep, keep)])
         x = self.ekf.x
         for j in range(3):
             x[_S + j, 0] = min(max(float(x[_S + j, 0]), -_MAX_SLIP), _MAX_SLIP)
+        return rejected
+
+    def kinematics(self) -> tuple[float, float, float, float, float, float]:
+        """Distance and its one-sigma, speed and its one-sigma, gyro biases y and z."""
+        x, p = self.ekf.x[:, 0], self.ekf.P
+        return (float(x[_D]), math.sqrt(max(float(p[_D, _D]), 0.0)), float(x[_V]),
+                math.sqrt(max(float(p[_V, _V]), 0.0)), float(x[_BY]), float(x[_BZ]))
+
+    def _update(self, h: Array, y: Array, r: Array, hp: Array, hph: Array) -> None:
+        """The EKF update (filterpy's equations, Joseph form) reusing the gate's
+        ``H P`` and ``H P H^T``: ``K = P H^T S^-1``, ``x += K y``,
+        ``P = (I - K H) P (I - K H)^T + K R K^T``; shapes (m, 9), (m,), (m,), (m, 9),
+        (m, m)."""
+        ekf = self.ekf
+        k = np.linalg.solve(hph + np.diag(r), hp).T
+        ekf.x = ekf.x + (k @ y).reshape(-1, 1)
+        i_kh = self._eye - k @ h
+        ekf.P = i_kh @ ekf.P @ i_kh.T + (k * r) @ k.T
 
     def _jacobian(self, _x: Array) -> Array:
         return self._h
@@ -368,31 +589,114 @@ class SlipEstimator:
         )
 
 
-#: The messages whose samples are distances (speeds come from their differences).
-_DISTANCE_FRAMES = ("PLANT_MotorEncoder", "PLANT_TrackEncoders", "PLANT_Odometer")
+@dataclass
+class _Sample:
+    """One accepted sample of a counting sensor: unwrapped totals and the control period
+    it was taken in (from the alive counter)."""
+
+    totals: tuple[int, ...]
+    period: int
+
+
+class _SampleClock:
+    """The control period of each sample of one message, from its alive counter.
+
+    A frame's counter steps by one per period it was sent in; the steps since the last
+    accepted frame (mod 15) give how many periods lie between the two samples, the
+    firmware's step count at arrival resolves whole wraps of the counter (15 periods
+    or more of loss). A late frame (delayed into a later period) keeps the period it
+    was sent in."""
+
+    def __init__(self) -> None:
+        self.counter: int | None = None
+        self.period = 0
+        self.arrival = 0
+
+    def period_of(self, counter: int | None, step: int) -> int | None:
+        """The sample's period; None for a repeat of the last counter."""
+        if self.counter is None or counter is None:
+            period = step
+        else:
+            delta = (counter - self.counter) % COUNTER_MODULO
+            if delta == 0:
+                return None
+            wraps = max(0, round((step - self.arrival - delta) / COUNTER_MODULO))
+            period = self.period + delta + COUNTER_MODULO * wraps
+        self.counter, self.period, self.arrival = counter, period, step
+        return period
+
+
+class _CountInput:
+    """A counting sensor (input shaft, the three sprockets, the odometer wheel)."""
+
+    def __init__(self, moduli: tuple[int, ...]) -> None:
+        self.encoders = tuple(Encoder(m) for m in moduli)
+        self.clock = _SampleClock()
+        self.latest: _Sample | None = None  # newest sample since the last step
+        self.used: _Sample | None = None  # the sample the last speed ended at
+        #: Consecutive samples in which each channel's count did not change.
+        self.still = [0] * len(moduli)
+        self.seen = False
+
+    def on_frame(self, raws: tuple[int, ...], counter: int | None, step: int) -> None:
+        period = self.clock.period_of(counter, step)
+        if period is None:
+            return
+        totals = tuple(e.update(r) for e, r in zip(self.encoders, raws, strict=True))
+        self.latest = _Sample(totals, period)
+        self.seen = True
+
+    def take(self, step: int, max_periods: int) -> tuple[tuple[int, ...], int] | None:
+        """Count differences since the last used sample and their span in periods, if a
+        fresh sample (taken this period) arrived; a late or too distant one only becomes
+        the new reference."""
+        latest, self.latest = self.latest, None
+        if latest is None:
+            return None
+        used, self.used = self.used, latest
+        if used is None:
+            return None
+        n = latest.period - used.period
+        if n <= 0 or n > max_periods or latest.period != step:
+            return None
+        moved = tuple(a - b for a, b in zip(latest.totals, used.totals, strict=True))
+        for j, delta in enumerate(moved):
+            self.still[j] = self.still[j] + n if delta == 0 else 0
+        return moved, n
+
+
+#: Inputs whose health the front end follows (measurement group names).
+HEALTH_INPUTS = ("A", "B", "C", "shaft", "gyro", "odometer")
 
 
 @dataclass
-class _Latest:
-    """What arrived since the last step (None: nothing new)."""
+class InputHealth:
+    """Per input: measurements rejected by the gate, in all and in a row, and control
+    periods since the last accepted measurement."""
 
-    shaft: int | None = None
-    tracks: tuple[int, int, int] | None = None
-    gyro: tuple[float, float] | None = None
-    odometer: int | None = None
-    #: Sample periods (alive-counter steps) the new samples cover, per message.
-    span: dict[str, int] = field(default_factory=dict)
+    rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(HEALTH_INPUTS, 0))
+    rejected_run: dict[str, int] = field(
+        default_factory=lambda: dict.fromkeys(HEALTH_INPUTS, 0))
+    since_accepted: dict[str, int] = field(
+        default_factory=lambda: dict.fromkeys(HEALTH_INPUTS, 10 ** 6))
+    since_rejected: dict[str, int] = field(
+        default_factory=lambda: dict.fromkeys(HEALTH_INPUTS, 10 ** 6))
 
+    def end_step(self, used: set[str], rejected: list[str]) -> None:
+        for name in HEALTH_INPUTS:
+            self.since_accepted[name] += 1
+            self.since_rejected[name] += 1
+            if name in rejected:
+                self.rejected[name] += 1
+                self.rejected_run[name] += 1
+                self.since_rejected[name] = 0
+            elif name in used:
+                self.rejected_run[name] = 0
+                self.since_accepted[name] = 0
 
-@dataclass
-class _Previous:
-    shaft: int | None = None
-    tracks: tuple[int, int, int] | None = None
-    odometer: int | None = None
-    history: list[Estimate] = field(default_factory=list)
-    #: Per message: the step time its previous sample was taken at, and the steps since.
-    time: dict[str, float] = field(default_factory=dict)
-    steps: dict[str, int] = field(default_factory=dict)
+    def healthy(self, name: str, periods: int) -> bool:
+        """An accepted measurement and no rejection within the last ``periods``."""
+        return self.since_accepted[name] <= periods and self.since_rejected[name] > periods
 
 
 class EstimatorFrontEnd:
@@ -401,103 +705,194 @@ class EstimatorFrontEnd:
     ``on_frame`` takes every accepted, decoded frame (others are ignored); ``step(now)``
     runs once per control period and returns the estimate; ``frame_signals()`` gives the
     DBC signals of the estimate frames to send.
+
+    Count speeds span the periods between the samples they came from (alive counters,
+    :class:`_SampleClock`), so a lost frame stretches the next span instead of doubling
+    its speed, a duplicate is ignored and a late frame is not taken as this period's.
+    Validity is dropped (whatever the covariance says) for a track whose encoder gave
+    no accepted measurement for ``input_timeout_s`` or had one rejected by the gate
+    within it (silence, a frozen or implausible value), whose count stood still for
+    that long while the robot moved, or whose slip estimate sits at the model's limit;
+    and for every track and the common mode when the odometer wheel, once seen, is
+    quiet or rejected in that time (the tracks and the wheel disagree: the sliding
+    robot, whose body moves against its tracks).
     """
 
-    def __init__(self, config: EstimatorConfig, codec: Codec) -> None:
+    def __init__(self, config: EstimatorConfig, codec: Codec, period_s: float = 0.02) -> None:
         self.config = config
         self.filter = SlipEstimator(config)
-        self._shaft = Encoder(codec.wrap_modulus("PLANT_MotorEncoder", "ShaftCount"))
-        modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
-        self._tracks = (Encoder(modulus), Encoder(modulus), Encoder(modulus))
-        self._odometer = Encoder(codec.wrap_modulus("PLANT_Odometer", "OdometerCount"))
-        self._new = _Latest()
-        self._prev = _Previous()
-        self._counters: dict[str, int] = {}
+        track = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
+        self._shaft = _CountInput((codec.wrap_modulus("PLANT_MotorEncoder", "ShaftCount"),))
+        self._tracks = _CountInput((track, track, track))
+        self._odometer = _CountInput((codec.wrap_modulus("PLANT_Odometer", "OdometerCount"),))
+        self._gyro_clock = _SampleClock()
+        self._gyro: tuple[tuple[float, float], int] | None = None
+        self._period_s = period_s
+        self._timeout = max(1, round(config.input_timeout_s / period_s))
         self._last_time: float | None = None
+        self.health = InputHealth()
+        self.matcher = None if config.pipe_map is None else MapMatcher(
+            config.pipe_map, MapMatchConfig(gyro_noise_rad_s=config.gyro_noise_rad_s))
         self.last: Estimate | None = None
         self.steps = 0
+        #: Systematic part of the distance's one-sigma (mm), see ``odometer_scale_std``.
+        self._scale_std_mm = 0.0
+        self._last_distance = 0.0
+        self._pinned = False
 
     def on_frame(self, d: Decoded) -> None:
         s = d.signals
-        if d.name in _DISTANCE_FRAMES:
-            last = self._counters.get(d.name)
-            step = 1 if last is None or d.counter is None else \
-                (d.counter - last) % COUNTER_MODULO or 1
-            if d.counter is not None:
-                self._counters[d.name] = d.counter
-            self._new.span[d.name] = self._new.span.get(d.name, 0) + step
         if d.name == "PLANT_MotorEncoder":
-            self._new.shaft = self._shaft.update(int(s["ShaftCount"]))
+            self._shaft.on_frame((int(s["ShaftCount"]),), d.counter, self.steps)
         elif d.name == "PLANT_TrackEncoders":
-            self._new.tracks = (self._tracks[0].update(int(s["CountA"])),
-                                self._tracks[1].update(int(s["CountB"])),
-                                self._tracks[2].update(int(s["CountC"])))
+            self._tracks.on_frame((int(s["CountA"]), int(s["CountB"]), int(s["CountC"])),
+                                  d.counter, self.steps)
         elif d.name == "PLANT_ImuGyro":
-            self._new.gyro = (float(s["GyroY"]), float(s["GyroZ"]))
+            period = self._gyro_clock.period_of(d.counter, self.steps)
+            if period is not None:
+                self._gyro = ((float(s["GyroY"]), float(s["GyroZ"])), period)
         elif d.name == "PLANT_Odometer":
-            self._new.odometer = self._odometer.update(int(s["OdometerCount"]))
+            self._odometer.on_frame((int(s["OdometerCount"]),), d.counter, self.steps)
 
-    def _interval(self, name: str, now: float, dt: float) -> float:
-        """The time a message's new sample covers since the one before: the step time
-        since that one was taken, scaled by the sample periods (alive counters) over the
-        steps in between (a sample that arrived after its step, or was lost, covers
-        more or fewer steps than one); ``dt`` when each step had its sample."""
-        prev = self._prev
-        since, steps = prev.time.get(name), prev.steps.get(name, 1)
-        span = self._new.span.get(name, 1)
-        if since is None or (steps == 1 and span == 1):
-            return dt
-        return (now - since) * span / steps
-
-    def _measurements(self, now: float, dt: float) -> Measurements:
+    def _measurements(self) -> Measurements:
         cfg = self.config
-        new, prev = self._new, self._prev
-        tracks = None
-        if new.tracks is not None and prev.tracks is not None:
-            t_dt = self._interval("PLANT_TrackEncoders", now, dt)
-            tracks = tuple((a - b) * cfg.sprocket_mm_per_count / t_dt
-                           for a, b in zip(new.tracks, prev.tracks, strict=True))
-        shaft = None
-        if new.shaft is not None and prev.shaft is not None:
-            s_dt = self._interval("PLANT_MotorEncoder", now, dt)
-            shaft = ((new.shaft - prev.shaft) * cfg.shaft_rad_per_count / s_dt
+        dt = self._period_s
+        step, span = self.steps, cfg.max_span_periods
+        tracks = shaft = odometer = None
+        track_periods = 1
+        got = self._tracks.take(step, span)
+        if got is not None:
+            moved, track_periods = got
+            tracks = tuple(c * cfg.sprocket_mm_per_count / (track_periods * dt)
+                           for c in moved)
+        shaft_periods = odometer_periods = 1
+        got = self._shaft.take(step, span)
+        if got is not None:
+            moved, shaft_periods = got
+            shaft = (moved[0] * cfg.shaft_rad_per_count / (shaft_periods * dt)
                      * cfg.sprocket_diameter_mm / 2.0 / cfg.differential_ratio)
-        odometer = None
-        if new.odometer is not None and prev.odometer is not None:
-            o_dt = self._interval("PLANT_Odometer", now, dt)
-            odometer = (new.odometer - prev.odometer) * cfg.odometer_mm_per_count / o_dt
+        got = self._odometer.take(step, span)
+        if got is not None:
+            moved, odometer_periods = got
+            odometer = moved[0] * cfg.odometer_mm_per_count / (odometer_periods * dt)
+        gyro = None
+        if self._gyro is not None and self._gyro[1] == step:
+            gyro = self._gyro[0]
+        self._gyro = None
         standstill = (tracks is not None and all(t == 0.0 for t in tracks)
                       and shaft in (None, 0.0) and odometer in (None, 0.0))
+        prior = None
+        if self.matcher is not None and not standstill:
+            d, d_std, *_ = self.filter.kinematics()
+            prior = self.matcher.curvature_prior(d, math.hypot(d_std, self._scale_std_mm))
         return Measurements(
             track_speed_mm_s=None if tracks is None else (tracks[0], tracks[1], tracks[2]),
+            track_periods=(track_periods,) * 3,
             shaft_speed_mm_s=shaft,
-            gyro_yz_rad_s=new.gyro,
+            shaft_periods=shaft_periods,
+            gyro_yz_rad_s=gyro,
             odometer_speed_mm_s=odometer,
+            odometer_periods=odometer_periods,
             standstill=standstill,
+            map_curvature=prior,
         )
 
     def step(self, now: float) -> Estimate:
+        health = self.health
         if self._last_time is not None and now > self._last_time:
             dt = now - self._last_time
-            self.filter.step(dt, self._measurements(now, dt))
+            self._period_s = dt
+            for j, name in enumerate(TRACK_NAMES):
+                if health.rejected_run[name] >= self._reacquire_periods() and \
+                        not self._frozen(j):
+                    self.filter.inflate_slip(j, self.config.reacquire_slip_std)
+            m = self._measurements()
+            rejected = self.filter.step(dt, m)
+            health.end_step(_used(m), rejected)
+            pinned = m.map_curvature is not None and m.map_curvature[0] > 0.0 \
+                and "map" not in rejected
+            self._grow_scale_std(pinned)
+            self._match(now, m)
         self._last_time = now
-        new, prev = self._new, self._prev
-        if new.tracks is not None:
-            prev.tracks = new.tracks
-        if new.shaft is not None:
-            prev.shaft = new.shaft
-        if new.odometer is not None:
-            prev.odometer = new.odometer
-        for name, value in (("PLANT_TrackEncoders", new.tracks),
-                            ("PLANT_MotorEncoder", new.shaft), ("PLANT_Odometer", new.odometer)):
-            if value is not None:
-                prev.time[name], prev.steps[name] = now, 1
-            elif name in prev.time:
-                prev.steps[name] += 1
-        self._new = _Latest()
-        self.last = self.filter.estimate(now)
+        self.last = self._validated(self.filter.estimate(now))
         self.steps += 1
         return self.last
+
+    def _speed_scale_std(self, pinned: bool) -> float:
+        """Relative one-sigma of the speed's scale: the odometer wheel's calibration, or
+        without it the common-mode slip the tracks cannot see; 0 where the map's
+        curvature pins the speed through the gyro (``v = |g| / K``; the filter's P
+        holds that error)."""
+        cfg = self.config
+        if self._odometer.seen and self.health.healthy("odometer", self._timeout):
+            return cfg.odometer_scale_std
+        return 0.0 if pinned else cfg.track_scale_std
+
+    def _grow_scale_std(self, pinned: bool) -> None:
+        """The systematic part of the distance's one-sigma grows with the distance at
+        the speed's scale uncertainty."""
+        d = self.filter.kinematics()[0]
+        self._pinned = pinned
+        scale = self._speed_scale_std(pinned)
+        self._scale_std_mm += scale * abs(d - self._last_distance)
+        self._last_distance = d
+
+    def _match(self, now: float, m: Measurements) -> DistanceFix | None:
+        """Map matching on this period's gyro sample; a matched joint corrects ``d``."""
+        if self.matcher is None:
+            return None
+        d, d_std, v, v_std, by, bz = self.filter.kinematics()
+        rate = None
+        if m.gyro_yz_rad_s is not None and not m.standstill:
+            rate = math.hypot(m.gyro_yz_rad_s[0] - by, m.gyro_yz_rad_s[1] - bz)
+        rel = max(self._speed_scale_std(self._pinned), v_std / max(abs(v), 1.0))
+        fix = self.matcher.step(now, d, math.hypot(d_std, self._scale_std_mm), v, rel, rate)
+        if fix is not None:
+            self.filter.update_distance(fix.distance_mm, fix.std_mm, self._scale_std_mm)
+            self._scale_std_mm = 0.0
+            self._last_distance = self.filter.kinematics()[0]
+        return fix
+
+    def _map_position(self, est: Estimate) -> MapPosition | None:
+        matcher = self.matcher
+        if matcher is None:
+            return None
+        s, segment = matcher.position(est.distance_mm)
+        events = matcher.events
+        last = events[-1] if events else None
+        return MapPosition(
+            network_distance_mm=s, network_distance_std_mm=est.distance_std_mm,
+            segment=segment, matched=matcher.matched, mismatch=matcher.mismatch,
+            event=MapEventKind.NONE if last is None else last.kind,
+            event_seq=len(events) % 256,
+            event_segment=_NO_SEGMENT if last is None else last.segment,
+            event_correction_mm=0.0 if last is None else last.correction_mm,
+            event_fix_std_mm=0.0 if last is None else last.fix_std_mm)
+
+    def _reacquire_periods(self) -> int:
+        return max(1, round(self.config.reacquire_s / self._period_s))
+
+    def _frozen(self, track: int) -> bool:
+        """The track's count stood still for the input timeout while another sprocket
+        or the input shaft moved."""
+        still = self._tracks.still
+        moving = any(n == 0 for n in still) or self._shaft.still[0] == 0
+        return still[track] >= self._timeout and moving
+
+    def _validated(self, est: Estimate) -> Estimate:
+        health, limit = self.health, self._timeout
+        odometer_ok = not self._odometer.seen or health.healthy("odometer", limit)
+        valid = tuple(
+            ok and odometer_ok and health.healthy(name, limit)
+            and not self._frozen(j) and abs(est.slip[j]) < self.config.plausible_slip
+            for j, (name, ok) in enumerate(zip(TRACK_NAMES, est.slip_valid, strict=True)))
+        distance_ok = odometer_ok if self._odometer.seen else any(
+            health.healthy(name, limit) for name in TRACK_NAMES)
+        est = replace(est, slip_valid=(valid[0], valid[1], valid[2]),
+                      common_mode_observable=est.common_mode_observable and odometer_ok,
+                      distance_valid=distance_ok,
+                      distance_std_mm=math.hypot(est.distance_std_mm, self._scale_std_mm))
+        return replace(est, map=self._map_position(est))
 
     def frame_signals(self) -> list[tuple[str, dict[str, Value]]]:
         """The estimate frames' signals (physical values), in send order."""
@@ -507,9 +902,49 @@ class EstimatorFrontEnd:
         return estimate_signals(est)
 
 
-def estimate_signals(est: Estimate) -> list[tuple[str, dict[str, Value]]]:
-    va, vb, vc = est.slip_valid
+def _used(m: Measurements) -> set[str]:
+    """The inputs a step's measurements came from (a ZUPT stands for all count inputs)."""
+    used: set[str] = set()
+    if m.standstill:
+        used |= {"A", "B", "C", "shaft", "odometer"}
+    if m.track_speed_mm_s is not None:
+        used |= {n for n, v in zip(TRACK_NAMES, m.track_speed_mm_s, strict=True)
+                 if v is not None}
+    if m.shaft_speed_mm_s is not None:
+        used.add("shaft")
+    if m.odometer_speed_mm_s is not None:
+        used.add("odometer")
+    if m.gyro_yz_rad_s is not None:
+        used.add("gyro")
+    return used
+
+
+def _clamp(value: float, low: float, high: float) -> float:
+    return min(max(value, low), high)
+
+
+def map_signals(pos: MapPosition, distance_valid: bool) -> list[tuple[str, dict[str, Value]]]:
+    """FW_MapEstimate and FW_MapEvent (values clamped to their DBC ranges)."""
     return [
+        ("FW_MapEstimate", {"MapMatched": int(pos.matched), "MapMismatch": int(pos.mismatch),
+                            "DistanceValid": int(distance_valid),
+                            "Segment": min(pos.segment, _NO_SEGMENT),
+                            "NetworkDistance": _clamp(pos.network_distance_mm, 0.0, 167772.15),
+                            "NetworkDistanceStd": _clamp(pos.network_distance_std_mm, 0.0,
+                                                         655.35)}),
+        ("FW_MapEvent", {"Event": pos.event.value, "EventSeq": pos.event_seq,
+                         "Segment": min(pos.event_segment, _NO_SEGMENT),
+                         "Correction": _clamp(pos.event_correction_mm, -327.68, 327.67),
+                         "FixStd": _clamp(pos.event_fix_std_mm, 0.0, 655.35)}),
+    ]
+
+
+def estimate_signals(est: Estimate) -> list[tuple[str, dict[str, Value]]]:
+    """The estimate frames' signals: MAP_FRAMES (with the map), then ESTIMATE_FRAMES."""
+    va, vb, vc = est.slip_valid
+    head = [] if est.map is None else map_signals(est.map, est.distance_valid)
+    return [
+        *head,
         ("FW_SlipEstimate", {"ValidA": int(va), "ValidB": int(vb), "ValidC": int(vc),
                              "CommonModeObservable": int(est.common_mode_observable),
                              "SlipA": est.slip[0], "SlipB": est.slip[1],

@@ -189,7 +189,8 @@ class Firmware:
         self.measured_speed_mm_s = 0.0
         #: Slip/odometry estimator: fed every accepted frame, stepped each control period.
         self.estimator = (None if config.estimator is None
-                          else EstimatorFrontEnd(config.estimator, self.codec))
+                          else EstimatorFrontEnd(config.estimator, self.codec,
+                                                 config.control_period_s))
         self.estimate: Estimate | None = None
         #: Firmware time of the last ARM (start of the standstill calibration hold).
         self._armed_s = -math.inf

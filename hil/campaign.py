@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from dbc import Codec, load_codec
+from hil.estimation import CAMPAIGN_COLUMNS, campaign_columns
 from hil.faults import FaultPlan, with_start
 from hil.lockstep import RunResult, Scenario, run_lockstep
 
@@ -27,11 +28,12 @@ COLUMNS = ("plan", "seed", "injected", "injected_accepted", "injected_accepted_d
            "injected_rejected",
            "collateral_rejected", "corrupted_accepted", "outcome", "fault", "time_to_fault_s",
            "time_to_safe_state_s", "max_true_speed_mm_s", "max_reverse_mm",
-           "drove_without_arm", "odometry_distance_error_percent")
+           "drove_without_arm", "odometry_distance_error_percent", *CAMPAIGN_COLUMNS)
 HEADER = ("plan", "seed", "injected", "inj ok", "ok driving", "inj rej", "collateral",
           "corrupt ok", "outcome",
           "fault", "t fault [s]", "t safe [s]", "max v [mm/s]", "reverse [mm]",
-          "no-ARM drive", "odo err %")
+          "no-ARM drive", "odo err %", "est err %", "slip RMSE max", "false alarms",
+          "NEES")
 
 
 def mean_ape(report: dict[str, Any]) -> float | None:
@@ -82,6 +84,7 @@ def row_for(plan: FaultPlan, result: RunResult, scenario: Scenario) -> dict[str,
         "max_reverse_mm": f["max_reverse_mm"],
         "drove_without_arm": f["drove_without_arm"],
         "odometry_distance_error_percent": odometry_distance_error_percent(result, scenario),
+        **campaign_columns(report),
         "ape_percent": mean_ape(report),
         "fault": f["final_fault"],
         "fault_at_stop": f["fault_at_stop"],

@@ -62,6 +62,8 @@ class Scenario:
     clock: str = "sim"
     #: Put only what the robot sends on the bus (no SIM_* frame); wall clock only.
     robot_frames_only: bool = False
+    #: Give the firmware the pipe map for map-matched localisation (``--no-map``: False).
+    map_matching: bool = True
 
     def validate(self) -> None:
         if self.clock not in CLOCKS:
@@ -288,7 +290,8 @@ def make_firmware(scenario: Scenario, params: RobotParams, network: Network, cod
                   fw_bus: BusPort) -> Firmware:
     """The firmware as a run configures it (calibration and estimator from the plant's
     parameters and network)."""
-    estimator = estimator_config_for(params, network, scenario.differential)
+    estimator = estimator_config_for(params, network, scenario.differential,
+                                     scenario.map_matching)
     return Firmware(fw_bus, firmware_config_from(
         params, codec, scenario.differential, scenario.odometer, estimator=estimator), codec)
 
@@ -344,7 +347,7 @@ def build_report(scenario: Scenario, setup: RunSetup, outcome: str,
             "rejected_frames": firmware.counters.rejected,
         },
         **report_provenance(params, setup.codec.path),
-        "estimation": estimation_metrics(estimation, params, scenario.target),
+        "estimation": estimation_metrics(estimation, params, scenario.target, network),
         **(robot_frames_report(collector, params, scenario.target)
            if scenario.robot_frames_only else {}),
         "sim_time_s": round(sim_time, 3),

@@ -16,6 +16,7 @@ from typing import Any
 from hil.buses import describe_bus, open_node_bus
 from hil.cli.options import (
     add_clock_option,
+    add_map_option,
     add_node_bus_options,
     add_scenario_options,
     add_serve_options,
@@ -34,6 +35,7 @@ def add_subparser(subparsers: Any) -> None:
                     "scenario options configure it as 'inpipe run' does (calibration from "
                     "--param, estimator from --network and --differential).")
     add_scenario_options(parser)
+    add_map_option(parser)
     add_node_bus_options(parser)
     add_serve_options(parser)
     add_clock_option(parser)

@@ -17,7 +17,7 @@ from typing import Any
 import can
 
 from dbc import load_codec
-from hil.cli.options import add_scenario_options, output_path
+from hil.cli.options import add_map_option, add_scenario_options, output_path
 from hil.cli.run import write_json_atomic
 from hil.estimation import (
     estimation_metrics,
@@ -41,6 +41,7 @@ def add_subparser(subparsers: Any) -> None:
                     "and print the estimation metrics.")
     parser.add_argument("log", type=Path, metavar="LOG", help="bus log of an inpipe run")
     add_scenario_options(parser)
+    add_map_option(parser)
     parser.add_argument("--json", type=output_path, metavar="FILE",
                         help="write the recomputed estimation section as JSON")
     parser.set_defaults(func=_do_replay)
@@ -56,7 +57,8 @@ def _do_replay(args: argparse.Namespace) -> int:
     network = load_network(args.network)
     params = PAPER_ROBOT.with_overrides(dict(args.param)) if args.param else PAPER_ROBOT
     params = apply_network_overrides(params, network).validate()
-    estimator = estimator_config_for(params, network, args.differential)
+    estimator = estimator_config_for(params, network, args.differential,
+                                     map_matching=not args.no_map)
     frames = _Counted(read_frames(args.log))
     result = replay_frames(frames, firmware_config_from(params, codec, estimator=estimator),
                            codec)
@@ -66,7 +68,8 @@ def _do_replay(args: argparse.Namespace) -> int:
         raise ConfigError(f"{args.log}: no estimate frames in the log and none recomputed "
                           f"from its {frames.count} frame(s): not a log of an inpipe run "
                           f"with {codec.path.name}")
-    metrics = estimation_metrics(result.collector, params, params.nominal_track_speed_mm_s)
+    metrics = estimation_metrics(result.collector, params, params.nominal_track_speed_mm_s,
+                                 network)
     print(format_estimation({"estimation": metrics}))
     same = result.identical
     print(f"replay: {len(result.replayed)} estimate frames recomputed, "
@@ -75,8 +78,8 @@ def _do_replay(args: argparse.Namespace) -> int:
     if args.json is not None:
         write_json_atomic(args.json, {"identical": same, "estimation": metrics})
     if not same:
-        print("replay: the estimates differ from the log (wrong --network, --differential "
-              "or --param?)", file=sys.stderr)
+        print("replay: the estimates differ from the log (wrong --network, --differential, "
+              "--param or --no-map?)", file=sys.stderr)
         return 4
     return 0
 

@@ -11,6 +11,7 @@ from typing import Any
 from hil.cli.options import (
     add_bus_options,
     add_clock_option,
+    add_map_option,
     add_odometer_option,
     add_scenario_options,
     output_path,
@@ -36,6 +37,7 @@ def add_subparser(subparsers: Any) -> None:
     add_safety_options(parser)
     add_odometer_option(parser)
     add_clock_option(parser)
+    add_map_option(parser)
     parser.add_argument("--log", type=output_path, metavar="FILE",
                         help="bus log; the suffix picks the format: "
                         f"{supported_suffixes()}")
@@ -64,7 +66,8 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
                     differential=args.differential, seed=args.seed, params=params,
                     odometer=not getattr(args, "no_odometer", False),
                     clock=getattr(args, "clock", "sim"),
-                    robot_frames_only=getattr(args, "robot_frames_only", False))
+                    robot_frames_only=getattr(args, "robot_frames_only", False),
+                    map_matching=not getattr(args, "no_map", False))
 
 
 def check_outputs(args: argparse.Namespace) -> None:
