@@ -135,7 +135,7 @@ def test_run_outputs_mode_and_bitrate(tmp_path, capsys, monkeypatch):
         seen.append(bitrate)
         return real_open_bus(interface, channel, bitrate, **kwargs)
 
-    monkeypatch.setattr(hil.lockstep, "open_bus", recording_open_bus)
+    monkeypatch.setattr(hil.buses, "open_bus", recording_open_bus)
     old = os.umask(0o022)
     try:
         assert main(["run", "-q", "--network", str(DATA / "short.toml"), "--bitrate",

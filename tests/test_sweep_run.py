@@ -60,7 +60,7 @@ def test_interrupted_study_keeps_rows_and_recomputes_no_finished_case(
 
     failed = rows[rows["status"] == "failed"]
     assert set(failed["param.robot_length_mm"]) == {1000.0}
-    assert all("shorter than the robot" in e for e in failed["error"])
+    assert all("not longer than the 1000 mm robot" in e for e in failed["error"])
     ok = rows[rows["status"] == "ok"]
     assert set(ok["outcome"]) == {"completed"}
     assert ok["dbc_sha256"].str.len().eq(64).all()

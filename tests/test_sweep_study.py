@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from hil.cli import main
+from hil.faults import BUILTIN_PLANS
 from hil.sweep.builtin import BUILTIN_STUDIES
 from hil.sweep.case import derived_figures, flatten
 from hil.sweep.sampling import case_key, study_cases
@@ -105,7 +106,7 @@ def test_builtin_studies_expand() -> None:
     assert sizes["orientation"] == 25 * 3
     assert sizes["climb-envelope"] == 17 * 5
     assert sizes["estimation-monte-carlo"] == 2 * 100
-    assert sizes["fault-seeds"] == 8 * 50
+    assert sizes["fault-seeds"] == len(BUILTIN_PLANS) * 50
     assert sizes["sensitivity"] == 10 * (8 + 1)  # Morris: trajectories x (inputs + 1)
     sens = study_cases(BUILTIN_STUDIES["sensitivity"]())
     assert all(isinstance(c.inputs["param.sprocket_encoder_cpr"], int) for c in sens)

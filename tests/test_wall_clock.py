@@ -14,6 +14,7 @@ from hil.cli import main
 from hil.drivers import Deadlines, realtime_scheduling
 from hil.freerun import CommandTiming, run_wall
 from hil.lockstep import Scenario
+from hil.logfiles import LOG_EPOCH_S
 
 
 class FakeClock:
@@ -116,7 +117,8 @@ def test_wall_run_completes_without_sync(short_network, tmp_path):
     assert rt["sim_sync_frames"] == 0 and rt["commands"] > 500
     assert set(rt["command_latency_ms"]) == {"median", "p99", "max"}
     assert rt["realtime_scheduling"] is True
-    stamps = [float(line.split(")")[0][1:]) for line in log.read_text().splitlines()]
+    stamps = [float(line.split(")")[0][1:]) - LOG_EPOCH_S  # the logs' fixed start epoch
+              for line in log.read_text().splitlines()]
     inversions = sum(1 for a, b in itertools.pairwise(stamps) if b < a)
     assert inversions <= len(stamps) // 100  # in time order, bar frames held up in transit
     assert 10.0 < stamps[-1] < 60.0  # wall time from the run's start
