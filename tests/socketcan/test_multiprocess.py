@@ -378,7 +378,7 @@ def test_canplayer_replays_a_recorded_log_into_the_firmware(
     assert [int(d.signals["SyncCycle"]) for d in commands[:REPLAY_CYCLES]] == \
         list(range(REPLAY_CYCLES))
     assert any(int(d.signals["Mode"]) == 1 for d in commands)
-    assert f"{REPLAY_CYCLES} steps" in fw.stderr()
+    assert f"{REPLAY_CYCLES} control steps" in fw.stderr()
 
 
 # -- (e) a node killed mid-run -------------------------------------------------------------
