@@ -1,6 +1,9 @@
-"""The lockstep (``--clock sim``) log of a fixed seed is the one recorded before the
-firmware got its time boundary, byte for byte (tests/data/golden-short-seed1.log was
-written by ``inpipe run --network tests/data/short.toml --seed 1 --log ...``)."""
+"""The lockstep (``--clock sim``) log of a fixed seed, byte for byte against one recorded
+before: tests/data/golden-short-seed1.log, written by ``inpipe run --network
+tests/data/short.toml --seed 1 --log ...``. It was recorded before the firmware got its
+time boundary and stayed identical across that change; a change that is meant to alter
+the frames (the estimator's arithmetic, a new frame) re-records it and says so in its
+commit."""
 
 from __future__ import annotations
 

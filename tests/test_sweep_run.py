@@ -72,7 +72,7 @@ def test_interrupted_study_keeps_rows_and_recomputes_no_finished_case(
     assert main(["sweep", str(path), "--out", str(out), "--workers", "1", "-q"]) == 0
     assert "0 computed" in capsys.readouterr().out
     summary = (out / "summary.md").read_text()
-    assert "## Failed cases" in summary and "shorter than the robot" in summary
+    assert "## Failed cases" in summary and "not longer than the 1000 mm robot" in summary
     assert (out / "heatmap-traverse-time-s.png").stat().st_size > 0
 
 
