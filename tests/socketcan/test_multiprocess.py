@@ -39,7 +39,8 @@ START_S = 400.0  # a node's import and bus opening in the guest, with two others
 RUN_S = 400.0  # a whole short traverse, three processes, in the guest
 BUS = ["--interface", "socketcan", "--channel", CHANNEL, "--allow-transmit"]
 SERVE = [*BUS, "--start-timeout", "600", "--idle-timeout", "3"]
-FW_IDS = {0x100, 0x200, 0x201, 0x208, 0x209, 0x20A, 0x20B}
+#: Every frame the firmware sends, from the DBC (it answers the replay itself).
+FW_IDS = {m.frame_id for m in load_codec().messages if "FW" in m.senders}
 #: Cycles the canplayer test replays: past the firmware's standstill calibration hold
 #: (ARMED, braked), so the replayed host commands make it drive.
 PERIOD_S = control_period_s(load_codec())  # from the DBC (FW_MotorCommand's cycle time)
