@@ -23,6 +23,7 @@ sys.path.insert(0, str(ROOT))
 
 from dbc import load_codec  # noqa: E402
 from hil.campaign import cell, row_for  # noqa: E402
+from hil.cli.faults import seed_range  # noqa: E402
 from hil.faults import BUILTIN_PLANS, FaultPlan, load_plan  # noqa: E402
 from hil.lockstep import Scenario, run_lockstep  # noqa: E402
 from sim_plant import PAPER_ROBOT  # noqa: E402
@@ -34,11 +35,6 @@ SCENARIOS = {
     "paper-slick-climb, no odometer": dict(
         network=str(ROOT / "networks" / "paper-slick-climb.toml"), odometer=False),
 }
-
-
-def seeds(text: str) -> list[int]:
-    first, _, last = text.partition("-")
-    return list(range(int(first), int(last or first) + 1))
 
 
 def plan_case(plan: str, seed: int) -> dict[str, Any]:
@@ -141,8 +137,8 @@ def scenario_table(rows: list[dict[str, Any]]) -> str:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=seeds, default=seeds("1-10"), metavar="A-B")
-    parser.add_argument("--clean-seeds", type=seeds, default=None, metavar="A-B",
+    parser.add_argument("--seeds", type=seed_range, default=seed_range("1-10"), metavar="A-B")
+    parser.add_argument("--clean-seeds", type=seed_range, default=None, metavar="A-B",
                         help="seeds of the fault-free runs (default: --seeds)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--only", choices=("plans", "clean", "scenarios"), action="append")
