@@ -1,7 +1,7 @@
 """The motor-driver firmware: state machine, input-shaft speed control, watchdogs.
 
 It sends frames through a :class:`BusPort` and is given time as an argument: a driver
-(``hil.drivers``) hands it every received frame with the time it arrived
+(``hil.runners.drivers``) hands it every received frame with the time it arrived
 (:meth:`Firmware.handle`) and runs the control step (:meth:`Firmware.step`) once per
 control period, on SIM_Sync in lockstep or on its own deadlines on the wall clock. The
 firmware knows nothing of either: a step uses everything handled before it.

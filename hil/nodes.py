@@ -15,7 +15,7 @@ import can
 
 from dbc import Codec, E2EState, frame_bits_worst_case
 from dbc.counter import FreshnessCheck, Verdict
-from hil.recorder import Recorder
+from hil.analysis.recorder import Recorder
 from inpipe.errors import FrameError, WaitTimeoutError
 from sim_plant import DriveInput, Plant
 

@@ -25,8 +25,9 @@ from pathlib import Path
 from typing import Any
 
 from dbc import load_codec
-from hil.faults import load_plan
-from hil.lockstep import Scenario, run_lockstep
+from hil.faults.plan import load_plan
+from hil.runners.lockstep import run_lockstep
+from hil.scenario import Scenario
 
 NETWORKS = Path(__file__).resolve().parents[1] / "sim_plant" / "networks"
 

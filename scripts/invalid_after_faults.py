@@ -24,9 +24,10 @@ import numpy as np
 from dbc import load_codec
 from firmware_model import Firmware
 from hil import lockstep
-from hil.estimation import EstimationSeries
-from hil.faults import FAULT_START_S, load_plan
-from hil.lockstep import Scenario, run_lockstep
+from hil.analysis.estimation import EstimationSeries
+from hil.faults.plan import FAULT_START_S, load_plan
+from hil.runners.lockstep import run_lockstep
+from hil.scenario import Scenario
 from sim_plant import PAPER_ROBOT
 
 

@@ -11,7 +11,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from hil.lockstep import Scenario, run_lockstep
+from hil.runners.lockstep import run_lockstep
+from hil.scenario import Scenario
 
 
 def section_table(report: dict[str, Any]) -> list[str]:

@@ -3,7 +3,7 @@ that must latch nothing, and the sliding / slick-climb scenarios.
 
     .venv/bin/python scripts/safety_table.py [--seeds 1-10] [--workers 2] [--json F]
 
-Each case is a full lockstep traverse (``hil.lockstep.run_lockstep``); cases run in
+Each case is a full lockstep traverse (``hil.runners.lockstep.run_lockstep``); cases run in
 worker processes. Prints markdown tables; ``--json`` keeps every row.
 """
 
@@ -22,10 +22,18 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from dbc import load_codec  # noqa: E402
-from hil.campaign import cell, row_for  # noqa: E402
 from hil.cli.faults import seed_range  # noqa: E402
-from hil.faults import BUILTIN_PLANS, FaultPlan, load_plan  # noqa: E402
-from hil.lockstep import Scenario, run_lockstep  # noqa: E402
+from hil.faults.campaign import (  # noqa: E402
+    cell,
+    row_for,
+)
+from hil.faults.plan import (  # noqa: E402
+    BUILTIN_PLANS,
+    FaultPlan,
+    load_plan,
+)
+from hil.runners.lockstep import run_lockstep  # noqa: E402
+from hil.scenario import Scenario  # noqa: E402
 from sim_plant import PAPER_ROBOT  # noqa: E402
 
 DIFFERENTIALS = ("three_output", "cascade", "locked")

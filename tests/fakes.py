@@ -11,7 +11,7 @@ import can
 
 from dbc import Codec, E2EState
 from firmware_model import Firmware
-from hil.drivers import LockstepDriver
+from hil.runners.drivers import LockstepDriver
 from hil.wiring import firmware_config_from
 from sim_plant import PAPER_ROBOT
 

@@ -10,7 +10,8 @@ import pytest
 
 from dbc import Codec
 from hil.buses import fresh_virtual_channel
-from hil.faults import FaultInjector, FaultPlan, FaultyBus
+from hil.faults.injector import FaultInjector, FaultyBus
+from hil.faults.plan import FaultPlan
 
 
 @pytest.fixture

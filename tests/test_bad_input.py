@@ -11,9 +11,8 @@ import stat
 import pytest
 
 import hil.buses
-import hil.lockstep
+from hil.analysis.logfiles import LogWriter
 from hil.cli import main
-from hil.logfiles import LogWriter
 from hil.overrides import apply_network_overrides
 from sim_plant import PAPER_ROBOT, load_network
 from tests.conftest import DATA

@@ -10,10 +10,11 @@ import can
 import pytest
 
 from dbc import load_codec
+from hil.analysis.report import format_table
 from hil.buses import describe_bus
-from hil.distributed import ServeTimeouts, serve_firmware
-from hil.lockstep import Scenario, make_firmware, prepare_run, run_lockstep
-from hil.report import format_table
+from hil.runners.lockstep import run_lockstep
+from hil.runners.processes import ServeTimeouts, serve_firmware
+from hil.scenario import Scenario, make_firmware, prepare_run
 from tests.conftest import ROOT
 from tests.fakes import ListBus
 

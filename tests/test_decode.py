@@ -10,8 +10,8 @@ import can
 import pytest
 
 from dbc import E2EState
+from hil.analysis.logfiles import FORMATS, GZ_FORMATS, LogWriter
 from hil.cli import main
-from hil.logfiles import FORMATS, GZ_FORMATS, LogWriter
 
 
 def frames(codec, n=5):

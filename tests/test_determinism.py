@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from hil.lockstep import Scenario, run_lockstep
+from hil.runners.lockstep import run_lockstep
+from hil.scenario import Scenario
 
 
 def run(short_network, tmp_path, seed, name):

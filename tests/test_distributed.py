@@ -15,9 +15,16 @@ from firmware_model.firmware import Fault
 from hil.buses import fresh_virtual_channel, open_bus
 from hil.cli import build_parser
 from hil.cli.run import scenario_from_args
-from hil.distributed import PlantTimeouts, ServeTimeouts, run_plant, serve_firmware, serve_host
-from hil.lockstep import Scenario, make_firmware, prepare_run, run_lockstep
 from hil.nodes import HostNode
+from hil.runners.lockstep import run_lockstep
+from hil.runners.processes import (
+    PlantTimeouts,
+    ServeTimeouts,
+    run_plant,
+    serve_firmware,
+    serve_host,
+)
+from hil.scenario import Scenario, make_firmware, prepare_run
 
 WALL = {"wall_time_s", "real_time_factor"}
 

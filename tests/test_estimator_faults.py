@@ -10,8 +10,9 @@ import pytest
 
 from dbc import Codec, E2EState
 from firmware_model.estimator import EstimatorFrontEnd, _SampleClock
-from hil.estimation import estimator_config_for
-from hil.lockstep import Scenario, run_lockstep
+from hil.analysis.estimation import estimator_config_for
+from hil.runners.lockstep import run_lockstep
+from hil.scenario import Scenario
 from sim_plant import PAPER_ROBOT
 from sim_plant.network import load_network
 from tests.conftest import DATA
@@ -146,7 +147,7 @@ def test_sensor_silence_goes_invalid_within_0_2_s(codec: Codec):
 @pytest.fixture(scope="module")
 def drop_run():
     from dbc import load_codec
-    from hil.faults import load_plan
+    from hil.faults.plan import load_plan
 
     plan = load_plan("drop5-flip1", load_codec())
     return run_lockstep(Scenario(network=DATA / "short.toml", faults=plan, seed=2))
@@ -172,7 +173,7 @@ def test_sliding_robot_is_never_reported_valid():
 
 
 def test_campaign_columns_are_the_estimators(drop_run):
-    from hil.estimation import CAMPAIGN_COLUMNS, campaign_columns
+    from hil.analysis.estimation import CAMPAIGN_COLUMNS, campaign_columns
 
     cols = campaign_columns(drop_run.report)
     est = drop_run.report["estimation"]

@@ -10,8 +10,10 @@ import sys
 import pytest
 
 from dbc import load_codec
-from hil.estimation import estimation_metrics, estimator_config_for, read_log, replay_frames
-from hil.lockstep import RunResult, Scenario, run_lockstep
+from hil.analysis.estimation import estimation_metrics, estimator_config_for
+from hil.analysis.replay import read_log, replay_frames
+from hil.runners.lockstep import run_lockstep
+from hil.scenario import RunResult, Scenario
 from hil.wiring import firmware_config_from
 from sim_plant import PAPER_ROBOT, load_network
 from tests.conftest import DATA, ROOT

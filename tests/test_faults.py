@@ -6,7 +6,7 @@ import can
 import pytest
 
 from dbc import E2EState
-from hil.faults import FaultPlan, FaultSpec
+from hil.faults.plan import FaultPlan, FaultSpec
 
 
 def drain(bus):
@@ -122,7 +122,7 @@ def test_babble_floods_at_rate_in_plan_time(codec, faulty_pair):
 
 def test_rx_side_wrapper(codec, make_injector):
     from hil.buses import fresh_virtual_channel
-    from hil.faults import FaultyBus
+    from hil.faults.injector import FaultyBus
     ch = fresh_virtual_channel()
     tx = can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
     rx = FaultyBus(can.Bus(interface="virtual", channel=ch, preserve_timestamps=True),

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from firmware_model.config import FirmwareConfig
-from hil.campaign import COLUMNS
+from hil.faults.campaign import COLUMNS
 from tests.test_cli import inpipe
 
 pytestmark = pytest.mark.slow

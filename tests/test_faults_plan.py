@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from hil.faults import BUILTIN_PLANS, load_plan
+from hil.faults.plan import BUILTIN_PLANS, load_plan
 from inpipe.errors import ConfigError
 from tests.test_cli import inpipe
 

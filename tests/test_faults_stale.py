@@ -8,7 +8,8 @@ import can
 import pytest
 
 from dbc import E2EState
-from hil.faults import FaultPlan, FaultSpec, FaultyBus, _Channel, load_plan
+from hil.faults.injector import FaultyBus, _Channel
+from hil.faults.plan import FaultPlan, FaultSpec, load_plan
 from inpipe.errors import FrameError
 
 

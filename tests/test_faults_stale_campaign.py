@@ -8,9 +8,9 @@ import pytest
 
 from dbc import load_codec
 from firmware_model.config import FirmwareConfig
-from hil.campaign import run_campaign
-from hil.faults import load_plan
-from hil.lockstep import Scenario
+from hil.faults.campaign import run_campaign
+from hil.faults.plan import load_plan
+from hil.scenario import Scenario
 
 pytestmark = pytest.mark.slow
 

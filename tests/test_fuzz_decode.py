@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from dbc import Decoded
 from hil.cli.decode import parse_line
-from hil.faults import FaultPlan, plan_from_mapping
+from hil.faults.plan import FaultPlan, plan_from_mapping
 from inpipe.errors import ConfigError, FrameError
 from tests.fuzzing import frames
 

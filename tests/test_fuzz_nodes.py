@@ -15,9 +15,9 @@ from hypothesis import strategies as st
 
 from dbc import load_codec
 from firmware_model import State
+from hil.analysis.recorder import Recorder
+from hil.analysis.series import ReportCollector
 from hil.nodes import HostNode, PlantNode
-from hil.recorder import Recorder
-from hil.report import ReportCollector
 from inpipe.errors import WaitTimeoutError
 from sim_plant import PAPER_ROBOT, Plant, load_network
 from tests.conftest import DATA

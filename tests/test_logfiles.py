@@ -12,8 +12,15 @@ from datetime import UTC, datetime
 import can
 import pytest
 
+from hil.analysis.logfiles import (
+    FORMATS,
+    GZ_FORMATS,
+    LOG_CHANNEL,
+    LOG_EPOCH_S,
+    LogWriter,
+    read_frames,
+)
 from hil.cli import main
-from hil.logfiles import FORMATS, GZ_FORMATS, LOG_CHANNEL, LOG_EPOCH_S, LogWriter, read_frames
 from tests.fakes import sample_frames
 
 TEXT_AND_BINARY = [s for s in FORMATS if s != ".mf4"] + [f"{s}.gz" for s in GZ_FORMATS]

@@ -62,7 +62,7 @@ def heartbeats(codec, n, e2e=None):
 
 
 def test_table_rows_values_units_rate_age_and_e2e_errors(codec):
-    from hil.monitor import MonitorTable
+    from hil.analysis.monitor import MonitorTable
 
     table = MonitorTable(codec)
     e2e = E2EState()
@@ -94,7 +94,7 @@ def test_table_rows_values_units_rate_age_and_e2e_errors(codec):
 
 
 def test_table_filters_by_message_and_node(codec):
-    from hil.monitor import MessageFilter, MonitorTable
+    from hil.analysis.monitor import MessageFilter, MonitorTable
 
     only = MessageFilter.from_options(codec, ["HOST_Command"], ["PLANT"])
     table = MonitorTable(codec, only)
@@ -124,8 +124,8 @@ def test_monitor_bad_filters_one_line(capsys, option, needle):
 def test_live_table_on_a_virtual_bus(codec):
     from rich.console import Console
 
+    from hil.analysis.monitor import MessageFilter
     from hil.cli.monitor import monitor_table
-    from hil.monitor import MessageFilter
 
     channel = fresh_virtual_channel()
     sender = open_bus("virtual", channel)

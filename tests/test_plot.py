@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from hil.lockstep import Scenario, run_lockstep
+from hil.runners.lockstep import run_lockstep
+from hil.scenario import Scenario
 
 pytest.importorskip("matplotlib")
 
@@ -13,7 +14,7 @@ pytest.importorskip("matplotlib")
 def test_plot_shows_every_track_and_the_estimates(short_network, tmp_path):
     import matplotlib.pyplot as plt
 
-    from hil.plot import plot_run, run_figure
+    from hil.analysis.plot import plot_run, run_figure
 
     result = run_lockstep(Scenario(network=short_network, orientation_deg=0.0))
     fig = run_figure(result)

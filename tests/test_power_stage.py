@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from dbc import E2EState
+from hil.analysis.recorder import Recorder
 from hil.nodes import PlantNode
-from hil.recorder import Recorder
 from sim_plant import PAPER_ROBOT, Plant, load_network
 from tests.fakes import ListBus
 

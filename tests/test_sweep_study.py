@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from hil.cli import main
-from hil.faults import BUILTIN_PLANS
+from hil.faults.plan import BUILTIN_PLANS
 from hil.sweep.builtin import BUILTIN_STUDIES
 from hil.sweep.case import derived_figures, flatten
 from hil.sweep.sampling import case_key, study_cases

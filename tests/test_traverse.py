@@ -7,7 +7,8 @@ import sys
 
 import pytest
 
-from hil.lockstep import Scenario, run_lockstep
+from hil.runners.lockstep import run_lockstep
+from hil.scenario import Scenario
 from sim_plant import PAPER_ROBOT
 
 pytestmark = pytest.mark.slow

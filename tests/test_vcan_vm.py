@@ -1,4 +1,4 @@
-"""The VM runner's host side (hil/vcan_vm.py, ``inpipe vm``), with a stand-in for vng.
+"""The VM runner's host side (devtools/vcan_vm.py, ``inpipe vm``), with a stand-in for vng.
 
 The stand-in plays the guest: it reads ``--rwdir`` and ``--exec`` like vng and, by its
 mode, boots and runs the command script, boots without vcan0, or never boots.
@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from hil import vcan_vm
+from devtools import vcan_vm
 from hil.cli import main as cli_main
 
 FAKE_VNG = """#!{python}

@@ -9,12 +9,12 @@ import can
 import pytest
 
 from dbc import E2EState
+from hil.analysis.logfiles import LOG_EPOCH_S
 from hil.buses import OwnFrameFilter, fresh_virtual_channel, open_bus, own_ids
 from hil.cli import main
-from hil.drivers import Deadlines, realtime_scheduling
-from hil.freerun import CommandTiming, run_wall
-from hil.lockstep import Scenario
-from hil.logfiles import LOG_EPOCH_S
+from hil.runners.drivers import Deadlines, realtime_scheduling
+from hil.runners.wallclock import CommandTiming, run_wall
+from hil.scenario import Scenario
 
 
 class FakeClock:

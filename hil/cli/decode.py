@@ -1,6 +1,6 @@
 """``inpipe decode LOG``: decode a bus log frame by frame with the project's DBC.
 
-Any format python-can reads (hil.logfiles): candump ``.log`` (and ``.log.gz``) is read
+Any format python-can reads (hil.analysis.logfiles): candump ``.log`` (and ``.log.gz``) is read
 line by line, so a corrupt or truncated line is reported with its line number; the
 others through ``can.LogReader``, reported by frame number. A frame that fails decoding
 (unknown ID, wrong length, bad E2E CRC or alive counter) is reported on stderr and
@@ -22,7 +22,7 @@ from typing import Any
 import can
 
 from dbc import Codec, Decoded
-from hil.logfiles import log_format, read_frames, supported_suffixes
+from hil.analysis.logfiles import log_format, read_frames, supported_suffixes
 from inpipe.errors import ConfigError, FrameError
 
 #: ``(1.234567) channel 1AB#0011223344 [R|T]`` (classic frames; ``#R`` is a remote frame;

@@ -7,11 +7,11 @@ import sys
 from typing import Any
 
 from dbc import load_codec
-from hil.campaign import format_campaign, run_campaign
 from hil.cli.options import output_path
 from hil.cli.run import _check_writable, write_json_atomic
-from hil.faults import CAMPAIGN_PLANS, load_plan
-from hil.lockstep import Scenario
+from hil.faults.campaign import format_campaign, run_campaign
+from hil.faults.plan import CAMPAIGN_PLANS, load_plan
+from hil.scenario import Scenario
 from inpipe.errors import ConfigError
 
 

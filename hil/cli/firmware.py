@@ -2,9 +2,9 @@
 
 ``--clock sim`` (lockstep): it handles frames as they arrive and steps on each SIM_Sync;
 its SYNC watchdog latches SYNC_TIMEOUT and brakes when SIM_Sync stops, then it exits (see
-:mod:`hil.distributed` for the exit statuses). ``--clock wall``: it runs its own control
+:mod:`hil.runners.processes` for the exit statuses). ``--clock wall``: it runs its own control
 period on the monotonic clock (the robot's prototype bus needs no SIM_Sync) and exits
-once the bus has been silent for ``--idle-timeout`` (:mod:`hil.freerun`).
+once the bus has been silent for ``--idle-timeout`` (:mod:`hil.runners.wallclock`).
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ from hil.cli.options import (
 )
 from hil.cli.run import scenario_from_args
 from hil.cli.safety_options import check_transmit
-from hil.distributed import ServeTimeouts, say_stderr, serve_firmware
-from hil.lockstep import make_firmware, prepare_run
+from hil.runners.processes import ServeTimeouts, say_stderr, serve_firmware
+from hil.scenario import make_firmware, prepare_run
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -53,7 +53,7 @@ def _do_firmware(args: argparse.Namespace) -> int:
         print(f"inpipe firmware: listening on "
               f"{describe_bus(bus, args.interface, args.channel)}", file=sys.stderr, flush=True)
         if scenario.clock == "wall":
-            from hil.freerun import serve_firmware_wall
+            from hil.runners.wallclock import serve_firmware_wall
 
             return serve_firmware_wall(firmware, bus, start_s=args.start_timeout,
                                        idle_s=args.idle_timeout,

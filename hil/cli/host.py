@@ -19,8 +19,8 @@ from hil.cli.options import (
 )
 from hil.cli.run import scenario_from_args
 from hil.cli.safety_options import check_transmit
-from hil.distributed import ServeTimeouts, say_stderr, serve_host
 from hil.nodes import HostNode
+from hil.runners.processes import ServeTimeouts, say_stderr, serve_host
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -48,7 +48,7 @@ def _do_host(args: argparse.Namespace) -> int:
         print(f"inpipe host: listening on "
               f"{describe_bus(bus, args.interface, args.channel)}", file=sys.stderr, flush=True)
         if scenario.clock == "wall":
-            from hil.freerun import serve_host_wall
+            from hil.runners.wallclock import serve_host_wall
 
             return serve_host_wall(host, bus, start_s=args.start_timeout,
                                    idle_s=args.idle_timeout, say=say_stderr("inpipe host"))

@@ -1,7 +1,7 @@
 """``inpipe monitor``: watch a live bus, decoded with the DBC; never transmits.
 
 By default a live table, one row per message (latest values with units, rate, age, E2E
-errors; :mod:`hil.monitor`), redrawn a few times a second with rich; ``--lines`` prints
+errors; :mod:`hil.analysis.monitor`), redrawn a few times a second with rich; ``--lines`` prints
 one line per frame instead. ``--message`` and ``--node`` keep only some messages.
 
 The bus is put in listen-only (python-can ``BusState.PASSIVE``) where the interface
@@ -20,11 +20,11 @@ from typing import Any, TextIO
 import can
 
 from dbc import Codec, load_codec
+from hil.analysis.logfiles import LogWriter, supported_suffixes
+from hil.analysis.monitor import EVERYTHING, MessageFilter, MonitorTable
 from hil.buses import open_bus
 from hil.cli.decode import format_decoded
 from hil.cli.options import bitrate
-from hil.logfiles import LogWriter, supported_suffixes
-from hil.monitor import EVERYTHING, MessageFilter, MonitorTable
 from hil.outputs import check_writable
 from inpipe.errors import ConfigError, FrameError
 

@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 
 from hil.buses import DEFAULT_INTERFACE
-from hil.lockstep import CLOCKS
+from hil.scenario import CLOCKS
 from sim_plant import DIFFERENTIALS
 
 

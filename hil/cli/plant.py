@@ -1,7 +1,7 @@
 """``inpipe plant``: the plant simulator as its own process; owns the lockstep clock.
 
 Start ``inpipe firmware`` and ``inpipe host`` on the same bus first (see
-:mod:`hil.distributed` for the protocol, the timeouts and the exit statuses).
+:mod:`hil.runners.processes` for the protocol, the timeouts and the exit statuses).
 """
 
 from __future__ import annotations
@@ -11,6 +11,8 @@ import sys
 from typing import Any
 
 from dbc import load_codec
+from hil.analysis.logfiles import supported_suffixes
+from hil.analysis.report import format_realtime, format_table
 from hil.buses import open_node_bus
 from hil.cli.options import (
     add_clock_option,
@@ -23,9 +25,7 @@ from hil.cli.options import (
 )
 from hil.cli.run import check_outputs, scenario_from_args, write_json_atomic
 from hil.cli.safety_options import check_transmit
-from hil.distributed import PlantTimeouts, run_plant
-from hil.logfiles import supported_suffixes
-from hil.report import format_realtime, format_table
+from hil.runners.processes import PlantTimeouts, run_plant
 from inpipe.errors import ConfigError
 
 
@@ -85,7 +85,7 @@ def _do_plant(args: argparse.Namespace) -> int:
         sys.stdin.readline()
     try:
         if scenario.clock == "wall":
-            from hil.freerun import run_plant_wall
+            from hil.runners.wallclock import run_plant_wall
 
             report = run_plant_wall(scenario, bus, log_path=args.log,
                                     firmware_timeout_s=args.firmware_timeout,

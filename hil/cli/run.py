@@ -8,6 +8,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from hil.analysis.estimation import format_estimation
+from hil.analysis.logfiles import log_format, supported_suffixes
+from hil.analysis.plot import require_matplotlib
+from hil.analysis.report import format_realtime, format_table
 from hil.cli.options import (
     add_bus_options,
     add_clock_option,
@@ -17,12 +21,9 @@ from hil.cli.options import (
     output_path,
 )
 from hil.cli.safety_options import add_safety_options, apply_safety_options
-from hil.estimation import format_estimation
-from hil.lockstep import Scenario, run_lockstep
-from hil.logfiles import log_format, supported_suffixes
 from hil.outputs import check_writable, write_text_atomic
-from hil.plot import require_matplotlib
-from hil.report import format_realtime, format_table
+from hil.runners.lockstep import run_lockstep
+from hil.scenario import Scenario
 from inpipe.errors import ConfigError
 from sim_plant import PAPER_ROBOT
 
@@ -98,7 +99,7 @@ def _do_run(args: argparse.Namespace) -> int:
         raise ConfigError("--clock wall runs the three nodes in one process on the virtual "
                           "bus; on another interface run inpipe firmware, host and plant")
     if scenario.clock == "wall":
-        from hil.freerun import run_wall
+        from hil.runners.wallclock import run_wall
 
         result = run_wall(scenario, log_path=args.log,
                           progress=None if args.quiet else progress)
@@ -113,7 +114,7 @@ def _do_run(args: argparse.Namespace) -> int:
     if args.json is not None:
         write_json_atomic(args.json, result.report)
     if args.plot is not None:
-        from hil.plot import plot_run
+        from hil.analysis.plot import plot_run
 
         plot_run(result, args.plot)
     return 0 if result.report["outcome"] == "completed" else 3

@@ -7,8 +7,8 @@ import argparse
 import dataclasses
 
 from dbc import load_codec
-from hil.faults import BUILTIN_PLANS, load_plan
-from hil.lockstep import Scenario
+from hil.faults.plan import BUILTIN_PLANS, load_plan
+from hil.scenario import Scenario
 from inpipe.errors import ConfigError
 
 #: Interfaces on which transmitting cannot reach real hardware.

@@ -7,7 +7,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from hil import vcan_vm
+from devtools import vcan_vm
 
 
 def _do_vm(args: argparse.Namespace) -> int:

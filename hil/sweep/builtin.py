@@ -6,7 +6,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from hil.faults import BUILTIN_PLANS
+from hil.faults.plan import BUILTIN_PLANS
 from hil.sweep.study import Study, study_from_mapping
 
 

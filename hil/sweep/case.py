@@ -14,7 +14,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from dbc import load_codec
-from hil.provenance import file_sha256, tool_version
+from hil.analysis.provenance import file_sha256, tool_version
 from hil.sweep.study import PARAM_PREFIX, RUN_DEFAULTS, Value
 
 #: Report entries that are not figures of the run: the wall clock.
@@ -110,9 +110,10 @@ def run_case(key: str, inputs: dict[str, Value]) -> dict[str, Any]:
 
 
 def _run(inputs: Mapping[str, Value]) -> tuple[dict[str, Any], dict[str, Any]]:
-    from hil.campaign import row_for
-    from hil.faults import load_plan
-    from hil.lockstep import Scenario, run_lockstep
+    from hil.faults.campaign import row_for
+    from hil.faults.plan import load_plan
+    from hil.runners.lockstep import run_lockstep
+    from hil.scenario import Scenario
     from sim_plant import PAPER_ROBOT
 
     get = {**RUN_DEFAULTS, **inputs}

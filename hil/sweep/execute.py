@@ -45,7 +45,7 @@ class SweepRun:
 def check_inputs(cases: Sequence[Case]) -> None:
     """Every network and fault plan the cases name must load (before anything runs)."""
     from dbc import load_codec
-    from hil.faults import load_plan
+    from hil.faults.plan import load_plan
     from sim_plant import load_network
 
     for network in sorted({str(c.inputs.get("network", "paper")) for c in cases}):

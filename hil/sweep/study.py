@@ -31,7 +31,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from hil.faults import BUILTIN_PLANS
+from hil.faults.plan import BUILTIN_PLANS
 from inpipe.errors import ConfigError
 from sim_plant import DIFFERENTIALS, PAPER_ROBOT
 from sim_plant.network import NETWORKS_DIR

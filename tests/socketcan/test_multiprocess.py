@@ -25,7 +25,8 @@ import pytest
 
 from dbc import E2EState, load_codec
 from firmware_model.config import FirmwareConfig
-from hil.lockstep import Scenario, run_lockstep
+from hil.runners.lockstep import run_lockstep
+from hil.scenario import Scenario
 from hil.wiring import control_period_s
 from tests.socketcan.conftest import CHANNEL, require_tool, require_vcan
 
@@ -360,7 +361,7 @@ def test_canplayer_replays_a_recorded_log_into_the_firmware(
         time.sleep(2.0)  # candump's socket is bound before the replay starts
         # 5 ms gaps (200 frames/s; the firmware handles ~1500 frames/s in an idle
         # guest). A guest stalled by a busy host can fall behind: the VM's 8 MiB
-        # socket buffers (hil.vcan_vm.GUEST_RMEM_BYTES) hold the whole slice, so it
+        # socket buffers (devtools.vcan_vm.GUEST_RMEM_BYTES) hold the whole slice, so it
         # catches up without losing a frame (the stock 208 KiB holds 278 frames).
         subprocess.run([canplayer, "-t", "-g", "5", "-I", str(tmp_path / "slice.log"),
                         f"{CHANNEL}=inpipe"], check=True, timeout=600)

@@ -20,9 +20,10 @@ from typing import Any
 import numpy as np
 
 from dbc import Codec, load_codec
-from hil.estimation import CAMPAIGN_COLUMNS, campaign_columns
-from hil.faults import FaultPlan, with_start
-from hil.lockstep import RunResult, Scenario, run_lockstep
+from hil.analysis.estimation import CAMPAIGN_COLUMNS, campaign_columns
+from hil.faults.plan import FaultPlan, with_start
+from hil.runners.lockstep import run_lockstep
+from hil.scenario import RunResult, Scenario
 
 COLUMNS = ("plan", "seed", "injected", "injected_accepted", "injected_accepted_driving",
            "injected_rejected",

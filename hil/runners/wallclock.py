@@ -33,9 +33,11 @@ from dbc import Codec
 from firmware_model import Firmware
 from firmware_model.firmware import Fault
 from firmware_model.ports import BusPort, Clock
+from hil.analysis.report import build_report
 from hil.buses import fresh_virtual_channel, open_node_bus, own_ids
-from hil.distributed import FirmwareWatch
-from hil.drivers import (
+from hil.faults.plan import FaultPlan
+from hil.nodes import HostNode, PlantNode
+from hil.runners.drivers import (
     Deadlines,
     MonotonicClock,
     PeriodStats,
@@ -45,21 +47,16 @@ from hil.drivers import (
     percentiles_ms,
     realtime_scheduling,
 )
-from hil.faults import FaultPlan
-from hil.lockstep import (
-    CycleEnd,
-    FaultWatch,
+from hil.runners.processes import FirmwareWatch
+from hil.runners.safestop import CycleEnd, FaultWatch, safety_figures
+from hil.scenario import (
     Progress,
     RunResult,
     Scenario,
-    build_report,
     make_firmware,
     make_plant_node,
     prepare_run,
-    run_limits,
-    safety_figures,
 )
-from hil.nodes import HostNode, PlantNode
 from inpipe.errors import WaitTimeoutError
 from sim_plant import DriveInput
 
@@ -293,7 +290,7 @@ def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec |
         driver = WallClockDriver(firmware, fw_bus, clock=clock)
         free = FreeRunningPlant(node, clock,
                                 power_stage_timeout_s=setup.params.power_stage_timeout_s)
-        travel, _, max_cycles = run_limits(scenario, plant, setup.period)
+        travel, max_cycles = setup.limits.travel_mm, setup.limits.max_cycles
         ends = CycleEnd(plant, travel, progress)
 
         def safe_stopped(now: float) -> bool:
@@ -418,7 +415,7 @@ def run_plant_wall(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None
     watch = FirmwareWatch(setup.codec)
     setup.recorder.sinks.append(watch)
     plant = setup.plant
-    travel, _, max_cycles = run_limits(scenario, plant, setup.period)
+    travel, max_cycles = setup.limits.travel_mm, setup.limits.max_cycles
     wall0 = time.perf_counter()
     try:
         node = make_plant_node(setup, scenario, bus)

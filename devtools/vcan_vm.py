@@ -15,7 +15,7 @@ Things this module relies on (measured, see ``can-on-this-machine.md``):
 
 Usage as a script (used by ``.ci/socketcan``)::
 
-    python -m hil.vcan_vm --outdir DIR --timeout 600 -- python -u -m pytest -m socketcan
+    python -m devtools.vcan_vm --outdir DIR --timeout 600 -- python -u -m pytest -m socketcan
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ STDERR_FILE = "guest-stderr.txt"
 COMMAND_SCRIPT = "guest-command.sh"
 VNG_LOG = "vng-console.log"
 
-#: Exit codes of ``python -m hil.vcan_vm`` when the guest command did not report one.
+#: Exit codes of ``python -m devtools.vcan_vm`` when the guest command did not report one.
 EXIT_VM_ERROR = 2  # vng / kernel missing, bad arguments
 EXIT_NOT_BOOTED = 90  # the VM did not start (twice)
 EXIT_NO_RESULT = 91  # the VM started but no exit status came back (timeout, crash)
@@ -179,7 +179,7 @@ def _write_command_script(outdir: Path, command: Sequence[str], cwd: Path) -> Pa
     """
     script = outdir / COMMAND_SCRIPT
     script.write_text(
-        "# written by hil.vcan_vm; run inside the guest\n"
+        "# written by devtools.vcan_vm; run inside the guest\n"
         "export PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1\n"
         f"cd {shlex.quote(str(cwd))} || exit 126\n"
         f"exec {shlex.join(command)}\n",
@@ -515,7 +515,7 @@ def _cpus(text: str) -> int:
 
 
 def add_vm_options(parser: argparse.ArgumentParser) -> None:
-    """``--memory`` and ``--cpus`` of the guest (``python -m hil.vcan_vm``, ``inpipe vm``)."""
+    """``--memory`` and ``--cpus`` of the guest (``python -m devtools.vcan_vm``, ``inpipe vm``)."""
     parser.add_argument("--memory", type=_memory, default=DEFAULT_MEMORY, metavar="SIZE",
                         help="guest memory, e.g. 2G (default: %(default)s)")
     parser.add_argument("--cpus", type=_cpus, default=None, metavar="N",
@@ -523,9 +523,9 @@ def add_vm_options(parser: argparse.ArgumentParser) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m hil.vcan_vm --outdir DIR --timeout S -- CMD...``"""
+    """``python -m devtools.vcan_vm --outdir DIR --timeout S -- CMD...``"""
     parser = argparse.ArgumentParser(
-        prog="python -m hil.vcan_vm",
+        prog="python -m devtools.vcan_vm",
         description="Run a command inside a small VM with a real vcan0.",
     )
     parser.add_argument("--outdir", type=Path, default=None, help="output directory")

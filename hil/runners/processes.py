@@ -42,19 +42,17 @@ import can
 from dbc import Codec
 from firmware_model import Firmware
 from firmware_model.firmware import Counters, Fault, State
-from hil.drivers import LockstepDriver, MonotonicClock, SyncConfig
-from hil.lockstep import (
-    CycleEnd,
+from hil.analysis.report import build_report
+from hil.nodes import HostNode
+from hil.runners.drivers import LockstepDriver, MonotonicClock, SyncConfig
+from hil.runners.safestop import CycleEnd, safety_figures
+from hil.scenario import (
     FirmwareOutcome,
     Progress,
     Scenario,
-    build_report,
     make_plant_node,
     prepare_run,
-    run_limits,
-    safety_figures,
 )
-from hil.nodes import HostNode
 from inpipe.errors import FrameError, WaitTimeoutError
 from sim_plant import DriveInput
 
@@ -174,7 +172,7 @@ def run_plant(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = No
     setup.recorder.sinks.append(watch)
     plant = setup.plant
     pacer = _Pacer(setup.period) if realtime else None
-    travel, _, max_cycles = run_limits(scenario, plant, setup.period)
+    travel, max_cycles = setup.limits.travel_mm, setup.limits.max_cycles
     ends = CycleEnd(plant, travel, progress)
     outcome, error = "timeout", None
     host_alive = True

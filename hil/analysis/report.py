@@ -10,142 +10,27 @@ is in it and ``steady: false``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import can
 import numpy as np
 
-from dbc import Codec, frame_bits_worst_case
-from inpipe.errors import FrameError
+from hil.analysis.estimation import estimation_metrics
+from hil.analysis.provenance import report_provenance
+from hil.analysis.series import ReportCollector, startup_end_index
 from sim_plant.geometry import kim_track_speeds
 from sim_plant.network import Network
 from sim_plant.params import TRACKS, RobotParams
+
+if TYPE_CHECKING:
+    from hil.scenario import FirmwareOutcome, RunSetup, Scenario
 
 #: The network of the paper's scenario (the traverse time above is for it alone).
 PAPER_NETWORK = "paper"
 PAPER_TRAVERSE_TIME_S = 60.04  # the paper's own figure (3016.49 mm / 50.24 mm/s)
 
 
-@dataclass
-class Series:
-    """Per-cycle samples, pushed at each SIM_Sync."""
-
-    time_s: list[float] = field(default_factory=list)
-    position_mm: list[float] = field(default_factory=list)
-    speed_mm_s: list[float] = field(default_factory=list)
-    counts: list[tuple[int, int, int]] = field(default_factory=list)
-    slip: list[tuple[float, float, float]] = field(default_factory=list)
-    compression_mm: list[tuple[float, float, float]] = field(default_factory=list)
-    current_a: list[float] = field(default_factory=list)  # motor current, PLANT_MotorEncoder
-
-
-#: The frame that closes a cycle's sample: SIM_Sync in lockstep (time: its SimTime); on
-#: the wall clock the last truth frame, or without truth the sprocket encoders (time:
-#: the frame's stamp).
-SAMPLE_FRAMES = ("SIM_Sync", "SIM_TruthSlip", "PLANT_TrackEncoders")
-
-
-class ReportCollector:
-    """A frame sink: decodes what it is given and keeps the per-cycle series."""
-
-    def __init__(self, codec: Codec, bitrate: int = 500_000,
-                 sample_on: str = "SIM_Sync") -> None:
-        if sample_on not in SAMPLE_FRAMES:
-            raise ValueError(f"sample_on must be one of {SAMPLE_FRAMES}")
-        self.codec = codec
-        self.bitrate = bitrate
-        self.sample_on = sample_on
-        self.series = Series()
-        self.frames = 0
-        self.bits = 0
-        self.undecodable = 0
-        self.by_name: dict[str, int] = {}
-        self._modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
-        self._raw: tuple[int, int, int] | None = None
-        self._totals = (0, 0, 0)
-        self._truth: tuple[float, float] | None = None
-        self._slip = (0.0, 0.0, 0.0)
-        self._springs = (math.nan, math.nan, math.nan)
-        self._current_a = math.nan
-        self._sync_time_s: float | None = None
-        #: SimTime of the first cycle the firmware drove the motor (FW_MotorCommand
-        #: Mode = 1): the cycle it entered RUNNING. None: it never drove.
-        self.drive_start_s: float | None = None
-
-    def on_message_received(self, msg: can.Message) -> None:
-        self.frames += 1
-        self.bits += frame_bits_worst_case(len(msg.data))
-        try:
-            d = self.codec.decode(msg)
-        except FrameError:
-            self.undecodable += 1
-            return
-        self.by_name[d.name] = self.by_name.get(d.name, 0) + 1
-        s = d.signals
-        if d.name == "PLANT_TrackEncoders":
-            raw = (int(s["CountA"]), int(s["CountB"]), int(s["CountC"]))
-            if self._raw is not None:
-                half = self._modulus // 2
-                self._totals = tuple(  # type: ignore[assignment]
-                    t + ((r - p + half) % self._modulus - half)
-                    for t, r, p in zip(self._totals, raw, self._raw, strict=True))
-            else:
-                self._totals = raw
-            self._raw = raw
-        elif d.name == "SIM_TruthBody":
-            self._truth = (float(s["Position"]), float(s["Speed"]))
-        elif d.name == "SIM_TruthSlip":
-            self._slip = (float(s["SlipA"]), float(s["SlipB"]), float(s["SlipC"]))
-        elif d.name == "PLANT_Springs":
-            self._springs = (float(s["CompressionA"]), float(s["CompressionB"]),
-                             float(s["CompressionC"]))
-        elif d.name == "PLANT_MotorEncoder":
-            self._current_a = float(s["MotorCurrent"])
-        elif d.name == "FW_MotorCommand":
-            if self.drive_start_s is None and int(s["Mode"]) == 1:
-                self.drive_start_s = self._sync_time_s if self.sample_on == "SIM_Sync" \
-                    else msg.timestamp
-        elif d.name == "SIM_Sync":
-            self._sync_time_s = float(s["SimTime"])
-        if d.name != self.sample_on:
-            return
-        truth = self._truth
-        if truth is None:
-            if self.sample_on != "PLANT_TrackEncoders":
-                return
-            # the robot's frames only: no position, speed or slip
-            truth, self._slip = (math.nan, math.nan), (math.nan, math.nan, math.nan)
-        ser = self.series
-        ser.time_s.append(float(s["SimTime"]) if d.name == "SIM_Sync" else msg.timestamp)
-        ser.position_mm.append(truth[0])
-        ser.speed_mm_s.append(truth[1])
-        ser.counts.append(self._totals)
-        ser.slip.append(self._slip)
-        ser.compression_mm.append(self._springs)
-        ser.current_a.append(self._current_a)
-
-
 def _per_track(values: Any) -> dict[str, float]:
     return {name: round(float(v), 4) for name, v in zip(TRACKS, values, strict=True)}
-
-
-#: Start-up ends once the mean track speed over this many cycles reaches
-#: STARTUP_FRACTION of the target (the firmware's ramp and the speed loop settling).
-STARTUP_WINDOW_CYCLES = 10
-STARTUP_FRACTION = 0.995
-
-
-def startup_end_index(counts: np.ndarray, t: np.ndarray, mm_per_count: float,
-                      target_mm_s: float) -> int:
-    """First cycle at which the robot runs at its commanded speed (see README)."""
-    n = STARTUP_WINDOW_CYCLES
-    if len(t) <= n:
-        return 0
-    mean_counts = counts.mean(axis=1)
-    speed = (mean_counts[n:] - mean_counts[:-n]) * mm_per_count / (t[n:] - t[:-n])
-    reached = np.nonzero(np.abs(speed) >= STARTUP_FRACTION * abs(target_mm_s))[0]
-    return int(reached[0]) + n if reached.size else 0
 
 
 def section_rows(collector: ReportCollector, network: Network, params: RobotParams,
@@ -281,3 +166,58 @@ def format_realtime(report: dict[str, Any]) -> str:
             f"  {rt['missed_commands']} periods without a new command, {rt['overruns']} "
             f"loop overruns, real-time scheduling "
             f"{'yes' if rt['realtime_scheduling'] else 'no'}, {rt['sim_sync_frames']} SIM_Sync")
+
+
+def build_report(scenario: Scenario, setup: RunSetup, outcome: str,
+                 first_command_s: float | None, firmware: FirmwareOutcome,
+                 wall: float) -> dict[str, Any]:
+    """The report, from the recorded frames; ``wall_time_s`` and ``real_time_factor``
+    are its only wall-clock entries."""
+    network, params, plant = setup.network, setup.params, setup.plant
+    collector, estimation = setup.collector, setup.estimation
+    travel, theory_time = setup.limits.travel_mm, setup.limits.theory_time_s
+    # the traverse runs from the cycle the firmware entered RUNNING (its first drive
+    # command, after the standstill calibration hold), else from the first speed command
+    start = collector.drive_start_s if collector.drive_start_s is not None else \
+        (first_command_s or 0.0)
+    traverse = plant.time_s - start
+    sim_time = plant.time_s
+    report: dict[str, Any] = {
+        "scenario": network.name,
+        "network_file": str(network.source) if network.source else None,
+        "orientation_deg": scenario.orientation_deg,
+        "differential": scenario.differential,
+        "seed": scenario.seed,
+        "outcome": outcome,
+        "target_speed_mm_s": round(scenario.target, 4),
+        "traverse_time_s": round(traverse, 3),
+        "traverse_start_s": round(start, 3),
+        "theory_traverse_time_s": round(theory_time, 3),
+        "traverse_time_error_percent": round((traverse - theory_time) / theory_time * 100.0, 3),
+        "travel_mm": round(travel, 2),
+        "final_position_mm": round(plant.state.position_mm, 2),
+        "sections": section_rows(collector, network, params, scenario.orientation_deg,
+                                 scenario.target),
+        "bus": {
+            "frames": collector.frames,
+            "frames_per_s": round(collector.frames / sim_time, 2) if sim_time else 0.0,
+            "load_percent_500k": round(collector.bits / sim_time / 500_000 * 100.0, 3)
+            if sim_time else 0.0,
+            "by_message": dict(sorted(collector.by_name.items())),
+        },
+        "firmware": {
+            "final_state": firmware.state.value,
+            "fault": firmware.fault.value,
+            "rejected_frames": firmware.counters.rejected,
+        },
+        **report_provenance(params, setup.codec.path),
+        "estimation": estimation_metrics(estimation, params, scenario.target, network),
+        **(robot_frames_report(collector, params, scenario.target)
+           if scenario.robot_frames_only else {}),
+        "sim_time_s": round(sim_time, 3),
+        "wall_time_s": round(wall, 3),
+        "real_time_factor": round(sim_time / wall, 2) if wall > 0 else None,
+    }
+    return report
+
+

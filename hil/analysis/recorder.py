@@ -1,7 +1,7 @@
 """Where every frame of a run goes: the log writer, and the report collectors.
 
 Frames are stamped with simulated time by the clock owner (the plant node) before they
-get here, so a log written here is the same bytes for the same seed (hil.logfiles).
+get here, so a log written here is the same bytes for the same seed (hil.analysis.logfiles).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from typing import Protocol
 
 import can
 
-from hil.logfiles import LOG_CHANNEL, LogWriter
+from hil.analysis.logfiles import LOG_CHANNEL, LogWriter
 
 __all__ = ["LOG_CHANNEL", "FrameSink", "Recorder", "open_log"]
 
@@ -22,7 +22,7 @@ class FrameSink(Protocol):
 
 
 def open_log(path: Path) -> LogWriter:
-    """A run's log writer, format by suffix (see :mod:`hil.logfiles`)."""
+    """A run's log writer, format by suffix (see :mod:`hil.analysis.logfiles`)."""
     return LogWriter(path)
 
 

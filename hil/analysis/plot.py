@@ -20,7 +20,7 @@ from inpipe.errors import ConfigError
 from sim_plant.params import TRACKS
 
 if TYPE_CHECKING:
-    from hil.lockstep import RunResult
+    from hil.scenario import RunResult
 
 #: Window of the speed estimate from encoder counts in the plot.
 SPEED_WINDOW_CYCLES = 5

@@ -1,0 +1,131 @@
+"""The single-process lockstep run: plant, host and firmware on one python-can channel.
+
+Each cycle: the plant sends its sensor frames, the truth frames and SIM_Sync; the host
+answers the SYNC when its command is due; the firmware handles everything received and
+runs its control step on the SYNC, ending with its motor command; the plant records all
+of it, takes the motor command for this cycle and integrates one period. Simulated time
+only: the same seed gives the same frames, byte for byte.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from dbc import Codec
+from firmware_model.firmware import State
+from hil.analysis.report import build_report
+from hil.buses import DEFAULT_INTERFACE, fresh_virtual_channel, open_node_bus
+from hil.faults.injector import FaultInjector, FaultyBus
+from hil.faults.plan import FaultPlan
+from hil.nodes import HostNode
+from hil.runners.drivers import LockstepDriver
+from hil.runners.safestop import CycleEnd, FaultWatch, safety_figures
+from hil.scenario import (
+    Progress,
+    RunResult,
+    RunSetup,
+    Scenario,
+    make_firmware,
+    make_plant_node,
+    prepare_run,
+)
+from inpipe.errors import WaitTimeoutError
+from sim_plant import DriveInput
+
+
+def run_lockstep(
+    scenario: Scenario,
+    *,
+    interface: str = DEFAULT_INTERFACE,
+    channel: str | None = None,
+    log_path: Path | None = None,
+    codec: Codec | None = None,
+    progress: Progress | None = None,
+    bitrate: int | None = None,
+) -> RunResult:
+    """Run ``scenario`` to its end in lockstep and return the report (``bitrate`` goes
+    to the interfaces that set one). The log replaces ``log_path`` only when the run
+    ends; a run that raises leaves an existing file there as it was."""
+    setup = prepare_run(scenario, codec, log_path)
+    try:
+        return _run_lockstep(scenario, setup, interface, channel, progress, bitrate)
+    except BaseException:
+        setup.recorder.abort()
+        raise
+
+
+def _run_lockstep(scenario: Scenario, setup: RunSetup, interface: str, channel: str | None,
+                  progress: Progress | None, bitrate: int | None) -> RunResult:
+    codec, network, params, plant, period = (setup.codec, setup.network, setup.params,
+                                             setup.plant, setup.period)
+    collector, recorder = setup.collector, setup.recorder
+    if interface == "virtual" and channel is None:
+        channel = fresh_virtual_channel()
+    buses: list[can.BusABC] = [open_node_bus(node, codec, interface, channel, bitrate,
+                                             receive_own_messages=False)
+                               for node in ("PLANT", "HOST", "FW")]
+    injector = None
+    if scenario.faults is not None:  # own RNG stream: the plant's noise stays the same
+        injector = FaultInjector(scenario.faults, np.random.default_rng([scenario.seed, 5]),
+                                 codec, clock=lambda: plant.time_s)
+        injector.track_receivers = interface == "virtual"
+        buses = [FaultyBus(b, injector) for b in buses]
+    #: The safe-stop rule and the truth-side safety figures, in every run.
+    watch = FaultWatch(scenario.faults or FaultPlan("none"))
+    wall0 = time.perf_counter()
+    try:
+        plant_bus, host_bus, fw_bus = buses
+        plant_node = make_plant_node(setup, scenario, plant_bus)
+        host = HostNode(host_bus, codec, scenario.target,
+                        None if scenario.faults is None else scenario.faults.disarm_at_s)
+        firmware = make_firmware(scenario, params, network, codec, fw_bus)
+        driver = LockstepDriver(firmware, fw_bus)
+        if isinstance(fw_bus, FaultyBus) and isinstance(plant_bus, FaultyBus):
+            firmware.on_accept, firmware.on_reject = fw_bus.accepted, fw_bus.rejected
+            plant_node.on_accept, plant_node.on_reject = plant_bus.accepted, plant_bus.rejected
+        travel, max_cycles = setup.limits.travel_mm, setup.limits.max_cycles
+        ends = CycleEnd(plant, travel, progress)
+
+        def safe_stopped(now: float) -> bool:
+            return watch.update(firmware, now, host)
+
+        outcome = "timeout"
+        missed = 0
+        for _ in range(max_cycles):
+            plant_node.send_cycle()
+            host.poll()
+            if injector is not None:
+                injector.driving = firmware.state in (State.RUNNING, State.STOPPING)
+            driver.poll()
+            try:
+                plant_node.wait_command(timeout_s=0.0 if interface == "virtual" else 1.0)
+                missed = 0
+            except WaitTimeoutError:
+                if scenario.faults is None:
+                    raise
+                missed += 1  # the power stage holds the last command, then brakes
+                if missed * period > params.power_stage_timeout_s:
+                    plant_node.drive = DriveInput(brake=True)
+            end = ends.close(plant_node, safe_stopped)
+            if end is not None:
+                outcome = end
+                break
+    finally:
+        for bus in buses:
+            bus.shutdown()
+    recorder.close()
+    wall = time.perf_counter() - wall0
+    report = build_report(scenario, setup, outcome, host.first_command_s, firmware, wall)
+    extra: dict[str, Any] = {}
+    report["safety"] = safety_figures(ends)
+    if injector is not None:
+        extra = watch.summary(injector, firmware, plant_node, ends)
+        report["faults"] = extra
+    return RunResult(report, collector, network, firmware, extra, setup.estimation)
+
+

@@ -1,0 +1,175 @@
+"""What a run is: the :class:`Scenario`, its set-up (seeded plant, recorder, collectors),
+its limits and its result. Every runner starts here."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import can
+import numpy as np
+
+from dbc import Codec, load_codec
+from firmware_model import Firmware
+from firmware_model.firmware import Counters, Fault, State
+from firmware_model.ports import BusPort
+from hil.analysis.estimation import EstimationCollector, estimator_config_for
+from hil.analysis.recorder import Recorder, open_log
+from hil.analysis.series import ReportCollector
+from hil.faults.plan import FaultPlan
+from hil.nodes import PlantNode
+from hil.overrides import apply_network_overrides
+from hil.wiring import control_period_s, firmware_config_from
+from inpipe.errors import ConfigError
+from sim_plant import DIFFERENTIALS, PAPER_ROBOT, Plant, RobotParams, load_network
+from sim_plant.network import Network
+
+#: The run's clocks (``--clock``).
+CLOCKS = ("sim", "wall")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything that defines a run. Defaults are the paper's scenario."""
+
+    network: str | Path = "paper"
+    orientation_deg: float = 0.0
+    differential: str = "three_output"
+    seed: int = 1
+    params: RobotParams = PAPER_ROBOT
+    target_mm_s: float | None = None  # None: the paper's 120 rpm input (50.265 mm/s)
+    #: Give up (outcome "timeout") after this many times the theoretical traverse time.
+    time_limit_factor: float = 3.0
+    #: Fit the odometer (idler) wheel and send its frame (``--no-odometer``: False).
+    odometer: bool = True
+    #: Faults injected into every node's transmissions (hil.faults); None: a clean bus.
+    faults: FaultPlan | None = None
+    #: "sim": lockstep, the plant's SIM_Sync is the clock; "wall": every node runs
+    #: free on the wall clock (hil.runners.wallclock).
+    clock: str = "sim"
+    #: Put only what the robot sends on the bus (no SIM_* frame); wall clock only.
+    robot_frames_only: bool = False
+    #: Give the firmware the pipe map for map-matched localisation (``--no-map``: False).
+    map_matching: bool = True
+
+    def validate(self) -> None:
+        if self.clock not in CLOCKS:
+            raise ConfigError(f"unknown clock {self.clock!r} (choose from {', '.join(CLOCKS)})")
+        if self.robot_frames_only and self.clock != "wall":
+            raise ConfigError("robot frames only needs the wall clock (--clock wall): "
+                              "lockstep runs on SIM_Sync")
+        if self.faults is not None and self.clock != "sim":
+            raise ConfigError("fault plans run in lockstep only (--clock sim)")
+        if self.differential not in DIFFERENTIALS:
+            raise ConfigError(f"unknown differential {self.differential!r} "
+                              f"(choose from {', '.join(DIFFERENTIALS)})")
+        if not math.isfinite(self.orientation_deg):
+            raise ConfigError(f"orientation must be a finite angle in degrees, "
+                              f"got {self.orientation_deg}")
+
+    @property
+    def target(self) -> float:
+        return self.params.nominal_track_speed_mm_s if self.target_mm_s is None \
+            else self.target_mm_s
+
+
+@dataclass
+class RunResult:
+    report: dict[str, Any]
+    collector: ReportCollector
+    network: Network
+    firmware: Firmware
+    extra: dict[str, Any] = field(default_factory=dict)
+    #: The firmware's estimates against the truth, cycle by cycle (the plot's panels).
+    estimation: EstimationCollector | None = None
+
+
+Progress = Callable[[float, float], None]  # (fraction of travel done, sim time)
+
+
+@dataclass
+class RunSetup:
+    """What a run's plant side is made of, before any bus is opened."""
+
+    codec: Codec
+    network: Network
+    params: RobotParams
+    plant: Plant
+    period: float
+    collector: ReportCollector
+    estimation: EstimationCollector
+    recorder: Recorder
+    limits: RunLimits
+
+
+class FirmwareOutcome(Protocol):
+    """What the report needs of the firmware: a :class:`Firmware`, or (separate
+    processes) its last state as seen on the bus."""
+
+    @property
+    def state(self) -> State: ...
+
+    @property
+    def fault(self) -> Fault: ...
+
+    @property
+    def counters(self) -> Counters: ...
+
+
+def prepare_run(scenario: Scenario, codec: Codec | None, log_path: Path | None) -> RunSetup:
+    """The seeded plant, the recorder (log writer and report collectors) of a run."""
+    scenario.validate()
+    codec = codec or load_codec()
+    network = load_network(scenario.network)
+    params = apply_network_overrides(scenario.params, network).validate()
+    rng = np.random.default_rng(scenario.seed)
+    plant = Plant(params, network, scenario.orientation_deg % 360.0, scenario.differential,
+                  rng)
+    period = control_period_s(codec)
+    log = open_log(log_path) if log_path is not None else None
+    wall = scenario.clock == "wall"
+    collector = ReportCollector(codec, sample_on=(
+        "SIM_Sync" if not wall else
+        "PLANT_TrackEncoders" if scenario.robot_frames_only else "SIM_TruthSlip"))
+    estimation = EstimationCollector(codec, "PLANT_MotorEncoder" if wall else "SIM_Sync")
+    recorder = Recorder([collector, estimation], log)
+    return RunSetup(codec, network, params, plant, period, collector, estimation, recorder,
+                    run_limits(scenario, plant, period))
+
+
+def make_plant_node(setup: RunSetup, scenario: Scenario, plant_bus: can.BusABC) -> PlantNode:
+    plant_node = PlantNode(setup.plant, plant_bus, setup.codec, setup.period, setup.recorder)
+    plant_node.odometer = scenario.odometer
+    return plant_node
+
+
+def make_firmware(scenario: Scenario, params: RobotParams, network: Network, codec: Codec,
+                  fw_bus: BusPort) -> Firmware:
+    """The firmware as a run configures it (calibration and estimator from the plant's
+    parameters and network)."""
+    estimator = estimator_config_for(params, network, scenario.differential,
+                                     scenario.map_matching)
+    return Firmware(fw_bus, firmware_config_from(
+        params, codec, scenario.differential, scenario.odometer, estimator=estimator), codec)
+
+
+@dataclass(frozen=True)
+class RunLimits:
+    """How far a run goes and how long it may take."""
+
+    travel_mm: float
+    theory_time_s: float
+    max_cycles: int
+
+
+def run_limits(scenario: Scenario, plant: Plant, period: float) -> RunLimits:
+    """Travel, theoretical traverse time and the cycle limit of a run."""
+    travel = plant.end_mm - plant.start_mm
+    theory_time = travel / scenario.target
+    max_cycles = int(scenario.time_limit_factor * theory_time / period) + 100
+    return RunLimits(travel, theory_time, max_cycles)
+
+
