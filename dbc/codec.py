@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -288,9 +288,6 @@ class Codec:
         data[1] = (data[1] & 0xF0) | (counter % COUNTER_MODULO)
         p01.e2e_p01_protect(data, info.e2e_data_id, increment_counter=False)
         return bytes(data)
-
-    def decode_all(self, frames: Iterable[can.Message]) -> list[Decoded]:
-        return [self.decode(f) for f in frames]
 
 
 @cache

@@ -70,7 +70,6 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 
 from dbc import Codec, Decoded
@@ -292,6 +291,8 @@ class SlipEstimator:
     def __init__(self, config: EstimatorConfig) -> None:
         cfg = config
         self.config = cfg
+        from filterpy.kalman import ExtendedKalmanFilter  # scipy: only where a filter runs
+
         self.ekf = ExtendedKalmanFilter(dim_x=DIM_X, dim_z=7)
         x = np.zeros((DIM_X, 1))
         self.ekf.x = x

@@ -14,7 +14,7 @@ from dbc import load_codec
 from firmware_model.firmware import Fault
 from hil.buses import fresh_virtual_channel, open_bus
 from hil.cli import build_parser
-from hil.cli.run import scenario_from_args
+from hil.cli.options import scenario_from_args
 from hil.nodes import HostNode
 from hil.runners.lockstep import run_lockstep
 from hil.runners.processes import (

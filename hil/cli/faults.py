@@ -7,10 +7,10 @@ import sys
 from typing import Any
 
 from dbc import load_codec
-from hil.cli.options import output_path
-from hil.cli.run import _check_writable, write_json_atomic
+from hil.cli.options import output_path, write_json_atomic
 from hil.faults.campaign import format_campaign, run_campaign
-from hil.faults.plan import CAMPAIGN_PLANS, load_plan
+from hil.faults.plan import BUILTIN_PLANS, load_plan
+from hil.outputs import check_writable
 from hil.scenario import Scenario
 from inpipe.errors import ConfigError
 
@@ -33,7 +33,7 @@ def add_subparser(subparsers: Any) -> None:
         description="Run the traverse once per fault plan (built-in names or plan TOML "
                     "files) in lockstep on the virtual bus and print a table.")
     parser.add_argument("plans", nargs="*", metavar="PLAN",
-                        help=f"fault plans (default: {' '.join(CAMPAIGN_PLANS)})")
+                        help=f"fault plans (default: {' '.join(BUILTIN_PLANS)})")
     parser.add_argument("--network", default="paper", metavar="FILE",
                         help="pipe network TOML file, or a built-in name (default: paper)")
     seeds = parser.add_mutually_exclusive_group()
@@ -49,11 +49,12 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def _do_faults(args: argparse.Namespace) -> int:
-    _check_writable(args.json)
+    if args.json is not None:
+        check_writable(args.json)
     if args.seed < 0:
         raise ConfigError(f"seed must be >= 0, got {args.seed}")
     codec = load_codec()
-    plans = [load_plan(p, codec) for p in (args.plans or CAMPAIGN_PLANS)]
+    plans = [load_plan(p, codec) for p in (args.plans or BUILTIN_PLANS)]
     rows = []
     for seed in args.seeds or [args.seed]:
         base = Scenario(network=args.network, seed=seed)

@@ -20,10 +20,10 @@ from hil.cli.options import (
     add_node_bus_options,
     add_scenario_options,
     add_serve_options,
+    check_transmit,
     node_bus_kwargs,
+    scenario_from_args,
 )
-from hil.cli.run import scenario_from_args
-from hil.cli.safety_options import check_transmit
 from hil.runners.processes import ServeTimeouts, say_stderr, serve_firmware
 from hil.scenario import make_firmware, prepare_run
 

@@ -1,14 +1,23 @@
-"""Argument types and options shared by several commands."""
+"""What several commands share: argument types, option groups, the transmit guard, the
+scenario from the options, the output checks and the JSON writer."""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import math
 from pathlib import Path
+from typing import Any
 
+from dbc import load_codec
+from hil.analysis.logfiles import log_format
 from hil.buses import DEFAULT_INTERFACE
-from hil.scenario import CLOCKS
-from sim_plant import DIFFERENTIALS
+from hil.faults.plan import BUILTIN_PLANS, load_plan
+from hil.outputs import check_writable, write_text_atomic
+from hil.scenario import CLOCKS, Scenario
+from inpipe.errors import ConfigError
+from sim_plant import DIFFERENTIALS, PAPER_ROBOT
 
 
 def angle_deg(text: str) -> float:
@@ -144,3 +153,59 @@ def add_serve_options(parser: argparse.ArgumentParser) -> None:
                         help="end once SIM_Sync has been silent for S wall seconds "
                              "(default 1); the firmware's SYNC watchdog uses the same "
                              "limit")
+
+
+#: Interfaces on which transmitting cannot reach real hardware.
+SAFE_INTERFACES = ("virtual",)
+
+
+def add_safety_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--faults", metavar="FILE|NAME", default=None,
+                        help="inject the faults of a plan TOML file or a built-in plan "
+                             f"({', '.join(BUILTIN_PLANS)})")
+    parser.add_argument("--allow-transmit", action="store_true",
+                        help="allow transmitting on a non-virtual interface")
+
+
+def check_transmit(interface: str | None, allowed: bool) -> None:
+    if interface not in SAFE_INTERFACES and not allowed:
+        raise ConfigError(f"interface {interface or '(python-can config)'} may reach real "
+                          "hardware: pass --allow-transmit to transmit on it")
+
+
+def apply_safety_options(scenario: Scenario, args: argparse.Namespace) -> Scenario:
+    """Check the transmit guard and load the fault plan, before anything is opened."""
+    check_transmit(args.interface, args.allow_transmit)
+    if args.faults is None:
+        return scenario
+    return dataclasses.replace(scenario, faults=load_plan(args.faults, load_codec()))
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """The JSON file, whole or not at all, mode 0666 less the umask (as the logs)."""
+    write_text_atomic(path, json.dumps(data, indent=2) + "\n", "JSON report")
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """The scenario of :func:`add_scenario_options`'s options (and
+    :func:`add_odometer_option`'s where the command has it)."""
+    params = PAPER_ROBOT.with_overrides(dict(args.param)) if args.param else PAPER_ROBOT
+    return Scenario(network=args.network, orientation_deg=args.orientation,
+                    differential=args.differential, seed=args.seed, params=params,
+                    odometer=not getattr(args, "no_odometer", False),
+                    clock=getattr(args, "clock", "sim"),
+                    robot_frames_only=getattr(args, "robot_frames_only", False),
+                    map_matching=not getattr(args, "no_map", False))
+
+
+def check_outputs(args: argparse.Namespace) -> None:
+    """Every output path of the command checked before any work: folder, not a folder
+    itself, writable; the log's format known; the plot's suffix one matplotlib writes."""
+    plot = getattr(args, "plot", None)
+    for path, what in ((args.log, "log"), (args.json, "JSON report"), (plot, "plot")):
+        if path is not None:
+            check_writable(path, what)
+    if args.log is not None:
+        log_format(args.log)
+    if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
+        raise ConfigError(f"{plot}: plot suffix must be .png, .svg or .pdf")

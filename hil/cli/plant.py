@@ -19,12 +19,14 @@ from hil.cli.options import (
     add_node_bus_options,
     add_odometer_option,
     add_scenario_options,
+    check_outputs,
+    check_transmit,
     node_bus_kwargs,
     output_path,
     positive_seconds,
+    scenario_from_args,
+    write_json_atomic,
 )
-from hil.cli.run import check_outputs, scenario_from_args, write_json_atomic
-from hil.cli.safety_options import check_transmit
 from hil.runners.processes import PlantTimeouts, run_plant
 from inpipe.errors import ConfigError
 

@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from pathlib import Path
 from typing import Any
 
 from hil.analysis.estimation import format_estimation
-from hil.analysis.logfiles import log_format, supported_suffixes
+from hil.analysis.logfiles import supported_suffixes
 from hil.analysis.plot import require_matplotlib
 from hil.analysis.report import format_realtime, format_table
 from hil.cli.options import (
@@ -17,15 +15,16 @@ from hil.cli.options import (
     add_clock_option,
     add_map_option,
     add_odometer_option,
+    add_safety_options,
     add_scenario_options,
+    apply_safety_options,
+    check_outputs,
     output_path,
+    scenario_from_args,
+    write_json_atomic,
 )
-from hil.cli.safety_options import add_safety_options, apply_safety_options
-from hil.outputs import check_writable, write_text_atomic
 from hil.runners.lockstep import run_lockstep
-from hil.scenario import Scenario
 from inpipe.errors import ConfigError
-from sim_plant import PAPER_ROBOT
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -47,41 +46,6 @@ def add_subparser(subparsers: Any) -> None:
                         help="plot of the track speeds against time with the theory")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     parser.set_defaults(func=_do_run)
-
-
-def _check_writable(path: Path | None) -> None:
-    if path is not None:
-        check_writable(path)
-
-
-def write_json_atomic(path: Path, data: Any) -> None:
-    """The JSON file, whole or not at all, mode 0666 less the umask (as the logs)."""
-    write_text_atomic(path, json.dumps(data, indent=2) + "\n", "JSON report")
-
-
-def scenario_from_args(args: argparse.Namespace) -> Scenario:
-    """The scenario of :func:`add_scenario_options`'s options (and
-    :func:`add_odometer_option`'s where the command has it)."""
-    params = PAPER_ROBOT.with_overrides(dict(args.param)) if args.param else PAPER_ROBOT
-    return Scenario(network=args.network, orientation_deg=args.orientation,
-                    differential=args.differential, seed=args.seed, params=params,
-                    odometer=not getattr(args, "no_odometer", False),
-                    clock=getattr(args, "clock", "sim"),
-                    robot_frames_only=getattr(args, "robot_frames_only", False),
-                    map_matching=not getattr(args, "no_map", False))
-
-
-def check_outputs(args: argparse.Namespace) -> None:
-    """Every output path of the command checked before any work: folder, not a folder
-    itself, writable; the log's format known; the plot's suffix one matplotlib writes."""
-    plot = getattr(args, "plot", None)
-    for path, what in ((args.log, "log"), (args.json, "JSON report"), (plot, "plot")):
-        if path is not None:
-            check_writable(path, what)
-    if args.log is not None:
-        log_format(args.log)
-    if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
-        raise ConfigError(f"{plot}: plot suffix must be .png, .svg or .pdf")
 
 
 def _do_run(args: argparse.Namespace) -> int:

@@ -267,12 +267,11 @@ def builtin_plan(name: str, codec: Codec, start_s: float = FAULT_START_S) -> Fau
                           f"(built-in: {', '.join(BUILTIN_PLANS)})") from None
 
 
+#: Every built-in plan, in the order the campaign (``inpipe faults``) runs them.
 BUILTIN_PLANS = ("none", "drop5-flip1", "host-silence", "sensor-silence", "babbling",
                  "jitter", "replay-host", "frozen-encoder", "frozen-shaft-value",
                  "frozen-track-value", "replay-encoder-old", "replay-host-arm", "lost-disarm",
                  "babbling-intermittent", "babbling-40", "can-fd")
-#: The campaign's default matrix: every built-in plan.
-CAMPAIGN_PLANS = BUILTIN_PLANS
 
 
 def with_start(plan: FaultPlan, start_s: float) -> FaultPlan:

@@ -41,11 +41,11 @@ import can
 
 from dbc import Codec
 from firmware_model import Firmware
-from firmware_model.firmware import Counters, Fault, State
+from firmware_model.firmware import Fault
 from hil.analysis.report import build_report
 from hil.nodes import HostNode
 from hil.runners.drivers import LockstepDriver, MonotonicClock, SyncConfig
-from hil.runners.safestop import CycleEnd, safety_figures
+from hil.runners.safestop import CycleEnd, FirmwareWatch, safety_figures
 from hil.scenario import (
     FirmwareOutcome,
     Progress,
@@ -53,65 +53,15 @@ from hil.scenario import (
     make_plant_node,
     prepare_run,
 )
-from inpipe.errors import FrameError, WaitTimeoutError
+from inpipe.errors import WaitTimeoutError
 from sim_plant import DriveInput
 
 Say = Callable[[str], None]
-
-#: A plant run ends as a safe stop once the firmware's heartbeat has shown FAULT this long
-#: (simulated seconds).
-SAFE_STOP_SETTLE_S = 2.0
-
 
 def say_stderr(prog: str) -> Say:
     def say(text: str) -> None:
         print(f"{prog}: {text}", file=sys.stderr, flush=True)
     return say
-
-
-@dataclass
-class FirmwareWatch:
-    """The firmware as the plant sees it on the bus: a recorder sink that follows
-    FW_Heartbeat (state, fault), FW_Status (rejected frames) and the host's first
-    speed command. It stands in for the firmware object in the report."""
-
-    codec: Codec
-    state: State = State.BOOT
-    fault: Fault = Fault.NONE
-    counters: Counters = field(default_factory=Counters)
-    first_command_s: float | None = None
-    fault_since_s: float | None = None
-    cycle_time_s: float = 0.0
-    _ids: dict[int, str] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        self._ids = {self.codec.info(n).frame_id: n
-                     for n in ("FW_Heartbeat", "FW_Status", "HOST_Command")}
-        self._states = self.codec.choices("FW_Heartbeat", "State")
-        self._faults = self.codec.choices("FW_Heartbeat", "Fault")
-
-    def on_message_received(self, msg: can.Message) -> None:
-        if msg.arbitration_id not in self._ids:
-            return
-        try:
-            d = self.codec.decode(msg)
-        except FrameError:
-            return
-        if d.name == "FW_Heartbeat":
-            self.state = State(self._states.get(int(d.signals["State"]), "BOOT"))
-            self.fault = Fault(self._faults.get(int(d.signals["Fault"]), "NONE"))
-        elif d.name == "FW_Status":
-            self.counters = Counters(rejected_decode=int(d.signals["RejectedFrames"]))
-        elif self.first_command_s is None and float(d.signals["TargetSpeed"]) != 0.0:
-            self.first_command_s = self.cycle_time_s
-
-    def safe_stopped(self, now_s: float) -> bool:
-        if self.state is not State.FAULT:
-            self.fault_since_s = None
-            return False
-        if self.fault_since_s is None:
-            self.fault_since_s = now_s
-        return now_s - self.fault_since_s >= SAFE_STOP_SETTLE_S
 
 
 @dataclass(frozen=True)

@@ -5,16 +5,38 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
+import can
+
+from dbc import Codec
 from firmware_model import Firmware
-from firmware_model.firmware import State
+from firmware_model.firmware import Counters, Fault, State
 from hil.faults.injector import FaultInjector
 from hil.faults.plan import FaultPlan
 from hil.nodes import HostNode, PlantNode
 from hil.scenario import Progress
+from inpipe.errors import FrameError
 from sim_plant import Plant
+
+
+@dataclass
+class SafeStopRule:
+    """A run ends as a safe stop once the firmware has been in FAULT for ``settle_s`` of
+    simulated time, or, after the operator's DISARM, stopped in IDLE or FAULT that long.
+    Every runner applies this one rule."""
+
+    settle_s: float = 2.0
+    _since: float | None = None
+
+    def update(self, now_s: float, state: State, disarmed: bool) -> bool:
+        """Whether the run ends as a safe stop at ``now_s``."""
+        if state is State.FAULT or (disarmed and state is State.IDLE):
+            self._since = now_s if self._since is None else self._since
+            return now_s - self._since >= self.settle_s
+        self._since = None
+        return False
 
 
 @dataclass
@@ -69,16 +91,12 @@ class FaultWatch:
     """Follows the firmware's state and the plant's true motion during a faulted run
     (simulated time only)."""
 
-    #: A run ends as a safe stop once the firmware has been in FAULT this long (or, after
-    #: the operator's DISARM, stopped in IDLE or FAULT this long).
-    SETTLE_S = 2.0
-
     def __init__(self, plan: FaultPlan) -> None:
         self.plan = plan
         self.was_running = False
         self.left_running_s: float | None = None
         self.last_host_s: float | None = None
-        self.fault_since: float | None = None
+        self.rule = SafeStopRule()
         self.fault: str = "NONE"
         self.fault_latched_s: float | None = None
         self.drove_without_arm = False
@@ -99,11 +117,7 @@ class FaultWatch:
             self.fault = firmware.fault.value
         self._host_before = firmware.last_host_command_s
         disarmed = self.plan.disarm_at_s is not None and now >= self.plan.disarm_at_s
-        if state == "FAULT" or (disarmed and state == "IDLE"):
-            self.fault_since = now if self.fault_since is None else self.fault_since
-            return now - self.fault_since >= self.SETTLE_S
-        self.fault_since = None
-        return False
+        return self.rule.update(now, firmware.state, disarmed)
 
     def _drive_check(self, firmware: Firmware, host: HostNode) -> None:
         """Whether the motor began to drive when the operator's last action was not an
@@ -148,3 +162,43 @@ class FaultWatch:
             "final_state": firmware.state.value,
             "final_fault": firmware.fault.value,
         }
+
+
+@dataclass
+class FirmwareWatch:
+    """The firmware as the plant sees it on the bus: a recorder sink that follows
+    FW_Heartbeat (state, fault), FW_Status (rejected frames) and the host's first
+    speed command. It stands in for the firmware object in the report."""
+
+    codec: Codec
+    state: State = State.BOOT
+    fault: Fault = Fault.NONE
+    counters: Counters = field(default_factory=Counters)
+    first_command_s: float | None = None
+    rule: SafeStopRule = field(default_factory=lambda: SafeStopRule())
+    cycle_time_s: float = 0.0
+    _ids: dict[int, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self._ids = {self.codec.info(n).frame_id: n
+                     for n in ("FW_Heartbeat", "FW_Status", "HOST_Command")}
+        self._states = self.codec.choices("FW_Heartbeat", "State")
+        self._faults = self.codec.choices("FW_Heartbeat", "Fault")
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.arbitration_id not in self._ids:
+            return
+        try:
+            d = self.codec.decode(msg)
+        except FrameError:
+            return
+        if d.name == "FW_Heartbeat":
+            self.state = State(self._states.get(int(d.signals["State"]), "BOOT"))
+            self.fault = Fault(self._faults.get(int(d.signals["Fault"]), "NONE"))
+        elif d.name == "FW_Status":
+            self.counters = Counters(rejected_decode=int(d.signals["RejectedFrames"]))
+        elif self.first_command_s is None and float(d.signals["TargetSpeed"]) != 0.0:
+            self.first_command_s = self.cycle_time_s
+
+    def safe_stopped(self, now_s: float) -> bool:
+        return self.rule.update(now_s, self.state, disarmed=False)

@@ -47,8 +47,7 @@ from hil.runners.drivers import (
     percentiles_ms,
     realtime_scheduling,
 )
-from hil.runners.processes import FirmwareWatch
-from hil.runners.safestop import CycleEnd, FaultWatch, safety_figures
+from hil.runners.safestop import CycleEnd, FaultWatch, FirmwareWatch, safety_figures
 from hil.scenario import (
     Progress,
     RunResult,
