@@ -67,7 +67,7 @@ step: several times the cost on a motor-driver MCU for no accuracy the sensors c
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -102,17 +102,9 @@ _MAX_SLIP = 0.9
 _SPEED_GROUPS = ("A", "B", "C", "shaft", "odometer")
 #: Chi-square quantiles at 99.9 % for 1, 2 and 3 degrees of freedom (the gate).
 _CHI2_GATE = {1: 10.828, 2: 13.816, 3: 16.266}
-
-
-@dataclass
-class _Group:
-    """One sensor's measurement rows: values, predictions, Jacobian rows, variances."""
-
-    name: str
-    z: list[float]
-    hx: list[float]
-    rows: list[Array]
-    r: list[float]
+#: Most measurement rows of one step: the ZUPT or three tracks, the shaft, the gyro (2),
+#: the map (2), the odometer wheel.
+_MAX_ROWS = 10
 
 
 @dataclass(frozen=True)
@@ -138,6 +130,11 @@ class EstimatorConfig:
     curvature_walk_per_mm2: float = 1.5e-5
     curvature_walk_floor_per_mm: float = 1.0e-7
     slip_walk: float = 0.0035
+    #: Without a speed reference (no odometer wheel) and with the robot's contact wholly
+    #: in mapped straight pipe, the slips walk this fraction of ``slip_walk``: the
+    #: common-mode slip cannot be observed there, and freely walking differential slips
+    #: drag it (and the speed) off by 2-3 % within seconds (docs/map-straight-slip-walk.md).
+    unreferenced_slip_walk_fraction: float = 0.3
     #: Slips are random walks with a weak pull to zero (first-order Gauss-Markov with
     #: this correlation time): it decides the direction the encoders cannot (a
     #: constant curvature offset looks like a fixed pattern of slips), see above.
@@ -240,6 +237,10 @@ class Measurements:
     #: odometer wheel this period): a zero-velocity update (ZUPT) replaces the speed
     #: measurements, see :meth:`SlipEstimator.step`.
     standstill: bool = False
+    #: No speed reference (no odometer wheel fitted) and the robot's contact wholly in
+    #: straight pipe by the map: the slips walk less
+    #: (``EstimatorConfig.unreferenced_slip_walk_fraction``).
+    straight_unreferenced: bool = False
 
 
 @dataclass(frozen=True)
@@ -286,7 +287,11 @@ def _units(roll_deg: float) -> tuple[float, float]:
 
 
 class SlipEstimator:
-    """The EKF itself (filterpy's ExtendedKalmanFilter), on physical measurements."""
+    """The EKF itself (filterpy's ExtendedKalmanFilter), on physical measurements.
+
+    A step's measurement rows are written into preallocated buffers (``H`` at most
+    ``_MAX_ROWS`` x 9, ``z``, ``h(x)``, ``R``'s diagonal) and gated and used as one batch;
+    F and Q are cached per period length, Q's curvature walk set in place."""
 
     def __init__(self, config: EstimatorConfig) -> None:
         cfg = config
@@ -315,29 +320,49 @@ class SlipEstimator:
         q[_S:_S + 3] = cfg.gate_slip_std ** 2
         self._gate_q_diag = q
         self._eye = np.eye(DIM_X)
+        self._speed_lost = 0  # consecutive steps with every speed measurement rejected
+        self._process_cache: dict[tuple[float, bool, bool], tuple[Array, Array]] = {}
+        # -- constants of the measurement model, and its buffers (filled each step) --------
+        self._sprocket_mm = cfg.sprocket_mm_per_count
+        self._odometer_mm = cfg.odometer_mm_per_count
+        rs = cfg.sprocket_diameter_mm / 2.0
+        self._shaft_mm = cfg.shaft_rad_per_count * rs / cfg.differential_ratio
+        self._zupt_var = cfg.zupt_speed_std_mm_s ** 2
+        self._gyro_var = cfg.gyro_noise_rad_s ** 2
+        self._curv_floor2 = cfg.curvature_walk_floor_per_mm ** 2
+        self._noise_cache: dict[tuple[float, float, int], float] = {}
+        self._third = np.full(3, 1.0 / 3.0)
+        self._track_rows = np.zeros((3, DIM_X))
+        self._track_pred = np.zeros(3)
+        self._hbuf = np.zeros((_MAX_ROWS, DIM_X))
+        self._zbuf = np.zeros(_MAX_ROWS)
+        self._hxbuf = np.zeros(_MAX_ROWS)
+        self._rbuf = np.zeros(_MAX_ROWS)
+        #: The step's measurement groups: (name, first row, rows).
+        self._groups: list[tuple[str, int, int]] = []
         self._hp: Array = np.zeros((0, DIM_X))
         self._hph: Array = np.zeros((0, 0))
-        self._keep = np.zeros(0, dtype=bool)
-        self._speed_lost = 0  # consecutive steps with every speed measurement rejected
-        self._process_cache: dict[tuple[float, bool], tuple[Array, Array]] = {}
+        self._y: Array = np.zeros(0)
 
     # -- model -----------------------------------------------------------------------
-    def _predict(self, dt: float, standstill: bool = False) -> None:
+    def _predict(self, dt: float, standstill: bool = False,
+                 straight_unreferenced: bool = False) -> None:
         ekf = self.ekf
-        f, q = self._process(dt, standstill)
-        v = float(ekf.x[_V, 0])
+        f, q = self._process(dt, standstill, straight_unreferenced and not standstill)
         if not standstill:  # the curvature walks with the distance travelled
-            cfg = self.config
-            q = q.copy()
-            q[_C1, _C1] = q[_C2, _C2] = (cfg.curvature_walk_per_mm2 * abs(v) * dt) ** 2 + \
-                cfg.curvature_walk_floor_per_mm ** 2
+            v = float(ekf.x[_V, 0])
+            q[_C1, _C1] = q[_C2, _C2] = \
+                (self.config.curvature_walk_per_mm2 * abs(v) * dt) ** 2 + self._curv_floor2
         ekf.F = f
         ekf.Q = q
         ekf.predict()
 
-    def _process(self, dt: float, standstill: bool) -> tuple[Array, Array]:
-        """F and Q (without the curvature walk) for a period of ``dt``, cached."""
-        key = (dt, standstill)
+    def _process(self, dt: float, standstill: bool,
+                 straight_unreferenced: bool = False) -> tuple[Array, Array]:
+        """F and Q for a period of ``dt``, cached (the moving Q's curvature walk is set in
+        place by :meth:`_predict` each step); ``straight_unreferenced``: the slips' walk
+        reduced (:attr:`Measurements.straight_unreferenced`)."""
+        key = (dt, standstill, straight_unreferenced)
         cached = self._process_cache.get(key)
         if cached is not None:
             return cached
@@ -355,8 +380,10 @@ class SlipEstimator:
         q[_D, _D] = q_v * dt * dt
         q[_D, _V] = q[_V, _D] = q_v * dt
         q[_V, _V] = q_v
+        walk = cfg.slip_walk * (cfg.unreferenced_slip_walk_fraction
+                                if straight_unreferenced else 1.0)
         for j in range(3):
-            q[_S + j, _S + j] = 0.0 if standstill else cfg.slip_walk ** 2
+            q[_S + j, _S + j] = 0.0 if standstill else walk ** 2
         q[_BY, _BY] = q[_BZ, _BZ] = cfg.gyro_bias_walk_rad_s ** 2
         if len(self._process_cache) > 8:  # a real-time clock's periods all differ
             self._process_cache.clear()
@@ -367,24 +394,47 @@ class SlipEstimator:
         """Variance of a count speed over ``periods`` control periods taken as this
         period's mean speed: quantisation (``count_quantisation_var``) over the span,
         model error, and the speed's walk inside the span (the mean over n
-        periods differs from the last one's by ``q (n - 1)(2n - 1) / 6n``)."""
+        periods differs from the last one's by ``q (n - 1)(2n - 1) / 6n``). Cached."""
+        key = (mm_per_count, self._dt, periods)
+        cached = self._noise_cache.get(key)
+        if cached is not None:
+            return cached
         cfg = self.config
         n = max(periods, 1)
         quant = mm_per_count / (n * self._dt)
         walk = cfg.speed_walk_mm_s ** 2 * (n - 1) * (2 * n - 1) / (6.0 * n)
-        return quant * quant * cfg.count_quantisation_var + cfg.speed_model_noise_mm_s ** 2 + walk
+        value = quant * quant * cfg.count_quantisation_var + cfg.speed_model_noise_mm_s ** 2 \
+            + walk
+        if len(self._noise_cache) > 32:
+            self._noise_cache.clear()
+        self._noise_cache[key] = value
+        return value
 
-    def _model(self, m: Measurements) -> list[_Group]:
-        """Measurement groups (one per sensor, gated one by one) for what arrived."""
-        cfg = self.config
-        x = self.ekf.x[:, 0]
-        v, c1, c2 = float(x[_V]), float(x[_C1]), float(x[_C2])
-        r = cfg.pipe_inner_radius_mm
-        groups: list[_Group] = []
-        track_rows = np.zeros((3, DIM_X))
-        track_pred = np.zeros(3)
+    def _model(self, m: Measurements) -> int:
+        """Measurement groups (one per sensor, gated one by one) for what arrived, written
+        into the row buffers; returns the number of rows."""
+        xl = self.ekf.x[:, 0].tolist()
+        v, c1, c2 = xl[_V], xl[_C1], xl[_C2]
+        r = self.config.pipe_inner_radius_mm
+        h, z, hx, var = self._hbuf, self._zbuf, self._hxbuf, self._rbuf
+        h.fill(0.0)
+        groups = self._groups
+        groups.clear()
+        tracks = m.track_speed_mm_s
+        moving = not m.standstill
+        n = 0
+        if not moving:  # ZUPT: v = 0 instead of the (all zero) encoder speeds
+            h[n, _V] = 1.0
+            z[n], hx[n], var[n] = 0.0, v, self._zupt_var
+            groups.append(("zupt", n, 1))
+            n += 1
+        # the three tracks' rows (the shaft's is their weighted sum): in place when all
+        # three measured, else in a side buffer from which the measured ones are copied
+        every = moving and tracks is not None and None not in tracks
+        track_rows = h[n:n + 3] if every else self._track_rows
+        pred = [0.0, 0.0, 0.0]
         for j, (u1, u2) in enumerate(self._track_units):
-            s = min(float(x[_S + j]), _MAX_SLIP)
+            s = min(xl[_S + j], _MAX_SLIP)
             k = 1.0 - r * (c1 * u1 + c2 * u2)
             g = 1.0 / (1.0 - s)
             row = track_rows[j]
@@ -392,62 +442,72 @@ class SlipEstimator:
             row[_C1] = -r * u1 * v * g
             row[_C2] = -r * u2 * v * g
             row[_S + j] = k * v * g * g
-            track_pred[j] = k * v * g
-        if m.standstill:  # ZUPT: v = 0 instead of the (all zero) encoder speeds
-            row = np.zeros(DIM_X)
-            row[_V] = 1.0
-            groups.append(_Group("zupt", [0.0], [v], [row], [cfg.zupt_speed_std_mm_s ** 2]))
-        if m.track_speed_mm_s is not None and not m.standstill:
-            noise = {n: self._span_noise(cfg.sprocket_mm_per_count, n)
-                     for n in set(m.track_periods)}
-            for j, speed in enumerate(m.track_speed_mm_s):
+            pred[j] = k * v * g
+        track_pred = self._track_pred
+        track_pred[:] = pred
+        if every:
+            periods = m.track_periods
+            z[n:n + 3] = tracks
+            hx[n:n + 3] = pred
+            if periods[0] == periods[1] == periods[2]:
+                var[n:n + 3] = self._span_noise(self._sprocket_mm, periods[0])
+            else:
+                var[n:n + 3] = [self._span_noise(self._sprocket_mm, p) for p in periods]
+            groups += (("A", n, 1), ("B", n + 1, 1), ("C", n + 2, 1))
+            n += 3
+        elif tracks is not None and moving:
+            for j, speed in enumerate(tracks):
                 if speed is not None:
-                    groups.append(_Group(TRACK_NAMES[j], [speed], [float(track_pred[j])],
-                                         [track_rows[j]], [noise[m.track_periods[j]]]))
-        if m.shaft_speed_mm_s is not None and not m.standstill:
-            rs = cfg.sprocket_diameter_mm / 2.0
-            groups.append(_Group(
-                "shaft", [m.shaft_speed_mm_s], [float(self._weights @ track_pred)],
-                [self._weights @ track_rows],
-                [self._span_noise(cfg.shaft_rad_per_count * rs / cfg.differential_ratio,
-                                  m.shaft_periods)]))
+                    h[n] = track_rows[j]
+                    z[n], hx[n] = speed, pred[j]
+                    var[n] = self._span_noise(self._sprocket_mm, m.track_periods[j])
+                    groups.append((TRACK_NAMES[j], n, 1))
+                    n += 1
+        if m.shaft_speed_mm_s is not None and moving:
+            np.matmul(self._weights, track_rows, out=h[n])
+            z[n], hx[n] = m.shaft_speed_mm_s, float(self._weights @ track_pred)
+            var[n] = self._span_noise(self._shaft_mm, m.shaft_periods)
+            groups.append(("shaft", n, 1))
+            n += 1
         if m.gyro_yz_rad_s is not None:
-            gy = np.zeros(DIM_X)
-            gy[_V], gy[_C2], gy[_BY] = -c2, -v, 1.0
-            gz = np.zeros(DIM_X)
-            gz[_V], gz[_C1], gz[_BZ] = c1, v, 1.0
-            groups.append(_Group("gyro", list(m.gyro_yz_rad_s),
-                                 [-v * c2 + float(x[_BY]), v * c1 + float(x[_BZ])],
-                                 [gy, gz], [cfg.gyro_noise_rad_s ** 2] * 2))
+            h[n, _V], h[n, _C2], h[n, _BY] = -c2, -v, 1.0
+            h[n + 1, _V], h[n + 1, _C1], h[n + 1, _BZ] = c1, v, 1.0
+            z[n], z[n + 1] = m.gyro_yz_rad_s
+            hx[n], hx[n + 1] = -v * c2 + xl[_BY], v * c1 + xl[_BZ]
+            var[n] = var[n + 1] = self._gyro_var
+            groups.append(("gyro", n, 2))
+            n += 2
         if m.map_curvature is not None:
-            groups.extend(self._map_group(m.map_curvature, c1, c2))
-        if m.odometer_speed_mm_s is not None and not m.standstill:
+            n = self._map_rows(n, m.map_curvature, c1, c2)
+        if m.odometer_speed_mm_s is not None and moving:
             u1, u2 = self._odo_unit
             k = 1.0 - r * (c1 * u1 + c2 * u2)
-            row = np.zeros(DIM_X)
-            row[_V], row[_C1], row[_C2] = k, -r * u1 * v, -r * u2 * v
-            groups.append(_Group("odometer", [m.odometer_speed_mm_s], [k * v], [row],
-                                 [self._span_noise(cfg.odometer_mm_per_count,
-                                                   m.odometer_periods)]))
-        return groups
+            h[n, _V], h[n, _C1], h[n, _C2] = k, -r * u1 * v, -r * u2 * v
+            z[n], hx[n] = m.odometer_speed_mm_s, k * v
+            var[n] = self._span_noise(self._odometer_mm, m.odometer_periods)
+            groups.append(("odometer", n, 1))
+            n += 1
+        return n
 
-    @staticmethod
-    def _map_group(prior: tuple[float, float], c1: float, c2: float) -> list[_Group]:
+    def _map_rows(self, n: int, prior: tuple[float, float], c1: float, c2: float) -> int:
         """The map's curvature as a pseudo-measurement: ``c = 0`` in straight pipe,
         ``|c| = K`` in a bend's plateau (none while the estimate is still near 0)."""
+        h, z, hx, var = self._hbuf, self._zbuf, self._hxbuf, self._rbuf
         value, std = prior
         if value == 0.0:
-            r1 = np.zeros(DIM_X)
-            r1[_C1] = 1.0
-            r2 = np.zeros(DIM_X)
-            r2[_C2] = 1.0
-            return [_Group("map", [0.0, 0.0], [c1, c2], [r1, r2], [std * std] * 2)]
+            h[n, _C1] = h[n + 1, _C2] = 1.0
+            z[n] = z[n + 1] = 0.0
+            hx[n], hx[n + 1] = c1, c2
+            var[n] = var[n + 1] = std * std
+            self._groups.append(("map", n, 2))
+            return n + 2
         kappa = math.hypot(c1, c2)
         if kappa < 0.5 * value:
-            return []
-        row = np.zeros(DIM_X)
-        row[_C1], row[_C2] = c1 / kappa, c2 / kappa
-        return [_Group("map", [value], [kappa], [row], [std * std])]
+            return n
+        h[n, _C1], h[n, _C2] = c1 / kappa, c2 / kappa
+        z[n], hx[n], var[n] = value, kappa, std * std
+        self._groups.append(("map", n, 1))
+        return n + 1
 
     def update_distance(self, distance_mm: float, std_mm: float,
                         systematic_std_mm: float = 0.0) -> None:
@@ -460,37 +520,31 @@ class SlipEstimator:
         self.ekf.update(np.array([[distance_mm]]), self._jacobian, self._prediction,
                         R=np.array([[std_mm * std_mm]]))
 
-    def _gate(self, groups: list[_Group]) -> tuple[Array, Array, Array, Array, list[str]]:
-        """Innovation gating: a group whose squared Mahalanobis distance, against the
-        prior's innovation covariance widened by the largest plausible change in one
-        period (``gate_*``: a slip step, a speed jump), exceeds the chi-square quantile
-        at 99.9 % for its size is rejected (not used). Returns the accepted rows (H, z,
-        h(x), R's diagonal) and the names of the rejected groups."""
-        h = np.vstack([row for g in groups for row in g.rows])
-        z = np.asarray([v for g in groups for v in g.z])
-        hx = np.asarray([v for g in groups for v in g.hx])
-        r = np.asarray([v for g in groups for v in g.r])
+    def _gate(self, n: int) -> list[str]:
+        """Innovation gating of the step's ``n`` rows: a group whose squared Mahalanobis
+        distance, against the prior's innovation covariance widened by the largest
+        plausible change in one period (``gate_*``: a slip step, a speed jump), exceeds
+        the chi-square quantile at 99.9 % for its size is rejected (not used). Keeps
+        ``H P``, ``H P H^T`` and the innovations for the update; returns the names of
+        the rejected groups."""
+        h = self._hbuf[:n]
         hp = h @ self.ekf.P
-        self._hp, self._hph = hp, hp @ h.T
-        s = self._hph + (h * self._gate_q_diag) @ h.T
-        y = z - hx
-        keep = np.ones(z.size, dtype=bool)
+        hph = hp @ h.T
+        s = (hph + (h * self._gate_q_diag) @ h.T).tolist()
+        y = self._zbuf[:n] - self._hxbuf[:n]
+        self._hp, self._hph, self._y = hp, hph, y
+        yl, rl = y.tolist(), self._rbuf[:n].tolist()
         rejected: list[str] = []
-        i = 0
-        for grp in groups:
-            n = len(grp.z)
-            if n == 1:
-                d2 = y[i] * y[i] / (s[i, i] + r[i])
+        for name, i, size in self._groups:
+            if size == 1:
+                d2 = yl[i] * yl[i] / (s[i][i] + rl[i])
             else:  # the two gyro axes, or the map's two curvature components
-                a, b, c = s[i, i] + r[i], s[i, i + 1], s[i + 1, i + 1] + r[i + 1]
-                y0, y1 = y[i], y[i + 1]
+                a, b, c = s[i][i] + rl[i], s[i][i + 1], s[i + 1][i + 1] + rl[i + 1]
+                y0, y1 = yl[i], yl[i + 1]
                 d2 = (c * y0 * y0 - 2.0 * b * y0 * y1 + a * y1 * y1) / (a * c - b * b)
-            if d2 > _CHI2_GATE[n]:
-                keep[i:i + n] = False
-                rejected.append(grp.name)
-            i += n
-        self._keep = keep
-        return h[keep], z[keep], hx[keep], r[keep], rejected
+            if d2 > _CHI2_GATE[size]:
+                rejected.append(name)
+        return rejected
 
     def inflate_speed(self, std_mm_s: float) -> None:
         """Widen the speed's variance to ``std_mm_s^2`` (every speed measurement was
@@ -506,7 +560,7 @@ class SlipEstimator:
     def step(self, dt: float, m: Measurements) -> list[str]:
         """Predict over ``dt`` seconds, then update with the measurements that pass the
         innovation gate; returns the names of the rejected groups (``A``, ``B``, ``C``,
-        ``shaft``, ``gyro``, ``odometer``, ``zupt``).
+        ``shaft``, ``gyro``, ``odometer``, ``zupt``, ``map``).
 
         At standstill (``m.standstill``) this is a zero-velocity update: curvature and
         slips are held in the prediction, and the measurement ``v = 0`` replaces the
@@ -515,33 +569,47 @@ class SlipEstimator:
         (``FirmwareConfig.calibration_hold_s``) gives every run such a standstill
         before it moves; any later standstill is used the same way."""
         self._dt = dt
-        self._predict(dt, m.standstill)
-        groups = self._model(m)
-        if not groups:
+        self._predict(dt, m.standstill, m.straight_unreferenced)
+        n = self._model(m)
+        if n == 0:
             return []
-        h, z, hx, r, rejected = self._gate(groups)
-        speeds = [g.name for g in groups if g.name in _SPEED_GROUPS]
-        self._speed_lost = self._speed_lost + 1 \
-            if speeds and all(n in rejected for n in speeds) else 0
+        rejected = self._gate(n)
+        groups = self._groups
+        if rejected:
+            speeds = [g[0] for g in groups if g[0] in _SPEED_GROUPS]
+            lost = bool(speeds) and all(name in rejected for name in speeds)
+            self._speed_lost = self._speed_lost + 1 if lost else 0
+        else:
+            self._speed_lost = 0
         if self._speed_lost >= self.config.speed_reacquire_periods:
             # every speed sensor disagrees with the speed estimate: it is the estimate
             # that is off (a start or a recovery after a long silence): widen and retry
             self.inflate_speed(self.config.reacquire_speed_std_mm_s)
             self._speed_lost = 0
-            h, z, hx, r, rejected = self._gate(groups)
-        if z.size:
-            keep = self._keep
-            self._update(h, z - hx, r, self._hp[keep], self._hph[np.ix_(keep, keep)])
+            rejected = self._gate(n)
+        h, r = self._hbuf[:n], self._rbuf[:n]
+        if not rejected:
+            self._update(h, self._y, r, self._hp, self._hph)
+        else:
+            keep = np.ones(n, dtype=bool)
+            for name, i, size in groups:
+                if name in rejected:
+                    keep[i:i + size] = False
+            if keep.any():
+                self._update(h[keep], self._y[keep], r[keep], self._hp[keep],
+                             self._hph[np.ix_(keep, keep)])
         x = self.ekf.x
-        for j in range(3):
-            x[_S + j, 0] = min(max(float(x[_S + j, 0]), -_MAX_SLIP), _MAX_SLIP)
+        slips = x[_S:_S + 3, 0].tolist()
+        if max(slips) > _MAX_SLIP or min(slips) < -_MAX_SLIP:
+            for j in range(3):
+                x[_S + j, 0] = min(max(slips[j], -_MAX_SLIP), _MAX_SLIP)
         return rejected
 
     def kinematics(self) -> tuple[float, float, float, float, float, float]:
         """Distance and its one-sigma, speed and its one-sigma, gyro biases y and z."""
-        x, p = self.ekf.x[:, 0], self.ekf.P
-        return (float(x[_D]), math.sqrt(max(float(p[_D, _D]), 0.0)), float(x[_V]),
-                math.sqrt(max(float(p[_V, _V]), 0.0)), float(x[_BY]), float(x[_BZ]))
+        x, p = self.ekf.x[:, 0].tolist(), self.ekf.P
+        return (x[_D], math.sqrt(max(float(p[_D, _D]), 0.0)), x[_V],
+                math.sqrt(max(float(p[_V, _V]), 0.0)), x[_BY], x[_BZ])
 
     def _update(self, h: Array, y: Array, r: Array, hp: Array, hph: Array) -> None:
         """The EKF update (filterpy's equations, Joseph form) reusing the gate's
@@ -549,7 +617,9 @@ class SlipEstimator:
         ``P = (I - K H) P (I - K H)^T + K R K^T``; shapes (m, 9), (m,), (m,), (m, 9),
         (m, m)."""
         ekf = self.ekf
-        k = np.linalg.solve(hph + np.diag(r), hp).T
+        m = r.size
+        hph.flat[::m + 1] += r  # S = H P H^T + R (hph is this step's own, used once)
+        k = np.linalg.solve(hph, hp).T
         ekf.x = ekf.x + (k @ y).reshape(-1, 1)
         i_kh = self._eye - k @ h
         ekf.P = i_kh @ ekf.P @ i_kh.T + (k * r) @ k.T
@@ -563,29 +633,30 @@ class SlipEstimator:
     # -- output ----------------------------------------------------------------------
     def estimate(self, time_s: float) -> Estimate:
         cfg = self.config
-        x = self.ekf.x[:, 0]
+        x = self.ekf.x[:, 0].tolist()
         p = self.ekf.P
-        slip_std = tuple(math.sqrt(max(float(p[_S + j, _S + j]), 0.0)) for j in range(3))
-        w = np.full(3, 1.0 / 3.0)
+        diag = p.diagonal().tolist()
+        sa, sb, sc = (math.sqrt(max(diag[_S + j], 0.0)) for j in range(3))
+        w = self._third
         common_std = math.sqrt(max(float(w @ p[_S:_S + 3, _S:_S + 3] @ w), 0.0))
-        c1, c2 = float(x[_C1]), float(x[_C2])
+        c1, c2 = x[_C1], x[_C2]
         kappa = math.hypot(c1, c2)
-        kappa_std = math.sqrt(max(0.5 * float(p[_C1, _C1] + p[_C2, _C2]), 0.0))
+        kappa_std = math.sqrt(max(0.5 * (diag[_C1] + diag[_C2]), 0.0))
         bend = kappa > max(cfg.bend_sigmas * kappa_std, cfg.bend_min_per_mm)
         mu = (-math.degrees(math.atan2(c2, c1))) % 360.0 if bend else 0.0
+        valid_std = cfg.valid_std
         return Estimate(
             time_s=time_s,
-            distance_mm=float(x[_D]),
-            distance_std_mm=math.sqrt(max(float(p[_D, _D]), 0.0)),
-            speed_mm_s=float(x[_V]),
+            distance_mm=x[_D],
+            distance_std_mm=math.sqrt(max(diag[_D], 0.0)),
+            speed_mm_s=x[_V],
             curvature_per_mm=(c1, c2),
             curvature_per_m=kappa * 1000.0,
             bend_orientation_deg=mu,
             bend_valid=bend,
-            slip=(float(x[_S]), float(x[_S + 1]), float(x[_S + 2])),
-            slip_std=(slip_std[0], slip_std[1], slip_std[2]),
-            slip_valid=(slip_std[0] < cfg.valid_std, slip_std[1] < cfg.valid_std,
-                        slip_std[2] < cfg.valid_std),
+            slip=(x[_S], x[_S + 1], x[_S + 2]),
+            slip_std=(sa, sb, sc),
+            slip_valid=(sa < valid_std, sb < valid_std, sc < valid_std),
             common_mode_observable=common_std < cfg.common_valid_std,
         )
 
@@ -740,6 +811,10 @@ class EstimatorFrontEnd:
         self._scale_std_mm = 0.0
         self._last_distance = 0.0
         self._pinned = False
+        self._sprocket_mm = config.sprocket_mm_per_count
+        self._odometer_mm = config.odometer_mm_per_count
+        self._shaft_scale = (config.shaft_rad_per_count, config.sprocket_diameter_mm,
+                             config.differential_ratio)
 
     def on_frame(self, d: Decoded) -> None:
         s = d.signals
@@ -756,26 +831,25 @@ class EstimatorFrontEnd:
             self._odometer.on_frame((int(s["OdometerCount"]),), d.counter, self.steps)
 
     def _measurements(self) -> Measurements:
-        cfg = self.config
         dt = self._period_s
-        step, span = self.steps, cfg.max_span_periods
+        step, span = self.steps, self.config.max_span_periods
         tracks = shaft = odometer = None
         track_periods = 1
         got = self._tracks.take(step, span)
         if got is not None:
             moved, track_periods = got
-            tracks = tuple(c * cfg.sprocket_mm_per_count / (track_periods * dt)
-                           for c in moved)
+            mm, t = self._sprocket_mm, track_periods * dt
+            tracks = (moved[0] * mm / t, moved[1] * mm / t, moved[2] * mm / t)
         shaft_periods = odometer_periods = 1
         got = self._shaft.take(step, span)
         if got is not None:
             moved, shaft_periods = got
-            shaft = (moved[0] * cfg.shaft_rad_per_count / (shaft_periods * dt)
-                     * cfg.sprocket_diameter_mm / 2.0 / cfg.differential_ratio)
+            rad, diameter, ratio = self._shaft_scale
+            shaft = moved[0] * rad / (shaft_periods * dt) * diameter / 2.0 / ratio
         got = self._odometer.take(step, span)
         if got is not None:
             moved, odometer_periods = got
-            odometer = moved[0] * cfg.odometer_mm_per_count / (odometer_periods * dt)
+            odometer = moved[0] * self._odometer_mm / (odometer_periods * dt)
         gyro = None
         if self._gyro is not None and self._gyro[1] == step:
             gyro = self._gyro[0]
@@ -783,11 +857,15 @@ class EstimatorFrontEnd:
         standstill = (tracks is not None and all(t == 0.0 for t in tracks)
                       and shaft in (None, 0.0) and odometer in (None, 0.0))
         prior = None
+        unreferenced = False
         if self.matcher is not None and not standstill:
             d, d_std, *_ = self.filter.kinematics()
             prior = self.matcher.curvature_prior(d, math.hypot(d_std, self._scale_std_mm))
+            unreferenced = not self._odometer.seen and not self.matcher.mismatch \
+                and self.matcher.in_straight(d)
         return Measurements(
-            track_speed_mm_s=None if tracks is None else (tracks[0], tracks[1], tracks[2]),
+            straight_unreferenced=unreferenced,
+            track_speed_mm_s=tracks,
             track_periods=(track_periods,) * 3,
             shaft_speed_mm_s=shaft,
             shaft_periods=shaft_periods,
@@ -803,17 +881,18 @@ class EstimatorFrontEnd:
         if self._last_time is not None and now > self._last_time:
             dt = now - self._last_time
             self._period_s = dt
+            reacquire = self._reacquire_periods()
             for j, name in enumerate(TRACK_NAMES):
-                if health.rejected_run[name] >= self._reacquire_periods() and \
-                        not self._frozen(j):
+                if health.rejected_run[name] >= reacquire and not self._frozen(j):
                     self.filter.inflate_slip(j, self.config.reacquire_slip_std)
             m = self._measurements()
             rejected = self.filter.step(dt, m)
             health.end_step(_used(m), rejected)
             pinned = m.map_curvature is not None and m.map_curvature[0] > 0.0 \
                 and "map" not in rejected
-            self._grow_scale_std(pinned)
-            self._match(now, m)
+            kinematics = self.filter.kinematics()
+            self._grow_scale_std(pinned, kinematics[0])
+            self._match(now, m, kinematics)
         self._last_time = now
         self.last = self._validated(self.filter.estimate(now))
         self.steps += 1
@@ -829,20 +908,22 @@ class EstimatorFrontEnd:
             return cfg.odometer_scale_std
         return 0.0 if pinned else cfg.track_scale_std
 
-    def _grow_scale_std(self, pinned: bool) -> None:
-        """The systematic part of the distance's one-sigma grows with the distance at
-        the speed's scale uncertainty."""
-        d = self.filter.kinematics()[0]
+    def _grow_scale_std(self, pinned: bool, d: float) -> None:
+        """The systematic part of the distance's one-sigma grows with the distance ``d``
+        at the speed's scale uncertainty."""
         self._pinned = pinned
         scale = self._speed_scale_std(pinned)
         self._scale_std_mm += scale * abs(d - self._last_distance)
         self._last_distance = d
 
-    def _match(self, now: float, m: Measurements) -> DistanceFix | None:
-        """Map matching on this period's gyro sample; a matched joint corrects ``d``."""
+    def _match(self, now: float, m: Measurements,
+               kinematics: tuple[float, float, float, float, float, float],
+               ) -> DistanceFix | None:
+        """Map matching on this period's gyro sample (``kinematics``: the filter's, see
+        :meth:`SlipEstimator.kinematics`); a matched joint corrects ``d``."""
         if self.matcher is None:
             return None
-        d, d_std, v, v_std, by, bz = self.filter.kinematics()
+        d, d_std, v, v_std, by, bz = kinematics
         rate = None
         if m.gyro_yz_rad_s is not None and not m.standstill:
             rate = math.hypot(m.gyro_yz_rad_s[0] - by, m.gyro_yz_rad_s[1] - bz)
@@ -854,15 +935,15 @@ class EstimatorFrontEnd:
             self._last_distance = self.filter.kinematics()[0]
         return fix
 
-    def _map_position(self, est: Estimate) -> MapPosition | None:
+    def _map_position(self, distance_mm: float, std_mm: float) -> MapPosition | None:
         matcher = self.matcher
         if matcher is None:
             return None
-        s, segment = matcher.position(est.distance_mm)
+        s, segment = matcher.position(distance_mm)
         events = matcher.events
         last = events[-1] if events else None
         return MapPosition(
-            network_distance_mm=s, network_distance_std_mm=est.distance_std_mm,
+            network_distance_mm=s, network_distance_std_mm=std_mm,
             segment=segment, matched=matcher.matched, mismatch=matcher.mismatch,
             event=MapEventKind.NONE if last is None else last.kind,
             event_seq=len(events) % 256,
@@ -876,24 +957,34 @@ class EstimatorFrontEnd:
     def _frozen(self, track: int) -> bool:
         """The track's count stood still for the input timeout while another sprocket
         or the input shaft moved."""
-        still = self._tracks.still
-        moving = any(n == 0 for n in still) or self._shaft.still[0] == 0
-        return still[track] >= self._timeout and moving
+        return self._frozen_tracks()[track]
+
+    def _frozen_tracks(self) -> tuple[bool, bool, bool]:
+        still, limit = self._tracks.still, self._timeout
+        moving = 0 in still or self._shaft.still[0] == 0
+        return (moving and still[0] >= limit, moving and still[1] >= limit,
+                moving and still[2] >= limit)
 
     def _validated(self, est: Estimate) -> Estimate:
         health, limit = self.health, self._timeout
         odometer_ok = not self._odometer.seen or health.healthy("odometer", limit)
-        valid = tuple(
+        plausible = self.config.plausible_slip
+        frozen = self._frozen_tracks()
+        va, vb, vc = (
             ok and odometer_ok and health.healthy(name, limit)
-            and not self._frozen(j) and abs(est.slip[j]) < self.config.plausible_slip
+            and not frozen[j] and abs(est.slip[j]) < plausible
             for j, (name, ok) in enumerate(zip(TRACK_NAMES, est.slip_valid, strict=True)))
         distance_ok = odometer_ok if self._odometer.seen else any(
             health.healthy(name, limit) for name in TRACK_NAMES)
-        est = replace(est, slip_valid=(valid[0], valid[1], valid[2]),
-                      common_mode_observable=est.common_mode_observable and odometer_ok,
-                      distance_valid=distance_ok,
-                      distance_std_mm=math.hypot(est.distance_std_mm, self._scale_std_mm))
-        return replace(est, map=self._map_position(est))
+        std = math.hypot(est.distance_std_mm, self._scale_std_mm)
+        return Estimate(
+            time_s=est.time_s, distance_mm=est.distance_mm, distance_std_mm=std,
+            speed_mm_s=est.speed_mm_s, curvature_per_mm=est.curvature_per_mm,
+            curvature_per_m=est.curvature_per_m,
+            bend_orientation_deg=est.bend_orientation_deg, bend_valid=est.bend_valid,
+            slip=est.slip, slip_std=est.slip_std, slip_valid=(va, vb, vc),
+            common_mode_observable=est.common_mode_observable and odometer_ok,
+            distance_valid=distance_ok, map=self._map_position(est.distance_mm, std))
 
     def frame_signals(self) -> list[tuple[str, dict[str, Value]]]:
         """The estimate frames' signals (physical values), in send order."""

@@ -232,9 +232,33 @@ class MapMatcher:
         return index, self.pipe_map.segments[index]
 
     def position(self, distance_mm: float) -> tuple[float, int]:
-        """Arc length along the network and segment index for the filter's distance."""
+        """Arc length along the network for the filter's distance, and the segment: the
+        one at that distance, kept consistent with the joints detected so far (see
+        :meth:`_landmark_segment`)."""
         s = self.pipe_map.start_mm + distance_mm
-        return s, self.pipe_map.segment_index(s)
+        return s, self._landmark_segment(self.pipe_map.segment_index(s))
+
+    def _landmark_segment(self, by_distance: int) -> int:
+        """The segment the joints put the robot in: the turn rate passes half its
+        plateau when the robot's centre is on a joint, whatever the distance's error.
+        So until the latest turn rate is above half the next bend's plateau (or its
+        entry ramp triggered), the robot is in the pipe before that bend; then in the
+        bend until the latest rate is below half its plateau (or the exit ramp
+        triggered); then after it. The segment by distance is used within those limits,
+        and alone while the map does not match (a mismatch, an unknown bend)."""
+        if self.mismatch or self._phase is _Phase.UNKNOWN:
+            return by_distance
+        bend = self._bend()
+        # ``_run`` counts the latest samples beyond half the plateau (see the steps)
+        if self._phase is _Phase.BEND:
+            if bend is None:  # pragma: no cover - the bend phase always has a bend
+                return by_distance
+            return bend[0] + 1 if self._ramp is not None or self._run > 0 else bend[0]
+        if bend is not None and (self._ramp is not None or self._run > 0):
+            return bend[0]
+        low = 0 if self._next == 0 else self._bends[self._next - 1] + 1
+        high = len(self.pipe_map.segments) - 1 if bend is None else max(bend[0] - 1, low)
+        return min(max(by_distance, low), high)
 
     def curvature_prior(self, distance_mm: float, std_mm: float) -> tuple[float, float] | None:
         """The map's curvature magnitude and its one-sigma where the robot's whole
@@ -254,6 +278,14 @@ class MapMatcher:
                 return None
             return seg.curvature_per_mm, cfg.bend_curvature_rel_std * seg.curvature_per_mm
         return 0.0, cfg.straight_curvature_std_per_mm
+
+    def in_straight(self, distance_mm: float) -> bool:
+        """The robot's whole contact is in straight pipe at the filter's distance (no
+        margin for its uncertainty)."""
+        half = self.pipe_map.contact_length_mm / 2.0
+        s = self.pipe_map.start_mm + distance_mm
+        seg = self.pipe_map.segments[self.pipe_map.segment_index(s)]
+        return not seg.is_bend and seg.start_mm <= s - half and s + half <= seg.end_mm
 
     # -- the step ----------------------------------------------------------------------
     def step(self, time_s: float, distance_mm: float, distance_std_mm: float,
@@ -377,7 +409,7 @@ class MapMatcher:
 
     # -- helpers -----------------------------------------------------------------------
     def _segment(self, ctx: _Context) -> int:
-        return self.position(ctx.d)[1]
+        return self.pipe_map.segment_index(self.pipe_map.start_mm + ctx.d)
 
     def _mean_rate(self, since_mm: float) -> float:
         rates = [r for d, r, _ in self._samples if d >= since_mm]
