@@ -123,3 +123,39 @@ def test_estimate_frames_round_trip(codec: Codec):
             assert decoded[key] == pytest.approx(value, abs=0.01), (name, key)
         assert codec.info(name).cycle_time_s == pytest.approx(0.02)
         assert codec.info(name).protected
+
+
+def _straight_common_mode(unreferenced: bool, seed: int) -> np.ndarray:
+    """Common-mode slip estimate in straight pipe without the odometer wheel, the map
+    pinning the curvature to 0: three sprocket encoders counting with their own
+    quantisation phases and jitter (as real encoders do), a 3 s standstill, the start
+    ramp and 50 mm/s."""
+    rng = np.random.default_rng(seed)
+    cfg = estimator_config_for(PAPER_ROBOT, load_network("paper"), "three_output")
+    est = SlipEstimator(cfg)
+    mm = cfg.sprocket_mm_per_count
+    position, last, out = 0.0, [0, 0, 0], []
+    for k in range(650):
+        v = 0.0 if k < 150 else min(50.0, 2.0 * (k - 149))
+        position += v * DT
+        speeds = []
+        for j, phase in enumerate((0.0, 0.3, 0.6)):
+            count = math.floor(position / mm + phase + rng.normal(0.0, 0.2))
+            speeds.append((count - last[j]) * mm / DT)
+            last[j] = count
+        est.step(DT, Measurements(
+            track_speed_mm_s=(speeds[0], speeds[1], speeds[2]),
+            shaft_speed_mm_s=sum(speeds) / 3.0,
+            gyro_yz_rad_s=(float(rng.normal(0.0, 0.002)), float(rng.normal(0.0, 0.002))),
+            map_curvature=None if v == 0.0 else (0.0, 2.0e-5), standstill=v == 0.0,
+            straight_unreferenced=unreferenced and v > 0.0))
+        out.append(float(est.ekf.x[4:7, 0].mean()))
+    return np.array(out[200:])
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_straight_pipe_without_speed_reference_keeps_the_common_mode(seed):
+    # the true slip is 0: with the full slip walk the filter's common mode runs off by
+    # 2 % (docs/map-straight-slip-walk.md); with the straight-pipe walk it stays put
+    assert np.abs(_straight_common_mode(False, seed)).max() > 0.015
+    assert np.abs(_straight_common_mode(True, seed)).max() < 0.003

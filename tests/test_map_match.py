@@ -45,10 +45,12 @@ def _straight(tmp_path, like: Network) -> Network:
 
 
 def _drive(real: Network, mapped: Network, offset_mm: float, drift: float = 0.0,
-           seed: int = 4) -> tuple[MapMatcher, list[float]]:
+           seed: int = 4, segments: list[tuple[float, int, int]] | None = None,
+           ) -> tuple[MapMatcher, list[float]]:
     """The robot through ``real`` at 50 mm/s; the matcher knows ``mapped``. The filter's
     distance starts ``offset_mm`` off and drifts by ``drift`` of the travel; every fix
-    is applied in full. Returns the matcher and the distance error after each step."""
+    is applied in full. Returns the matcher and the distance error after each step;
+    ``segments`` collects (true arc length, reported segment, true segment) per step."""
     rng = np.random.default_rng(seed)
     matcher = MapMatcher(pipe_map_for(mapped, PAPER_ROBOT),
                          MapMatchConfig(gyro_noise_rad_s=GYRO_NOISE))
@@ -66,6 +68,9 @@ def _drive(real: Network, mapped: Network, offset_mm: float, drift: float = 0.0,
         if fix is not None:
             error = fix.distance_mm - travelled
         errors.append(error)
+        if segments is not None:
+            true = next(i for i, seg in enumerate(real.segments) if s < seg.s_end_mm)
+            segments.append((s, matcher.position(travelled + error)[1], true))
         travelled += SPEED * DT
         error += drift * SPEED * DT
         t += DT
@@ -95,6 +100,22 @@ def test_joints_correct_the_distance(tmp_path):
     for event in matcher.events:
         k = round(event.time_s / DT)
         assert abs(errors[k]) < 1.0, event
+
+
+def test_segment_changes_at_the_joints_whatever_the_distance_says(tmp_path):
+    net = _network(tmp_path, [(90.0, 418.79), (45.0, 300.0)])
+    segments: list[tuple[float, int, int]] = []
+    # the distance 10 mm ahead at the first joint (the matcher's gate still takes it):
+    # by distance alone the segment would change 10 cycles early there
+    matcher, errors = _drive(net, net, offset_mm=9.0, drift=0.003, segments=segments)
+    assert not matcher.mismatch
+    early = sum(1 for (s, _, true), e in zip(segments, errors, strict=True)
+                if net.segments[true].name == "s0" and s + e >= 500.0)
+    assert early >= 8
+    joints = [seg.s_start_mm for seg in net.segments[1:]]
+    wrong = [s for s, reported, true in segments if reported != true]
+    assert all(min(abs(s - j) for j in joints) <= 3.0 for s in wrong), wrong
+    assert len(wrong) <= 2 * len(joints)
 
 
 def test_unknown_bend_is_flagged_not_forced(tmp_path):
