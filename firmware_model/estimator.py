@@ -811,6 +811,9 @@ class EstimatorFrontEnd:
         self._scale_std_mm = 0.0
         self._last_distance = 0.0
         self._pinned = False
+        #: The last step was in straight pipe without a speed reference (see
+        #: ``Measurements.straight_unreferenced``): the slips are not observable there.
+        self._unreferenced = False
         self._sprocket_mm = config.sprocket_mm_per_count
         self._odometer_mm = config.odometer_mm_per_count
         self._shaft_scale = (config.shaft_rad_per_count, config.sprocket_diameter_mm,
@@ -886,6 +889,7 @@ class EstimatorFrontEnd:
                 if health.rejected_run[name] >= reacquire and not self._frozen(j):
                     self.filter.inflate_slip(j, self.config.reacquire_slip_std)
             m = self._measurements()
+            self._unreferenced = m.straight_unreferenced
             rejected = self.filter.step(dt, m)
             health.end_step(_used(m), rejected)
             pinned = m.map_curvature is not None and m.map_curvature[0] > 0.0 \
@@ -970,8 +974,11 @@ class EstimatorFrontEnd:
         odometer_ok = not self._odometer.seen or health.healthy("odometer", limit)
         plausible = self.config.plausible_slip
         frozen = self._frozen_tracks()
+        # in straight pipe without a speed reference the common-mode slip is not
+        # observable, whatever P says (its walk is reduced there)
+        observable = not self._unreferenced
         va, vb, vc = (
-            ok and odometer_ok and health.healthy(name, limit)
+            ok and observable and odometer_ok and health.healthy(name, limit)
             and not frozen[j] and abs(est.slip[j]) < plausible
             for j, (name, ok) in enumerate(zip(TRACK_NAMES, est.slip_valid, strict=True)))
         distance_ok = odometer_ok if self._odometer.seen else any(
@@ -983,7 +990,8 @@ class EstimatorFrontEnd:
             curvature_per_m=est.curvature_per_m,
             bend_orientation_deg=est.bend_orientation_deg, bend_valid=est.bend_valid,
             slip=est.slip, slip_std=est.slip_std, slip_valid=(va, vb, vc),
-            common_mode_observable=est.common_mode_observable and odometer_ok,
+            common_mode_observable=est.common_mode_observable and odometer_ok
+            and observable,
             distance_valid=distance_ok, map=self._map_position(est.distance_mm, std))
 
     def frame_signals(self) -> list[tuple[str, dict[str, Value]]]:
