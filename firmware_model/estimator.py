@@ -814,6 +814,9 @@ class EstimatorFrontEnd:
         #: The last step was in straight pipe without a speed reference (see
         #: ``Measurements.straight_unreferenced``): the slips are not observable there.
         self._unreferenced = False
+        #: Stationary one-sigma of a slip under its full walk and pull to zero.
+        self._slip_stationary_std = config.slip_walk / math.sqrt(
+            1.0 - math.exp(-2.0 * period_s / config.slip_correlation_s))
         self._sprocket_mm = config.sprocket_mm_per_count
         self._odometer_mm = config.odometer_mm_per_count
         self._shaft_scale = (config.shaft_rad_per_count, config.sprocket_diameter_mm,
@@ -889,6 +892,12 @@ class EstimatorFrontEnd:
                 if health.rejected_run[name] >= reacquire and not self._frozen(j):
                     self.filter.inflate_slip(j, self.config.reacquire_slip_std)
             m = self._measurements()
+            if self._unreferenced and not m.straight_unreferenced:
+                # leaving straight pipe without a speed reference: the slips' variance
+                # back to what the full walk would have left (the common mode was not
+                # observed there; docs/map-straight-slip-walk.md)
+                for j in range(3):
+                    self.filter.inflate_slip(j, self._slip_stationary_std)
             self._unreferenced = m.straight_unreferenced
             rejected = self.filter.step(dt, m)
             health.end_step(_used(m), rejected)
