@@ -2,7 +2,7 @@
 
     python scripts/estimation_table.py [--seeds 1 2 3] > /tmp/estimation.md
     python scripts/estimation_table.py --table faults --seeds 1 2 3 4 5 6 7 8 9 10
-    python scripts/estimation_table.py --table map --seeds 1 2 3
+    python scripts/estimation_table.py --table map --seeds 1 2 3 [--networks-every-seed]
 
 ``slip`` (the default): every slip scenario (the paper at mu 0, 30, 60; the oil patch
 and the weak preload, with and without the odometer wheel; the cascade and locked
@@ -152,7 +152,8 @@ def map_row(case: Case, seed: int, est: dict[str, Any]) -> str:
 
 
 def _jobs(table: str, seeds: Sequence[int], plans: Sequence[str],
-          with_map: bool = True) -> list[tuple[Case, int]]:
+          with_map: bool = True, networks_every_seed: bool = False,
+          ) -> list[tuple[Case, int]]:
     if table == "slip":
         return [(case, seed) for seed in seeds for case in CASES]
     if table == "faults":
@@ -163,9 +164,10 @@ def _jobs(table: str, seeds: Sequence[int], plans: Sequence[str],
         return [(case, seed) for case in cases for seed in seeds]
     cases = [c for case in MAP_CASES for c in (case, replace(case, odometer=False))]
     jobs = [(case, seed) for case in cases for seed in seeds]
-    # the networks of other geometry at the first seed
-    return jobs + [(c, seeds[0]) for case in OTHER_NETWORKS
-                   for c in (case, replace(case, odometer=False))]
+    # the networks of other geometry at the first seed (every seed on request)
+    other_seeds = seeds if networks_every_seed else seeds[:1]
+    return jobs + [(c, seed) for case in OTHER_NETWORKS
+                   for c in (case, replace(case, odometer=False)) for seed in other_seeds]
 
 
 TABLES: dict[str, tuple[str, Callable[[Case, int, dict[str, Any]], str]]] = {
@@ -183,9 +185,13 @@ def main(argv: list[str] | None = None) -> int:
                         help="fault plans of the faults table (default: drop5-flip1 jitter)")
     parser.add_argument("--no-map", action="store_true",
                         help="faults table: only the runs without the map")
+    parser.add_argument("--networks-every-seed", action="store_true",
+                        help="map table: the networks of other geometry at every seed, "
+                             "not only the first")
     args = parser.parse_args(argv)
     header, row = TABLES[args.table]
-    jobs = _jobs(args.table, args.seeds, args.plans, not args.no_map)
+    jobs = _jobs(args.table, args.seeds, args.plans, not args.no_map,
+                 args.networks_every_seed)
     print(header)
     print("|" + " --- |" * header.count(" | ") + " --- |")
     with ProcessPoolExecutor(max_workers=2) as pool:
