@@ -952,7 +952,7 @@ class EstimatorFrontEnd:
         matcher = self.matcher
         if matcher is None:
             return None
-        s, segment = matcher.position(distance_mm)
+        s, segment = matcher.position(distance_mm, std_mm)
         events = matcher.events
         last = events[-1] if events else None
         return MapPosition(

@@ -132,6 +132,10 @@ class MapMatchConfig:
     #: absolute in 1/mm, in straight pipe).
     bend_curvature_rel_std: float = 0.01
     straight_curvature_std_per_mm: float = 2.0e-5
+    #: The reported segment is the one at the filter's distance where its one-sigma is
+    #: below this (with the odometer wheel), else the joints detected decide
+    #: (docs/map-segment-from-joints.md).
+    segment_distance_std_mm: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -231,12 +235,17 @@ class MapMatcher:
         index = self._bends[self._next]
         return index, self.pipe_map.segments[index]
 
-    def position(self, distance_mm: float) -> tuple[float, int]:
-        """Arc length along the network for the filter's distance, and the segment: the
-        one at that distance, kept consistent with the joints detected so far (see
-        :meth:`_landmark_segment`)."""
+    def position(self, distance_mm: float,
+                 std_mm: float = math.inf) -> tuple[float, int]:
+        """Arc length along the network for the filter's distance (one-sigma
+        ``std_mm``), and the segment: the one at that distance where the distance is
+        surely right to a sample (``segment_distance_std_mm``), else kept consistent
+        with the joints detected so far (see :meth:`_landmark_segment`)."""
         s = self.pipe_map.start_mm + distance_mm
-        return s, self._landmark_segment(self.pipe_map.segment_index(s))
+        by_distance = self.pipe_map.segment_index(s)
+        if std_mm <= self.config.segment_distance_std_mm:
+            return s, by_distance
+        return s, self._landmark_segment(by_distance)
 
     def _landmark_segment(self, by_distance: int) -> int:
         """The segment the joints put the robot in: the turn rate passes half its
