@@ -102,6 +102,11 @@ class Codec:
             raise ConfigError(f"{path}: not a CAN database")
         self.db: cantools.database.can.Database = db
         self.path = path
+        baud = _attr(db, "Baudrate")
+        #: The bus's bit rate [bit/s], the DBC's ``Baudrate`` attribute.
+        if not isinstance(baud, int) or baud <= 0:
+            raise ConfigError(f"{path}: no Baudrate attribute (the bus's bit rate)")
+        self.bitrate = baud
         self._by_name = {m.name: m for m in self.db.messages}
         self._by_id = {m.frame_id: m for m in self.db.messages}
         self._info = {m.name: self._make_info(m) for m in self.db.messages}

@@ -27,6 +27,11 @@ class RobotCalibration:
     #: Body travel per odometer-wheel count (None: no wheel fitted).
     odometer_mm_per_count: float | None = None
 
+    @property
+    def sprocket_mm_per_count(self) -> float:
+        """Track travel per sprocket-encoder count [mm]."""
+        return math.pi * self.sprocket_diameter_mm / self.sprocket_encoder_cpr
+
     def shaft_rad_s_for(self, body_speed_mm_s: float) -> float:
         return body_speed_mm_s / (self.sprocket_diameter_mm / 2.0) * self.differential_ratio
 

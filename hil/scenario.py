@@ -135,7 +135,7 @@ def prepare_run(scenario: Scenario, codec: Codec | None, log_path: Path | None) 
         "SIM_Sync" if not wall else
         "PLANT_TrackEncoders" if scenario.robot_frames_only else "SIM_TruthSlip"))
     estimation = EstimationCollector(codec, "PLANT_MotorEncoder" if wall else "SIM_Sync")
-    recorder = Recorder([collector, estimation], log)
+    recorder = Recorder([collector, estimation], log, codec)
     return RunSetup(codec, network, params, plant, period, collector, estimation, recorder,
                     run_limits(scenario, plant, period))
 

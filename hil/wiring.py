@@ -6,7 +6,6 @@ taken from the one parameters module (``sim_plant.params``) and the DBC's cycle 
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from dbc import Codec
@@ -27,8 +26,7 @@ def calibration_from(params: RobotParams, differential: str = "three_output",
         shaft_rad_s_per_volt=1.0 / (params.worm_ratio * params.motor_torque_constant_nm_per_a),
         supply_voltage_v=params.supply_voltage_v,
         differential_weights=weights,
-        odometer_mm_per_count=math.pi * params.odometer_wheel_diameter_mm /
-        params.odometer_encoder_cpr if odometer else None,
+        odometer_mm_per_count=params.odometer_mm_per_count if odometer else None,
     )
 
 

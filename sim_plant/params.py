@@ -98,6 +98,16 @@ class RobotParams:
         return self.sprocket_diameter_mm / 2000.0
 
     @property
+    def sprocket_mm_per_count(self) -> float:
+        """Track travel per sprocket-encoder count [mm]."""
+        return math.pi * self.sprocket_diameter_mm / self.sprocket_encoder_cpr
+
+    @property
+    def odometer_mm_per_count(self) -> float:
+        """Wheel travel per odometer-encoder count [mm] (nominal diameter)."""
+        return math.pi * self.odometer_wheel_diameter_mm / self.odometer_encoder_cpr
+
+    @property
     def nominal_track_speed_mm_s(self) -> float:
         """Track speed for the paper's input speed under equal load: 50.265 mm/s."""
         output_rpm = self.input_speed_rpm / self.differential_ratio

@@ -56,7 +56,7 @@ def test_firmware_never_raises_never_overspeeds(codec, junk, schedule):
 
 
 class _NullSink:
-    def on_message_received(self, msg):
+    def on_frame(self, msg, decoded):
         pass
 
 

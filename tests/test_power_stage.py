@@ -14,7 +14,7 @@ from tests.fakes import ListBus
 
 
 class _NullSink:
-    def on_message_received(self, msg):
+    def on_frame(self, msg, decoded):
         pass
 
 

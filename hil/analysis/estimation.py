@@ -23,11 +23,13 @@ from typing import Any
 import can
 import numpy as np
 
-from dbc import Codec
+from dbc import Codec, Decoded
+from firmware_model.encoder import Encoder
 from firmware_model.estimator import ESTIMATE_FRAMES, MAP_FRAMES, EstimatorConfig
 from firmware_model.map_match import MapSegment, PipeMap
-from hil.analysis.series import startup_end_index
-from inpipe.errors import ConfigError, FrameError
+from hil.analysis.recorder import DecodingListener
+from hil.analysis.series import startup_end_index, track_totals
+from inpipe.errors import ConfigError
 from sim_plant.drivetrain import DIFFERENTIALS
 from sim_plant.network import Network
 from sim_plant.params import TRACKS, RobotParams
@@ -100,7 +102,7 @@ class EstimationSeries:
     map_events: list[dict[str, Any]] = field(default_factory=list)
 
 
-class EstimationCollector:
+class EstimationCollector(DecodingListener):
     """Frame sink: truth, encoder totals and the firmware's estimates per cycle."""
 
     def __init__(self, codec: Codec, cycle_frame: str = "SIM_Sync") -> None:
@@ -110,8 +112,8 @@ class EstimationCollector:
         self.cycle_frame = cycle_frame
         self.series = EstimationSeries()
         self.odometer_frames = 0
-        self._modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
-        self._raw: tuple[int, int, int] | None = None
+        modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
+        self._encoders = tuple(Encoder(modulus) for _ in range(3))
         self._totals = (0, 0, 0)
         self._position = math.nan
         self._slip = (math.nan, math.nan, math.nan)
@@ -122,23 +124,15 @@ class EstimationCollector:
         self._event_names = codec.choices("FW_MapEvent", "Event")
         self.map_frames = 0
 
-    def on_message_received(self, msg: can.Message) -> None:
-        try:
-            d = self.codec.decode(msg)
-        except FrameError:
+    def on_frame(self, msg: can.Message, d: Decoded | None) -> None:
+        if d is None:
             return
         s = d.signals
         if d.name == self.cycle_frame:
             self._time = float(s["SimTime"]) if d.name == "SIM_Sync" else msg.timestamp
             self._est = {}
         if d.name == "PLANT_TrackEncoders":
-            raw = (int(s["CountA"]), int(s["CountB"]), int(s["CountC"]))
-            if self._raw is not None:
-                half = self._modulus // 2
-                a, b, c = (t + ((r - p + half) % self._modulus - half)
-                           for t, r, p in zip(self._totals, raw, self._raw, strict=True))
-                self._totals = (a, b, c)
-            self._raw = raw
+            self._totals = track_totals(self._encoders, s)
         elif d.name == "PLANT_Odometer":
             self.odometer_frames += 1
         elif d.name == "SIM_TruthBody":
@@ -276,7 +270,7 @@ def estimation_metrics(collector: EstimationCollector, params: RobotParams,
         return {"samples": n, "odometer_wheel": odometer}
     t = np.asarray(ser.time_s)
     counts = np.asarray(ser.counts, dtype=float)
-    mm_per_count = math.pi * params.sprocket_diameter_mm / params.sprocket_encoder_cpr
+    mm_per_count = params.sprocket_mm_per_count
     if np.isnan(np.asarray(ser.true_position_mm)).all():  # no truth frames on the bus
         return {
             "samples": n,

@@ -10,7 +10,6 @@ sit outside the data, on the right.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -77,10 +76,9 @@ def run_figure(result: RunResult) -> Any:
     t = np.asarray(ser.time_s)
     counts = np.asarray(ser.counts, dtype=float)
     slip = np.asarray(ser.slip)
-    cpr = result.firmware.config.calibration.sprocket_encoder_cpr
-    diameter = result.firmware.config.calibration.sprocket_diameter_mm
+    mm_per_count = result.firmware.config.calibration.sprocket_mm_per_count
     n = SPEED_WINDOW_CYCLES
-    speed = (counts[n:] - counts[:-n]) * math.pi * diameter / cpr / (t[n:] - t[:-n])[:, None]
+    speed = (counts[n:] - counts[:-n]) * mm_per_count / (t[n:] - t[:-n])[:, None]
     t_mid = (t[n:] + t[:-n]) / 2.0
     est = result.estimation.series if result.estimation is not None else None
     panels = 3 if est is not None and est.time_s else 2
@@ -98,7 +96,7 @@ def run_figure(result: RunResult) -> Any:
                       linestyles="dashdot", lw=1.0, zorder=5,
                       label="theory (Kim)" if k == 0 and j == 0 else None)
     if est is not None and panels == 3:
-        _estimates(axes, est, math.pi * diameter / cpr)
+        _estimates(axes, est, mm_per_count)
     _sections(list(axes), report)
     ax.set_ylabel("track speed [mm/s]")
     ax.set_title(f"{report['scenario']} network, mu = {report['orientation_deg']:g} deg, "

@@ -1,5 +1,8 @@
 """Where every frame of a run goes: the log writer, and the report collectors.
 
+Each frame is decoded once, here, and the decoded frame is handed to every sink with the
+message (as ``can.Notifier`` hands one message to every listener).
+
 Frames are stamped with simulated time by the clock owner (the plant node) before they
 get here, so a log written here is the same bytes for the same seed (hil.analysis.logfiles).
 """
@@ -12,13 +15,36 @@ from typing import Protocol
 
 import can
 
+from dbc import Codec, Decoded, load_codec
 from hil.analysis.logfiles import LOG_CHANNEL, LogWriter
+from inpipe.errors import FrameError
 
-__all__ = ["LOG_CHANNEL", "FrameSink", "Recorder", "open_log"]
+__all__ = ["LOG_CHANNEL", "DecodingListener", "FrameSink", "Recorder", "open_log"]
 
 
 class FrameSink(Protocol):
-    def on_message_received(self, msg: can.Message) -> None: ...
+    def on_frame(self, msg: can.Message, decoded: Decoded | None) -> None:
+        """``decoded`` is None for a frame the codec refuses (not ours, not intact)."""
+
+
+def decode_or_none(codec: Codec, msg: can.Message) -> Decoded | None:
+    try:
+        return codec.decode(msg)
+    except FrameError:
+        return None
+
+
+class DecodingListener(can.Listener):
+    """A frame sink that can also stand alone as a ``can.Listener`` (it then decodes what
+    it is given itself)."""
+
+    codec: Codec
+
+    def on_frame(self, msg: can.Message, decoded: Decoded | None) -> None:
+        raise NotImplementedError
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.on_frame(msg, decode_or_none(self.codec, msg))
 
 
 def open_log(path: Path) -> LogWriter:
@@ -29,8 +55,10 @@ def open_log(path: Path) -> LogWriter:
 class Recorder:
     """Fans each stamped frame out to its sinks (log writer, report collector...)."""
 
-    def __init__(self, sinks: list[FrameSink], log: LogWriter | None = None) -> None:
+    def __init__(self, sinks: list[FrameSink], log: LogWriter | None = None,
+                 codec: Codec | None = None) -> None:
         self.sinks = sinks
+        self.codec = codec or load_codec()
         self.log = log
         self.frames = 0
         #: Frames held back by :meth:`hold` until :meth:`flush` (None: record at once).
@@ -61,8 +89,9 @@ class Recorder:
         self.frames += 1
         if self.log is not None:
             self.log.on_message_received(msg)
+        decoded = decode_or_none(self.codec, msg)
         for sink in self.sinks:
-            sink.on_message_received(msg)
+            sink.on_frame(msg, decoded)
 
     def close(self) -> None:
         """Finish the log: it replaces the file at its path."""

@@ -42,7 +42,7 @@ def section_rows(collector: ReportCollector, network: Network, params: RobotPara
     slip = np.asarray(ser.slip)
     comp = np.asarray(ser.compression_mm)
     current = np.asarray(ser.current_a)
-    mm_per_count = math.pi * params.sprocket_diameter_mm / params.sprocket_encoder_cpr
+    mm_per_count = params.sprocket_mm_per_count
     half = params.robot_length_mm / 2.0
     started = np.arange(len(t)) >= startup_end_index(counts, t, mm_per_count, target_mm_s)
     rows = []
@@ -134,7 +134,7 @@ def robot_frames_report(collector: ReportCollector, params: RobotParams,
     ser = collector.series
     t = np.asarray(ser.time_s)
     counts = np.asarray(ser.counts, dtype=float)
-    mm_per_count = math.pi * params.sprocket_diameter_mm / params.sprocket_encoder_cpr
+    mm_per_count = params.sprocket_mm_per_count
     i0 = startup_end_index(counts, t, mm_per_count, target_mm_s)
     encoders: dict[str, Any] = {"window_s": None, "mean_track_speed_mm_s": None}
     if len(t) - i0 >= 2 and t[-1] > t[i0]:

@@ -6,13 +6,24 @@ motor current; and the start-up rule (when the robot first runs at its commanded
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import can
 import numpy as np
 
-from dbc import Codec, frame_bits_worst_case
-from inpipe.errors import FrameError
+from dbc import Codec, Decoded, frame_bits_worst_case
+from dbc.codec import Value
+from firmware_model.encoder import Encoder
+from hil.analysis.recorder import DecodingListener
+
+
+def track_totals(encoders: tuple[Encoder, ...], signals: Mapping[str, Value]
+                 ) -> tuple[int, int, int]:
+    """The sprocket encoders' running totals [counts] after a PLANT_TrackEncoders frame."""
+    a, b, c = (enc.update(int(signals[name])) for enc, name in
+               zip(encoders, ("CountA", "CountB", "CountC"), strict=True))
+    return a, b, c
 
 
 @dataclass
@@ -34,7 +45,7 @@ class Series:
 SAMPLE_FRAMES = ("SIM_Sync", "SIM_TruthSlip", "PLANT_TrackEncoders")
 
 
-class ReportCollector:
+class ReportCollector(DecodingListener):
     """A frame sink: decodes what it is given and keeps the per-cycle series."""
 
     def __init__(self, codec: Codec, bitrate: int = 500_000,
@@ -49,8 +60,8 @@ class ReportCollector:
         self.bits = 0
         self.undecodable = 0
         self.by_name: dict[str, int] = {}
-        self._modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
-        self._raw: tuple[int, int, int] | None = None
+        modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
+        self._encoders = tuple(Encoder(modulus) for _ in range(3))
         self._totals = (0, 0, 0)
         self._truth: tuple[float, float] | None = None
         self._slip = (0.0, 0.0, 0.0)
@@ -61,26 +72,16 @@ class ReportCollector:
         #: Mode = 1): the cycle it entered RUNNING. None: it never drove.
         self.drive_start_s: float | None = None
 
-    def on_message_received(self, msg: can.Message) -> None:
+    def on_frame(self, msg: can.Message, d: Decoded | None) -> None:
         self.frames += 1
         self.bits += frame_bits_worst_case(len(msg.data))
-        try:
-            d = self.codec.decode(msg)
-        except FrameError:
+        if d is None:
             self.undecodable += 1
             return
         self.by_name[d.name] = self.by_name.get(d.name, 0) + 1
         s = d.signals
         if d.name == "PLANT_TrackEncoders":
-            raw = (int(s["CountA"]), int(s["CountB"]), int(s["CountC"]))
-            if self._raw is not None:
-                half = self._modulus // 2
-                self._totals = tuple(  # type: ignore[assignment]
-                    t + ((r - p + half) % self._modulus - half)
-                    for t, r, p in zip(self._totals, raw, self._raw, strict=True))
-            else:
-                self._totals = raw
-            self._raw = raw
+            self._totals = track_totals(self._encoders, s)
         elif d.name == "SIM_TruthBody":
             self._truth = (float(s["Position"]), float(s["Speed"]))
         elif d.name == "SIM_TruthSlip":

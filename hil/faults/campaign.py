@@ -12,7 +12,6 @@ genuine frames refused.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import Any
@@ -49,7 +48,7 @@ def odometry_distance_error_percent(result: RunResult, scenario: Scenario) -> fl
     if len(ser.counts) < 2 or len(ser.position_mm) < 2:
         return None
     p = scenario.params
-    mm_per_count = math.pi * p.sprocket_diameter_mm / p.sprocket_encoder_cpr
+    mm_per_count = p.sprocket_mm_per_count
     counts = np.asarray(ser.counts, dtype=float)
     odometry = float((counts[-1] - counts[0]).mean() * mm_per_count)
     truth = ser.position_mm[-1] - ser.position_mm[0]

@@ -10,14 +10,14 @@ from typing import Any
 
 import can
 
-from dbc import Codec
+from dbc import Codec, Decoded
 from firmware_model import Firmware
 from firmware_model.firmware import Counters, Fault, State
+from hil.analysis.recorder import DecodingListener
 from hil.faults.injector import FaultInjector
 from hil.faults.plan import FaultPlan
 from hil.nodes import HostNode, PlantNode
 from hil.scenario import Progress
-from inpipe.errors import FrameError
 from sim_plant import Plant
 
 
@@ -165,7 +165,7 @@ class FaultWatch:
 
 
 @dataclass
-class FirmwareWatch:
+class FirmwareWatch(DecodingListener):
     """The firmware as the plant sees it on the bus: a recorder sink that follows
     FW_Heartbeat (state, fault), FW_Status (rejected frames) and the host's first
     speed command. It stands in for the firmware object in the report."""
@@ -185,12 +185,8 @@ class FirmwareWatch:
         self._states = self.codec.choices("FW_Heartbeat", "State")
         self._faults = self.codec.choices("FW_Heartbeat", "Fault")
 
-    def on_message_received(self, msg: can.Message) -> None:
-        if msg.arbitration_id not in self._ids:
-            return
-        try:
-            d = self.codec.decode(msg)
-        except FrameError:
+    def on_frame(self, msg: can.Message, d: Decoded | None) -> None:
+        if d is None or msg.arbitration_id not in self._ids:
             return
         if d.name == "FW_Heartbeat":
             self.state = State(self._states.get(int(d.signals["State"]), "BOOT"))
