@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import itertools
+import queue
 import time
 from typing import Any
 
 import can
+from can.interfaces.virtual import VirtualBus
 
 from dbc import Codec
 from inpipe.errors import ConfigError
@@ -18,6 +20,35 @@ _run_ids = itertools.count(1)
 def fresh_virtual_channel() -> str:
     """A virtual channel name no other run in this process uses."""
     return f"inpipe-{next(_run_ids)}"
+
+
+class SharedVirtualBus(VirtualBus):
+    """python-can's virtual bus, handing each receiver a plain copy of the frame (its
+    fields and a copy of its data) where python-can deep-copies it: the same frames,
+    without ``copy.deepcopy`` on the hot path."""
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self._check_if_open()
+        timestamp = msg.timestamp if self.preserve_timestamps else time.time()
+        full = False
+        for bus_queue in self.channel:
+            if bus_queue is self.queue and not self.receive_own_messages:
+                continue
+            out = can.Message(timestamp=timestamp, arbitration_id=msg.arbitration_id,
+                              is_extended_id=msg.is_extended_id,
+                              is_remote_frame=msg.is_remote_frame,
+                              is_error_frame=msg.is_error_frame, channel=self.channel_id,
+                              dlc=msg.dlc, data=bytes(msg.data), is_fd=msg.is_fd,
+                              is_rx=bus_queue is not self.queue,
+                              bitrate_switch=msg.bitrate_switch,
+                              error_state_indicator=msg.error_state_indicator,
+                              check=False)
+            try:
+                bus_queue.put(out, block=True, timeout=timeout)
+            except queue.Full:
+                full = True
+        if full:
+            raise can.CanOperationError("Could not send message to one or more recipients")
 
 
 def open_bus(interface: str | None, channel: str | None, bitrate: int | None = None,
@@ -37,6 +68,9 @@ def open_bus(interface: str | None, channel: str | None, bitrate: int | None = N
     if interface == "virtual":
         config.setdefault("preserve_timestamps", True)
     try:
+        if interface == "virtual":
+            config.pop("interface")
+            return SharedVirtualBus(**config)
         return can.Bus(**config)
     except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as err:
         where = f"{interface or '(python-can config)'} {channel or ''}".strip()
@@ -92,7 +126,11 @@ def own_ids(codec: Codec, node: str) -> frozenset[int]:
 
 
 def open_node_bus(node: str, codec: Codec, interface: str | None, channel: str | None,
-                  bitrate: int | None = None, **kwargs: Any) -> OwnFrameFilter:
-    """:func:`open_bus` for ``node``, its own frames filtered out of what it receives."""
-    return OwnFrameFilter(open_bus(interface, channel, bitrate, **kwargs),
-                          own_ids(codec, node))
+                  bitrate: int | None = None, **kwargs: Any) -> can.BusABC:
+    """:func:`open_bus` for ``node``, its own frames filtered out of what it receives
+    (python-can's virtual bus without ``receive_own_messages`` never loops them back: it
+    needs no filter)."""
+    bus = open_bus(interface, channel, bitrate, **kwargs)
+    if isinstance(bus, SharedVirtualBus) and not bus.receive_own_messages:
+        return bus
+    return OwnFrameFilter(bus, own_ids(codec, node))

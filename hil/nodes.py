@@ -24,13 +24,13 @@ class PlantNode:
     """Simulator on the bus: sensor frames, truth frames and SYNC out; motor command in."""
 
     def __init__(self, plant: Plant, bus: can.BusABC, codec: Codec, period_s: float,
-                 recorder: Recorder, bitrate: int = 500_000) -> None:
+                 recorder: Recorder) -> None:
         self.plant = plant
         self.bus = bus
         self.codec = codec
         self.period_s = period_s
         self.recorder = recorder
-        self.bitrate = bitrate
+        self.bitrate = codec.bitrate
         self.e2e = E2EState()
         self.cycle = 0
         self.drive = DriveInput(brake=True)
@@ -232,12 +232,16 @@ class HostNode:
         self._states = codec.choices("FW_Heartbeat", "State")
         self._acks = codec.choices("FW_Heartbeat", "AckRequest")
         self._requests = {v: k for k, v in codec.choices("HOST_Command", "Request").items()}
+        self._wanted = frozenset(codec.info(name).frame_id for name in
+                                 ("PLANT_MotorEncoder", "FW_Heartbeat", "SIM_Sync"))
 
     def poll(self) -> None:
         while (msg := self.bus.recv(timeout=0.0)) is not None:
             self.handle(msg)
 
     def handle(self, msg: can.Message) -> None:
+        if msg.arbitration_id not in self._wanted:
+            return  # the acceptance filter: only what the operator's station reads
         try:
             d = self.codec.decode(msg)
         except FrameError:

@@ -201,7 +201,7 @@ def build_report(scenario: Scenario, setup: RunSetup, outcome: str,
         "bus": {
             "frames": collector.frames,
             "frames_per_s": round(collector.frames / sim_time, 2) if sim_time else 0.0,
-            "load_percent_500k": round(collector.bits / sim_time / 500_000 * 100.0, 3)
+            "load_percent_500k": round(collector.bits / sim_time / setup.codec.bitrate * 100.0, 3)
             if sim_time else 0.0,
             "by_message": dict(sorted(collector.by_name.items())),
         },

@@ -48,12 +48,11 @@ SAMPLE_FRAMES = ("SIM_Sync", "SIM_TruthSlip", "PLANT_TrackEncoders")
 class ReportCollector(DecodingListener):
     """A frame sink: decodes what it is given and keeps the per-cycle series."""
 
-    def __init__(self, codec: Codec, bitrate: int = 500_000,
+    def __init__(self, codec: Codec,
                  sample_on: str = "SIM_Sync") -> None:
         if sample_on not in SAMPLE_FRAMES:
             raise ValueError(f"sample_on must be one of {SAMPLE_FRAMES}")
         self.codec = codec
-        self.bitrate = bitrate
         self.sample_on = sample_on
         self.series = Series()
         self.frames = 0

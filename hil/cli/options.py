@@ -111,8 +111,9 @@ def add_bus_options(parser: argparse.ArgumentParser) -> None:
                         help="python-can interface (default virtual)")
     parser.add_argument("--channel", default=None,
                         help="python-can channel (default: a fresh virtual channel)")
-    parser.add_argument("--bitrate", type=bitrate, default=500_000,
-                        help="bit rate in bit/s, for interfaces that set it (default 500000)")
+    parser.add_argument("--bitrate", type=bitrate, default=None,
+                        help="bit rate in bit/s, for interfaces that set it (default: the "
+                             "DBC's Baudrate)")
 
 
 def output_path(text: str) -> Path:

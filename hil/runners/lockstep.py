@@ -66,6 +66,7 @@ def _run_lockstep(scenario: Scenario, setup: RunSetup, interface: str, channel: 
     collector, recorder = setup.collector, setup.recorder
     if interface == "virtual" and channel is None:
         channel = fresh_virtual_channel()
+    bitrate = codec.bitrate if bitrate is None else bitrate
     buses: list[can.BusABC] = [open_node_bus(node, codec, interface, channel, bitrate,
                                              receive_own_messages=False)
                                for node in ("PLANT", "HOST", "FW")]
