@@ -18,7 +18,7 @@ import numpy as np
 
 from firmware_model.estimator import Measurements, SlipEstimator
 from firmware_model.map_match import MapMatchConfig, MapMatcher
-from hil.analysis.estimation import estimator_config_for, pipe_map_for
+from hil.wiring import estimator_config_for, pipe_map_for
 from sim_plant import PAPER_ROBOT
 from sim_plant.network import load_network
 

@@ -16,13 +16,13 @@ from dbc import Codec, load_codec
 from firmware_model import Firmware
 from firmware_model.firmware import Counters, Fault, State
 from firmware_model.ports import BusPort
-from hil.analysis.estimation import EstimationCollector, estimator_config_for
+from hil.analysis.estimation import EstimationCollector
 from hil.analysis.recorder import Recorder, open_log
 from hil.analysis.series import ReportCollector
 from hil.faults.plan import FaultPlan
 from hil.nodes import PlantNode
 from hil.overrides import apply_network_overrides
-from hil.wiring import control_period_s, firmware_config_from
+from hil.wiring import control_period_s, estimator_config_for, firmware_config_from
 from inpipe.errors import ConfigError
 from sim_plant import DIFFERENTIALS, PAPER_ROBOT, Plant, RobotParams, load_network
 from sim_plant.network import Network

@@ -10,8 +10,11 @@ from typing import Any
 
 from dbc import Codec
 from firmware_model import FirmwareConfig, RobotCalibration
+from firmware_model.estimator import EstimatorConfig
+from firmware_model.map_match import MapSegment, PipeMap
 from inpipe.errors import ConfigError
 from sim_plant import DIFFERENTIALS
+from sim_plant.network import Network
 from sim_plant.params import RobotParams
 
 
@@ -52,3 +55,38 @@ def firmware_config_from(params: RobotParams, codec: Codec, differential: str = 
             f"differential_ratio x pi sprocket_diameter_mm) is beyond the firmware's "
             f"limit of {config.max_speed_mm_s:g} mm/s")
     return config
+
+
+def pipe_map_for(network: Network, params: RobotParams) -> PipeMap:
+    """The network as the firmware's map: segment lengths and curvatures, the robot's
+    launch position (its centre L_R / 2 into the first segment, as the plant starts it)
+    and its contact length (over which the turn rate ramps at a joint)."""
+    return PipeMap(
+        segments=tuple(MapSegment(seg.name, seg.s_start_mm, seg.length_mm,
+                                  0.0 if seg.radius_mm is None else 1.0 / seg.radius_mm)
+                       for seg in network.segments),
+        start_mm=params.robot_length_mm / 2.0,
+        contact_length_mm=params.contact_length_mm)
+
+
+def estimator_config_for(params: RobotParams, network: Network, differential: str,
+                         map_matching: bool = True) -> EstimatorConfig:
+    """What the firmware is told: robot calibration, pipe radius, differential law and,
+    with ``map_matching``, the pipe map."""
+    weights = DIFFERENTIALS.get(differential)
+    if differential not in DIFFERENTIALS:
+        raise ConfigError(f"unknown differential {differential!r}")
+    return EstimatorConfig(
+        pipe_inner_radius_mm=network.pipe_inner_radius_mm,
+        sprocket_diameter_mm=params.sprocket_diameter_mm,
+        sprocket_encoder_cpr=params.sprocket_encoder_cpr,
+        shaft_encoder_cpr=params.shaft_encoder_cpr,
+        differential_ratio=params.differential_ratio,
+        differential_weights=weights if weights is not None else (1 / 3, 1 / 3, 1 / 3),
+        odometer_wheel_diameter_mm=params.odometer_wheel_diameter_mm,
+        odometer_encoder_cpr=params.odometer_encoder_cpr,
+        odometer_roll_deg=params.odometer_roll_deg,
+        gyro_noise_rad_s=params.gyro_noise_rad_s,
+        initial_gyro_bias_std_rad_s=max(params.gyro_bias_rad_s, 1e-5),
+        pipe_map=pipe_map_for(network, params) if map_matching else None,
+    )

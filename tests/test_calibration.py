@@ -9,7 +9,7 @@ import pytest
 from firmware_model import State
 from firmware_model.encoder import Encoder
 from firmware_model.estimator import Measurements, SlipEstimator
-from hil.analysis.estimation import estimator_config_for
+from hil.wiring import estimator_config_for
 from sim_plant import PAPER_ROBOT
 from sim_plant.network import load_network
 from tests.fakes import Driver

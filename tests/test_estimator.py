@@ -17,7 +17,7 @@ from firmware_model.estimator import (
     SlipEstimator,
     estimate_signals,
 )
-from hil.analysis.estimation import estimator_config_for
+from hil.wiring import estimator_config_for
 from sim_plant import PAPER_ROBOT
 from sim_plant.network import load_network
 

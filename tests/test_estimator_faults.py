@@ -10,9 +10,9 @@ import pytest
 
 from dbc import Codec, E2EState
 from firmware_model.estimator import EstimatorFrontEnd, _SampleClock
-from hil.analysis.estimation import estimator_config_for
 from hil.runners.lockstep import run_lockstep
 from hil.scenario import Scenario
+from hil.wiring import estimator_config_for
 from sim_plant import PAPER_ROBOT
 from sim_plant.network import load_network
 from tests.conftest import DATA

@@ -10,11 +10,11 @@ import sys
 import pytest
 
 from dbc import load_codec
-from hil.analysis.estimation import estimation_metrics, estimator_config_for
+from hil.analysis.estimation import estimation_metrics
 from hil.analysis.replay import read_log, replay_frames
 from hil.runners.lockstep import run_lockstep
 from hil.scenario import RunResult, Scenario
-from hil.wiring import firmware_config_from
+from hil.wiring import estimator_config_for, firmware_config_from
 from sim_plant import PAPER_ROBOT, load_network
 from tests.conftest import DATA, ROOT
 

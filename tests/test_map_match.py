@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from firmware_model.map_match import MapEventKind, MapMatchConfig, MapMatcher, fit_crossing
-from hil.analysis.estimation import pipe_map_for
 from hil.cli import main
 from hil.runners.lockstep import run_lockstep
 from hil.scenario import Scenario
+from hil.wiring import pipe_map_for
 from sim_plant import PAPER_ROBOT
 from sim_plant.network import Network, load_network
 from tests.conftest import DATA

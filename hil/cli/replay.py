@@ -17,13 +17,13 @@ from typing import Any
 import can
 
 from dbc import load_codec
-from hil.analysis.estimation import estimation_metrics, estimator_config_for, format_estimation
+from hil.analysis.estimation import estimation_metrics, format_estimation
 from hil.analysis.logfiles import log_format, read_frames
 from hil.analysis.replay import replay_frames
 from hil.cli.options import add_map_option, add_scenario_options, output_path, write_json_atomic
 from hil.outputs import check_writable
 from hil.overrides import apply_network_overrides
-from hil.wiring import firmware_config_from
+from hil.wiring import estimator_config_for, firmware_config_from
 from inpipe.errors import ConfigError
 from sim_plant import PAPER_ROBOT, load_network
 
