@@ -45,6 +45,12 @@ c-test: $(STAMP)
 		dbc/c/e2e_p01.c $(C_BUILD)/inpipe.c $(C_BUILD)/codec_table.c
 	$(C_BUILD)/codec_test $(C_BUILD)/run.log $(C_BUILD)/expected.txt dbc/c/e2e_p01_vectors.txt
 
+## bench: the benchmark suite: one table, benchmarks/results.json (BENCH_ARGS=--quick: one
+## repeat, no long network)
+BENCH_ARGS ?=
+bench: $(STAMP)
+	$(PY) benchmarks/bench.py $(BENCH_ARGS)
+
 ## lock: rewrite the lock file from a fresh venv with the newest versions in range
 lock:
 	rm -rf .lock-venv
