@@ -22,9 +22,10 @@ from hil.cli.options import (
     add_serve_options,
     check_transmit,
     node_bus_kwargs,
+    say_stderr,
     scenario_from_args,
 )
-from hil.runners.processes import ServeTimeouts, say_stderr, serve_firmware
+from hil.runners.processes import ServeTimeouts, serve_firmware
 from hil.scenario import make_firmware, prepare_run
 
 

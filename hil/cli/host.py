@@ -17,10 +17,11 @@ from hil.cli.options import (
     add_serve_options,
     check_transmit,
     node_bus_kwargs,
+    say_stderr,
     scenario_from_args,
 )
 from hil.nodes import HostNode
-from hil.runners.processes import ServeTimeouts, say_stderr, serve_host
+from hil.runners.processes import ServeTimeouts, serve_host
 
 
 def add_subparser(subparsers: Any) -> None:

@@ -7,6 +7,8 @@ import argparse
 import dataclasses
 import json
 import math
+import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -210,3 +212,9 @@ def check_outputs(args: argparse.Namespace) -> None:
         log_format(args.log)
     if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
         raise ConfigError(f"{plot}: plot suffix must be .png, .svg or .pdf")
+
+
+def say_stderr(prog: str) -> Callable[[str], None]:
+    def say(text: str) -> None:
+        print(f"{prog}: {text}", file=sys.stderr, flush=True)
+    return say

@@ -24,6 +24,7 @@ from hil.cli.options import (
     node_bus_kwargs,
     output_path,
     positive_seconds,
+    say_stderr,
     scenario_from_args,
     write_json_atomic,
 )
@@ -97,7 +98,8 @@ def _do_plant(args: argparse.Namespace) -> int:
                                timeouts=PlantTimeouts(args.firmware_timeout,
                                                       args.host_timeout),
                                realtime=args.realtime,
-                               progress=None if args.quiet else progress)
+                               progress=None if args.quiet else progress,
+                               say=say_stderr("inpipe plant"))
     finally:
         bus.shutdown()
     print(format_table(report, "inpipe plant"))

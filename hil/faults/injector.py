@@ -200,8 +200,7 @@ class FaultInjector:
         due = sorted(h for h in chan.held if h[0] <= now)
         chan.held = [h for h in chan.held if h[0] > now]
         out.extend(m for _, _, m in due)
-        frames = [msg]
-        replays: list[can.Message] = []
+        step = _Step(msg, chan, now, [msg])
         for k, f in enumerate(self.plan.faults):
             if f.store_match and f.matches(msg.arbitration_id, self._sim_ids) and \
                     self._matches_store(f, msg):
@@ -209,75 +208,124 @@ class FaultInjector:
             if f.kind == "babble" or not f.active(now) or \
                     not f.matches(msg.arbitration_id, self._sim_ids):
                 continue
-            if f.kind == "silence":
-                self.stats.count("silence")
-                frames = []
-                break
-            if f.kind == "freeze_counter":
-                key = (k, msg.arbitration_id)
-                try:
-                    if key not in self._frozen:
-                        self._frozen[key] = int(msg.data[1]) & 0x0F
-                    else:
-                        frames = [self._made_frame(
-                            _copy(msg, self.codec.with_counter(msg, self._frozen[key])))]
-                        self.stats.count("freeze_counter")
-                except (ValueError, IndexError):
-                    pass
+            always = _ALWAYS.get(f.kind)
+            if always is not None:
+                if always(self, k, f, step):
+                    break
                 continue
-            if f.kind == "freeze_value":
-                frozen = self._freeze_value(k, f, frames[0]) if frames else None
-                if frozen is not None and frozen.data != frames[0].data:
-                    frames = [self._made_frame(frozen)]
-                    self.stats.count("freeze_value")
-                continue
-            if f.kind == "fd" and frames:
-                frames = [self._made_frame(_copy(frames[0], fd=True))]
-                self.stats.count("fd")
-                continue
-            if not self._hit(f):
-                continue
-            if f.kind == "drop":
-                self.stats.count("drop")
-                frames = []
+            # the RNG is drawn for every active, matching random fault, in plan order
+            if self._hit(f) and _RANDOM[f.kind](self, k, f, step):
                 break
-            if f.kind == "bitflip" and len(msg.data) > 0:
-                data = bytearray(frames[0].data)
-                bit = int(self.rng.integers(0, 8 * len(data)))
-                data[bit // 8] ^= 1 << (bit % 8)
-                frames = [self._made_frame(_copy(msg, bytes(data)))]
-                self.stats.corrupted.add((msg.arbitration_id, bytes(data)))
-                self.stats.count("bitflip")
-            elif f.kind == "duplicate":
-                frames = [*frames, self._made_frame(_copy(frames[0]))]
-                self.stats.count("duplicate")
-            elif f.kind == "delay":
-                self._seq += 1
-                chan.held.append((now + f.delay_s, self._seq, frames[0]))
-                self.stats.count("delay")
-                frames = []
-                break
-            elif f.kind == "reorder" and chan.reorder is None:
-                chan.reorder = frames[0]
-                self.stats.count("reorder")
-                frames = []
-                break
-            elif f.kind == "replay":
-                if f.store_match:
-                    stored = chan.stored.get((k, msg.arbitration_id))
-                else:
-                    old = chan.history.get(msg.arbitration_id, ())
-                    stored = old[-f.replay_age] if len(old) >= f.replay_age else None
-                if stored is not None:
-                    replays.append(self._made_frame(_copy(stored)))
-                    self.stats.count("replay")
         chan.history.setdefault(msg.arbitration_id, deque(maxlen=self._depth)).append(_copy(msg))
-        out.extend(frames)
-        if frames and chan.reorder is not None:
+        out.extend(step.frames)
+        if step.frames and chan.reorder is not None:
             out.append(chan.reorder)
             chan.reorder = None
-        out.extend(replays)
+        out.extend(step.replays)
         return out
+
+    # -- one method per kind: each changes ``step`` and says whether the frame is gone --
+    def _silence(self, k: int, f: FaultSpec, step: _Step) -> bool:
+        self.stats.count("silence")
+        step.frames = []
+        return True
+
+    def _freeze_counter(self, k: int, f: FaultSpec, step: _Step) -> bool:
+        msg, key = step.msg, (k, step.msg.arbitration_id)
+        try:
+            if key not in self._frozen:
+                self._frozen[key] = int(msg.data[1]) & 0x0F
+            else:
+                step.frames = [self._made_frame(
+                    _copy(msg, self.codec.with_counter(msg, self._frozen[key])))]
+                self.stats.count("freeze_counter")
+        except (ValueError, IndexError):
+            pass
+        return False
+
+    def _freeze_value_kind(self, k: int, f: FaultSpec, step: _Step) -> bool:
+        frozen = self._freeze_value(k, f, step.frames[0]) if step.frames else None
+        if frozen is not None and frozen.data != step.frames[0].data:
+            step.frames = [self._made_frame(frozen)]
+            self.stats.count("freeze_value")
+        return False
+
+    def _fd(self, k: int, f: FaultSpec, step: _Step) -> bool:
+        if step.frames:
+            step.frames = [self._made_frame(_copy(step.frames[0], fd=True))]
+            self.stats.count("fd")
+        return False
+
+    def _drop(self, k: int, f: FaultSpec, step: _Step) -> bool:
+        self.stats.count("drop")
+        step.frames = []
+        return True
+
+    def _bitflip(self, k: int, f: FaultSpec, step: _Step) -> bool:
+        msg = step.msg
+        if len(msg.data) > 0:
+            data = bytearray(step.frames[0].data)
+            bit = int(self.rng.integers(0, 8 * len(data)))
+            data[bit // 8] ^= 1 << (bit % 8)
+            step.frames = [self._made_frame(_copy(msg, bytes(data)))]
+            self.stats.corrupted.add((msg.arbitration_id, bytes(data)))
+            self.stats.count("bitflip")
+        return False
+
+    def _duplicate(self, k: int, f: FaultSpec, step: _Step) -> bool:
+        step.frames = [*step.frames, self._made_frame(_copy(step.frames[0]))]
+        self.stats.count("duplicate")
+        return False
+
+    def _delay(self, k: int, f: FaultSpec, step: _Step) -> bool:
+        self._seq += 1
+        step.chan.held.append((step.now + f.delay_s, self._seq, step.frames[0]))
+        self.stats.count("delay")
+        step.frames = []
+        return True
+
+    def _reorder(self, k: int, f: FaultSpec, step: _Step) -> bool:
+        if step.chan.reorder is not None:
+            return False
+        step.chan.reorder = step.frames[0]
+        self.stats.count("reorder")
+        step.frames = []
+        return True
+
+    def _replay(self, k: int, f: FaultSpec, step: _Step) -> bool:
+        chan, frame_id = step.chan, step.msg.arbitration_id
+        if f.store_match:
+            stored = chan.stored.get((k, frame_id))
+        else:
+            old = chan.history.get(frame_id, ())
+            stored = old[-f.replay_age] if len(old) >= f.replay_age else None
+        if stored is not None:
+            step.replays.append(self._made_frame(_copy(stored)))
+            self.stats.count("replay")
+        return False
+
+
+@dataclass
+class _Step:
+    """One frame going through the plan: what goes out instead of it, and the replays."""
+
+    msg: can.Message
+    chan: _Channel
+    now: float
+    frames: list[can.Message]
+    replays: list[can.Message] = field(default_factory=list)
+
+
+_Kind = Callable[[FaultInjector, int, FaultSpec, _Step], bool]
+#: Kinds that act whenever they are active on the frame.
+_ALWAYS: dict[str, _Kind] = {
+    "silence": FaultInjector._silence, "freeze_counter": FaultInjector._freeze_counter,
+    "freeze_value": FaultInjector._freeze_value_kind, "fd": FaultInjector._fd}
+#: Kinds that act with their probability.
+_RANDOM: dict[str, _Kind] = {
+    "drop": FaultInjector._drop, "bitflip": FaultInjector._bitflip,
+    "duplicate": FaultInjector._duplicate, "delay": FaultInjector._delay,
+    "reorder": FaultInjector._reorder, "replay": FaultInjector._replay}
 
 
 class FaultyBus(can.BusABC):

@@ -29,8 +29,8 @@ Ends and exit statuses:
 
 from __future__ import annotations
 
+import logging
 import statistics
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -58,11 +58,7 @@ from sim_plant import DriveInput
 
 Say = Callable[[str], None]
 
-def say_stderr(prog: str) -> Say:
-    def say(text: str) -> None:
-        print(f"{prog}: {text}", file=sys.stderr, flush=True)
-    return say
-
+_log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class PlantTimeouts:
@@ -116,7 +112,7 @@ def run_plant(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = No
               realtime: bool = False, progress: Progress | None = None,
               say: Say | None = None) -> dict[str, Any]:
     """The plant node of a multi-process run on ``bus``; returns the report."""
-    say = say or say_stderr("inpipe plant")
+    say = say or _log.warning
     setup = prepare_run(scenario, codec, log_path)
     watch = FirmwareWatch(setup.codec)
     setup.recorder.sinks.append(watch)
@@ -182,7 +178,7 @@ def serve_firmware(firmware: Firmware, bus: can.BusABC, *,
                    timeouts: ServeTimeouts = ServeTimeouts(),
                    say: Say | None = None) -> int:
     """Serve the firmware on ``bus`` until SIM_Sync stops; returns the exit status."""
-    say = say or say_stderr("inpipe firmware")
+    say = say or _log.warning
     clock = MonotonicClock()
     driver = LockstepDriver(firmware, bus, sync=SyncConfig(timeout_s=timeouts.idle_s),
                             watch_clock=clock)
@@ -213,7 +209,7 @@ def serve_firmware(firmware: Firmware, bus: can.BusABC, *,
 def serve_host(host: HostNode, bus: can.BusABC, *, timeouts: ServeTimeouts = ServeTimeouts(),
                say: Say | None = None) -> int:
     """Serve the host on ``bus`` until SIM_Sync stops; returns the exit status."""
-    say = say or say_stderr("inpipe host")
+    say = say or _log.warning
     sync_id = host.codec.info("SIM_Sync").frame_id
     started = time.monotonic()
     last: float | None = None
