@@ -17,8 +17,9 @@ use the cycles where the firmware flagged the track's estimate valid; a crossing
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import can
 import numpy as np
@@ -93,28 +94,44 @@ class EstimationCollector(DecodingListener):
         if d.name == self.cycle_frame:
             self._time = float(s["SimTime"]) if d.name == "SIM_Sync" else msg.timestamp
             self._est = {}
-        if d.name == "PLANT_TrackEncoders":
-            self._totals = track_totals(self._encoders, s)
-        elif d.name == "PLANT_Odometer":
-            self.odometer_frames += 1
-        elif d.name == "SIM_TruthBody":
-            self._position = float(s["Position"])
-            self._segment = int(s["Segment"])
-        elif d.name == "SIM_TruthSlip":
-            self._slip = (float(s["SlipA"]), float(s["SlipB"]), float(s["SlipC"]))
-        elif d.name == "SIM_Sync":
-            self._time = float(s["SimTime"])
-            self._est = {}
+        take = self._take.get(d.name)
+        if take is not None:
+            take(self, d)
         elif d.name in MAP_FRAMES:
-            self._est[d.name] = {k: float(v) for k, v in s.items()}
-            self.map_frames += 1
-            if d.name == "FW_MapEvent":
-                self._on_event(self._est[d.name])
+            self._map_frame(d)
         elif d.name in ESTIMATE_FRAMES:
             self._est[d.name] = {k: float(v) for k, v in s.items()}
             if all(name in self._est for name in ESTIMATE_FRAMES):
                 self._push()
                 self._est = {}
+
+    def _track_encoders(self, d: Decoded) -> None:
+        self._totals = track_totals(self._encoders, d.signals)
+
+    def _odometer(self, d: Decoded) -> None:
+        self.odometer_frames += 1
+
+    def _truth_body(self, d: Decoded) -> None:
+        self._position = float(d.signals["Position"])
+        self._segment = int(d.signals["Segment"])
+
+    def _truth_slip(self, d: Decoded) -> None:
+        s = d.signals
+        self._slip = (float(s["SlipA"]), float(s["SlipB"]), float(s["SlipC"]))
+
+    def _sync(self, d: Decoded) -> None:
+        self._time = float(d.signals["SimTime"])
+        self._est = {}
+
+    _take: ClassVar[dict[str, Callable[[EstimationCollector, Decoded], None]]] = {
+        "PLANT_TrackEncoders": _track_encoders, "PLANT_Odometer": _odometer,
+        "SIM_TruthBody": _truth_body, "SIM_TruthSlip": _truth_slip, "SIM_Sync": _sync}
+
+    def _map_frame(self, d: Decoded) -> None:
+        self._est[d.name] = {k: float(v) for k, v in d.signals.items()}
+        self.map_frames += 1
+        if d.name == "FW_MapEvent":
+            self._on_event(self._est[d.name])
 
     def _on_event(self, event: dict[str, float]) -> None:
         seq = int(event["EventSeq"])

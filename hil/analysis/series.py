@@ -6,8 +6,9 @@ motor current; and the start-up rule (when the robot first runs at its commanded
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import can
 import numpy as np
@@ -16,6 +17,8 @@ from dbc import Codec, Decoded, frame_bits_worst_case
 from dbc.codec import Value
 from firmware_model.encoder import Encoder
 from hil.analysis.recorder import DecodingListener
+
+Signals = Mapping[str, Value]
 
 
 def track_totals(encoders: tuple[Encoder, ...], signals: Mapping[str, Value]
@@ -78,26 +81,44 @@ class ReportCollector(DecodingListener):
             self.undecodable += 1
             return
         self.by_name[d.name] = self.by_name.get(d.name, 0) + 1
-        s = d.signals
-        if d.name == "PLANT_TrackEncoders":
-            self._totals = track_totals(self._encoders, s)
-        elif d.name == "SIM_TruthBody":
-            self._truth = (float(s["Position"]), float(s["Speed"]))
-        elif d.name == "SIM_TruthSlip":
-            self._slip = (float(s["SlipA"]), float(s["SlipB"]), float(s["SlipC"]))
-        elif d.name == "PLANT_Springs":
-            self._springs = (float(s["CompressionA"]), float(s["CompressionB"]),
-                             float(s["CompressionC"]))
-        elif d.name == "PLANT_MotorEncoder":
-            self._current_a = float(s["MotorCurrent"])
-        elif d.name == "FW_MotorCommand":
-            if self.drive_start_s is None and int(s["Mode"]) == 1:
-                self.drive_start_s = self._sync_time_s if self.sample_on == "SIM_Sync" \
-                    else msg.timestamp
-        elif d.name == "SIM_Sync":
-            self._sync_time_s = float(s["SimTime"])
-        if d.name != self.sample_on:
-            return
+        take = self._take.get(d.name)
+        if take is not None:
+            take(self, msg, d.signals)
+        if d.name == self.sample_on:
+            self._sample(msg, d)
+
+    def _track_encoders(self, msg: can.Message, s: Signals) -> None:
+        self._totals = track_totals(self._encoders, s)
+
+    def _truth_body(self, msg: can.Message, s: Signals) -> None:
+        self._truth = (float(s["Position"]), float(s["Speed"]))
+
+    def _truth_slip(self, msg: can.Message, s: Signals) -> None:
+        self._slip = (float(s["SlipA"]), float(s["SlipB"]), float(s["SlipC"]))
+
+    def _springs_frame(self, msg: can.Message, s: Signals) -> None:
+        self._springs = (float(s["CompressionA"]), float(s["CompressionB"]),
+                         float(s["CompressionC"]))
+
+    def _motor_encoder(self, msg: can.Message, s: Signals) -> None:
+        self._current_a = float(s["MotorCurrent"])
+
+    def _motor_command(self, msg: can.Message, s: Signals) -> None:
+        if self.drive_start_s is None and int(s["Mode"]) == 1:
+            self.drive_start_s = self._sync_time_s if self.sample_on == "SIM_Sync" \
+                else msg.timestamp
+
+    def _sync(self, msg: can.Message, s: Signals) -> None:
+        self._sync_time_s = float(s["SimTime"])
+
+    _take: ClassVar[dict[str, Callable[[ReportCollector, can.Message, Signals], None]]] = {
+        "PLANT_TrackEncoders": _track_encoders, "SIM_TruthBody": _truth_body,
+        "SIM_TruthSlip": _truth_slip, "PLANT_Springs": _springs_frame,
+        "PLANT_MotorEncoder": _motor_encoder, "FW_MotorCommand": _motor_command,
+        "SIM_Sync": _sync}
+
+    def _sample(self, msg: can.Message, d: Decoded) -> None:
+        """The cycle's closing frame: one row of the series."""
         truth = self._truth
         if truth is None:
             if self.sample_on != "PLANT_TrackEncoders":
@@ -105,7 +126,8 @@ class ReportCollector(DecodingListener):
             # the robot's frames only: no position, speed or slip
             truth, self._slip = (math.nan, math.nan), (math.nan, math.nan, math.nan)
         ser = self.series
-        ser.time_s.append(float(s["SimTime"]) if d.name == "SIM_Sync" else msg.timestamp)
+        ser.time_s.append(float(d.signals["SimTime"]) if d.name == "SIM_Sync"
+                          else msg.timestamp)
         ser.position_mm.append(truth[0])
         ser.speed_mm_s.append(truth[1])
         ser.counts.append(self._totals)

@@ -56,11 +56,20 @@ class FaultSpec:
             raise ValueError(f"unknown fault kind {self.kind!r} (choose from {', '.join(KINDS)})")
         if not 0.0 <= self.probability <= 1.0:
             raise ValueError(f"{self.kind}: probability must be in [0, 1], got {self.probability}")
+        self._check_times()
+        self._check_kind_fields()
+
+    def _check_times(self) -> None:
         if not (math.isfinite(self.start_s) and self.start_s >= 0.0) or \
                 not self.end_s > self.start_s:
             raise ValueError(f"{self.kind}: need 0 <= start_s < end_s")
         if not (math.isfinite(self.delay_s) and self.delay_s >= 0.0):
             raise ValueError(f"{self.kind}: delay_s must be >= 0")
+        if not (math.isfinite(self.on_s) and math.isfinite(self.off_s)) or \
+                self.on_s < 0.0 or self.off_s < 0.0 or (self.off_s > 0.0) != (self.on_s > 0.0):
+            raise ValueError(f"{self.kind}: on_s and off_s must both be > 0 (or both 0)")
+
+    def _check_kind_fields(self) -> None:
         if self.replay_age < 1:
             raise ValueError(f"{self.kind}: replay_age must be >= 1")
         if not (math.isfinite(self.rate_hz) and 0.0 <= self.rate_hz <= 20_000.0):
@@ -69,9 +78,6 @@ class FaultSpec:
             raise ValueError("babble: rate_hz must be > 0")
         if not 0 <= self.babble_id <= 0x7FF or any(not 0 <= i <= 0x7FF for i in self.ids):
             raise ValueError(f"{self.kind}: IDs must be 11-bit (0..0x7FF)")
-        if not (math.isfinite(self.on_s) and math.isfinite(self.off_s)) or \
-                self.on_s < 0.0 or self.off_s < 0.0 or (self.off_s > 0.0) != (self.on_s > 0.0):
-            raise ValueError(f"{self.kind}: on_s and off_s must both be > 0 (or both 0)")
         if self.kind == "freeze_value" and not self.signals:
             raise ValueError("freeze_value: name the signals to freeze")
         if self.store_match and self.store_match.count("=") != 1:
@@ -149,35 +155,40 @@ def plan_from_mapping(data: Mapping[str, Any], codec: Codec, source: str) -> Fau
     raw_faults = data.get("fault", [])
     if not isinstance(raw_faults, list) or not all(isinstance(f, dict) for f in raw_faults):
         raise ConfigError(f"{source}: faults go in [[fault]] tables")
-    specs = []
-    for k, raw in enumerate(raw_faults, 1):
-        where = f"{source}: fault {k}"
-        kwargs: dict[str, Any] = {}
-        for key, value in raw.items():
-            if key == "messages":
-                kwargs["ids"] = _resolve_ids(value, codec, where)
-                continue
-            if key == "signals":
-                if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-                    raise ConfigError(f"{where}: 'signals' must be a list of signal names")
-                kwargs["signals"] = tuple(value)
-                continue
-            kind = _SPEC_FIELDS.get(key)
-            if kind is None:
-                raise ConfigError(f"{where}: unknown field {key!r}")
-            if kind is float and isinstance(value, int) and not isinstance(value, bool):
-                value = float(value)
-            if not isinstance(value, kind) or (isinstance(value, bool) and kind is not bool):
-                raise ConfigError(f"{where}: field {key!r} must be a {kind.__name__}")
-            kwargs[key] = value
-        if "kind" not in kwargs:
-            raise ConfigError(f"{where}: field 'kind' missing")
-        try:
-            specs.append(FaultSpec(**kwargs))
-        except ValueError as err:
-            raise ConfigError(f"{where}: {err}") from None
-    return FaultPlan(name, tuple(specs), expect,
-                     None if disarm is None else float(disarm))
+    specs = tuple(_spec_from_table(raw, codec, f"{source}: fault {k}")
+                  for k, raw in enumerate(raw_faults, 1))
+    return FaultPlan(name, specs, expect, None if disarm is None else float(disarm))
+
+
+def _spec_from_table(raw: Mapping[str, Any], codec: Codec, where: str) -> FaultSpec:
+    """One ``[[fault]]`` table of a plan file."""
+    kwargs: dict[str, Any] = {}
+    for key, value in raw.items():
+        if key == "messages":
+            kwargs["ids"] = _resolve_ids(value, codec, where)
+        elif key == "signals":
+            if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+                raise ConfigError(f"{where}: 'signals' must be a list of signal names")
+            kwargs["signals"] = tuple(value)
+        else:
+            kwargs[key] = _field_value(key, value, where)
+    if "kind" not in kwargs:
+        raise ConfigError(f"{where}: field 'kind' missing")
+    try:
+        return FaultSpec(**kwargs)
+    except ValueError as err:
+        raise ConfigError(f"{where}: {err}") from None
+
+
+def _field_value(key: str, value: Any, where: str) -> Any:
+    kind = _SPEC_FIELDS.get(key)
+    if kind is None:
+        raise ConfigError(f"{where}: unknown field {key!r}")
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, kind) or (isinstance(value, bool) and kind is not bool):
+        raise ConfigError(f"{where}: field {key!r} must be a {kind.__name__}")
+    return value
 
 
 def load_plan(name_or_path: str | Path, codec: Codec) -> FaultPlan:
