@@ -10,6 +10,7 @@ only: the same seed gives the same frames, byte for byte.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,12 +18,13 @@ import can
 import numpy as np
 
 from dbc import Codec
+from firmware_model import Firmware
 from firmware_model.firmware import State
 from hil.analysis.report import build_report
 from hil.buses import DEFAULT_INTERFACE, fresh_virtual_channel, open_node_bus
 from hil.faults.injector import FaultInjector, FaultyBus
 from hil.faults.plan import FaultPlan
-from hil.nodes import HostNode
+from hil.nodes import HostNode, PlantNode
 from hil.runners.drivers import LockstepDriver
 from hil.runners.safestop import CycleEnd, FaultWatch, safety_figures
 from hil.scenario import (
@@ -59,11 +61,21 @@ def run_lockstep(
         raise
 
 
-def _run_lockstep(scenario: Scenario, setup: RunSetup, interface: str, channel: str | None,
-                  progress: Progress | None, bitrate: int | None) -> RunResult:
-    codec, network, params, plant, period = (setup.codec, setup.network, setup.params,
-                                             setup.plant, setup.period)
-    collector, recorder = setup.collector, setup.recorder
+@dataclass
+class _Nodes:
+    """The three nodes of a single-process run, on their buses."""
+
+    buses: list[can.BusABC]
+    plant: PlantNode
+    host: HostNode
+    firmware: Firmware
+    driver: LockstepDriver
+    injector: FaultInjector | None
+
+
+def _open_nodes(scenario: Scenario, setup: RunSetup, interface: str, channel: str | None,
+                bitrate: int | None) -> _Nodes:
+    codec = setup.codec
     if interface == "virtual" and channel is None:
         channel = fresh_virtual_channel()
     bitrate = codec.bitrate if bitrate is None else bitrate
@@ -72,61 +84,80 @@ def _run_lockstep(scenario: Scenario, setup: RunSetup, interface: str, channel: 
                                for node in ("PLANT", "HOST", "FW")]
     injector = None
     if scenario.faults is not None:  # own RNG stream: the plant's noise stays the same
+        plant = setup.plant
         injector = FaultInjector(scenario.faults, np.random.default_rng([scenario.seed, 5]),
                                  codec, clock=lambda: plant.time_s)
         injector.track_receivers = interface == "virtual"
         buses = [FaultyBus(b, injector) for b in buses]
-    #: The safe-stop rule and the truth-side safety figures, in every run.
-    watch = FaultWatch(scenario.faults or FaultPlan("none"))
-    wall0 = time.perf_counter()
     try:
         plant_bus, host_bus, fw_bus = buses
         plant_node = make_plant_node(setup, scenario, plant_bus)
         host = HostNode(host_bus, codec, scenario.target,
                         None if scenario.faults is None else scenario.faults.disarm_at_s)
-        firmware = make_firmware(scenario, params, network, codec, fw_bus)
-        driver = LockstepDriver(firmware, fw_bus)
+        firmware = make_firmware(scenario, setup.params, setup.network, codec, fw_bus)
         if isinstance(fw_bus, FaultyBus) and isinstance(plant_bus, FaultyBus):
             firmware.on_accept, firmware.on_reject = fw_bus.accepted, fw_bus.rejected
             plant_node.on_accept, plant_node.on_reject = plant_bus.accepted, plant_bus.rejected
-        travel, max_cycles = setup.limits.travel_mm, setup.limits.max_cycles
-        ends = CycleEnd(plant, travel, progress)
-
-        def safe_stopped(now: float) -> bool:
-            return watch.update(firmware, now, host)
-
-        outcome = "timeout"
-        missed = 0
-        for _ in range(max_cycles):
-            plant_node.send_cycle()
-            host.poll()
-            if injector is not None:
-                injector.driving = firmware.state in (State.RUNNING, State.STOPPING)
-            driver.poll()
-            try:
-                plant_node.wait_command(timeout_s=0.0 if interface == "virtual" else 1.0)
-                missed = 0
-            except WaitTimeoutError:
-                if scenario.faults is None:
-                    raise
-                missed += 1  # the power stage holds the last command, then brakes
-                if missed * period > params.power_stage_timeout_s:
-                    plant_node.drive = DriveInput(brake=True)
-            end = ends.close(plant_node, safe_stopped)
-            if end is not None:
-                outcome = end
-                break
-    finally:
+    except BaseException:
         for bus in buses:
             bus.shutdown()
-    recorder.close()
+        raise
+    return _Nodes(buses, plant_node, host, firmware, LockstepDriver(firmware, fw_bus),
+                  injector)
+
+
+def _cycles(nodes: _Nodes, setup: RunSetup, ends: CycleEnd, watch: FaultWatch,
+            wait_s: float, faulted: bool) -> str:
+    """Run the cycles to the run's end; its outcome."""
+    plant_node, host, firmware, injector = nodes.plant, nodes.host, nodes.firmware, \
+        nodes.injector
+
+    def safe_stopped(now: float) -> bool:
+        return watch.update(firmware, now, host)
+
+    missed = 0
+    for _ in range(setup.limits.max_cycles):
+        plant_node.send_cycle()
+        host.poll()
+        if injector is not None:
+            injector.driving = firmware.state in (State.RUNNING, State.STOPPING)
+        nodes.driver.poll()
+        try:
+            plant_node.wait_command(timeout_s=wait_s)
+            missed = 0
+        except WaitTimeoutError:
+            if not faulted:
+                raise
+            missed += 1  # the power stage holds the last command, then brakes
+            if missed * setup.period > setup.params.power_stage_timeout_s:
+                plant_node.drive = DriveInput(brake=True)
+        end = ends.close(plant_node, safe_stopped)
+        if end is not None:
+            return end
+    return "timeout"
+
+
+def _run_lockstep(scenario: Scenario, setup: RunSetup, interface: str, channel: str | None,
+                  progress: Progress | None, bitrate: int | None) -> RunResult:
+    nodes = _open_nodes(scenario, setup, interface, channel, bitrate)
+    #: The safe-stop rule and the truth-side safety figures, in every run.
+    watch = FaultWatch(scenario.faults or FaultPlan("none"))
+    ends = CycleEnd(setup.plant, setup.limits.travel_mm, progress)
+    wall0 = time.perf_counter()
+    try:
+        outcome = _cycles(nodes, setup, ends, watch,
+                          0.0 if interface == "virtual" else 1.0, scenario.faults is not None)
+    finally:
+        for bus in nodes.buses:
+            bus.shutdown()
+    setup.recorder.close()
     wall = time.perf_counter() - wall0
-    report = build_report(scenario, setup, outcome, host.first_command_s, firmware, wall)
+    firmware = nodes.firmware
+    report = build_report(scenario, setup, outcome, nodes.host.first_command_s, firmware, wall)
     extra: dict[str, Any] = {}
     report["safety"] = safety_figures(ends)
-    if injector is not None:
-        extra = watch.summary(injector, firmware, plant_node, ends)
+    if nodes.injector is not None:
+        extra = watch.summary(nodes.injector, firmware, nodes.plant, ends)
         report["faults"] = extra
-    return RunResult(report, collector, network, firmware, extra, setup.estimation)
-
-
+    return RunResult(report, setup.collector, setup.network, firmware, extra,
+                     setup.estimation)
