@@ -255,12 +255,7 @@ class Codec:
         """Decode a received frame; raises :class:`FrameError` for anything not ours or
         not intact (unknown/extended ID, remote, error or CAN FD frame, wrong length,
         bad CRC)."""
-        if msg.is_error_frame:
-            raise FrameError("error frame")
-        if msg.is_remote_frame:
-            raise FrameError(f"remote frame 0x{msg.arbitration_id:X}")
-        if msg.is_fd or msg.bitrate_switch or msg.error_state_indicator:
-            raise FrameError(f"CAN FD frame 0x{msg.arbitration_id:X} on a classic CAN bus")
+        _check_classic_data_frame(msg)
         message = None if msg.is_extended_id else self._by_id.get(msg.arbitration_id)
         if message is None:
             raise FrameError(f"unknown frame ID 0x{msg.arbitration_id:X}")
@@ -293,6 +288,16 @@ class Codec:
         data[1] = (data[1] & 0xF0) | (counter % COUNTER_MODULO)
         p01.e2e_p01_protect(data, info.e2e_data_id, increment_counter=False)
         return bytes(data)
+
+
+def _check_classic_data_frame(msg: can.Message) -> None:
+    """Refuse what is not a classic CAN data frame (error, remote and CAN FD frames)."""
+    if msg.is_error_frame:
+        raise FrameError("error frame")
+    if msg.is_remote_frame:
+        raise FrameError(f"remote frame 0x{msg.arbitration_id:X}")
+    if msg.is_fd or msg.bitrate_switch or msg.error_state_indicator:
+        raise FrameError(f"CAN FD frame 0x{msg.arbitration_id:X} on a classic CAN bus")
 
 
 @cache

@@ -160,11 +160,15 @@ def monitor_table(bus: can.BusABC, codec: Codec, console: Any, *, count: int | N
     return table
 
 
-def _do_monitor(args: argparse.Namespace) -> int:
+def _check_limits(args: argparse.Namespace) -> None:
     if args.count is not None and args.count <= 0:
         raise ConfigError(f"--count must be positive, got {args.count}")
     if args.duration is not None and not args.duration > 0:
         raise ConfigError(f"--duration must be positive, got {args.duration}")
+
+
+def _do_monitor(args: argparse.Namespace) -> int:
+    _check_limits(args)
     codec = load_codec()
     keep = MessageFilter.from_options(codec, args.message, args.node)
     if args.log is not None:

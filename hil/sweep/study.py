@@ -26,7 +26,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -129,33 +129,56 @@ def coerce(name: str, value: Any, root: Path = Path(".")) -> Value:
         out = round(number) if _PARAM_TYPES[param] is int else number
         PAPER_ROBOT.with_overrides({param: repr(out)})  # the parameter's own range
         return out
-    if name == "orientation":
-        return _number(value, bad)
-    if name == "seed":
-        number = _number(value, bad)
-        if number < 0 or number != int(number):
-            raise bad("is not a seed (an integer >= 0)")
-        return int(number)
-    if name == "no_odometer":
-        if isinstance(value, bool):
-            return value
-        if isinstance(value, str) and value.lower() in ("true", "false"):
-            return value.lower() == "true"
-        raise bad("is not true or false")
-    if name == "differential":
-        if value not in DIFFERENTIALS:
-            raise bad(f"is not a differential ({', '.join(DIFFERENTIALS)})")
-        return str(value)
-    if name == "faults":
-        if value is None or (isinstance(value, str) and value in BUILTIN_PLANS):
-            return value
-        return _file(value, root, bad, "a built-in fault plan "
-                     f"({', '.join(BUILTIN_PLANS)}) or a plan file")
-    if name == "network":
-        if isinstance(value, str) and (NETWORKS_DIR / f"{value}.toml").is_file():
-            return value
-        return _file(value, root, bad, "a built-in network or a network file")
-    raise bad("is not an input")  # input_name() has already refused it
+    convert = _COERCE.get(name)
+    if convert is None:
+        raise bad("is not an input")  # input_name() has already refused it
+    return convert(value, root, bad)
+
+
+_Bad = Callable[[str], ConfigError]
+
+
+def _orientation(value: Any, root: Path, bad: _Bad) -> Value:
+    return _number(value, bad)
+
+
+def _seed(value: Any, root: Path, bad: _Bad) -> Value:
+    number = _number(value, bad)
+    if number < 0 or number != int(number):
+        raise bad("is not a seed (an integer >= 0)")
+    return int(number)
+
+
+def _no_odometer(value: Any, root: Path, bad: _Bad) -> Value:
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, str) and value.lower() in ("true", "false"):
+        return value.lower() == "true"
+    raise bad("is not true or false")
+
+
+def _differential(value: Any, root: Path, bad: _Bad) -> Value:
+    if value not in DIFFERENTIALS:
+        raise bad(f"is not a differential ({', '.join(DIFFERENTIALS)})")
+    return str(value)
+
+
+def _faults(value: Any, root: Path, bad: _Bad) -> Value:
+    if value is None or (isinstance(value, str) and value in BUILTIN_PLANS):
+        return value
+    return _file(value, root, bad, "a built-in fault plan "
+                 f"({', '.join(BUILTIN_PLANS)}) or a plan file")
+
+
+def _network(value: Any, root: Path, bad: _Bad) -> Value:
+    if isinstance(value, str) and (NETWORKS_DIR / f"{value}.toml").is_file():
+        return value
+    return _file(value, root, bad, "a built-in network or a network file")
+
+
+_COERCE: dict[str, Callable[[Any, Path, _Bad], Value]] = {
+    "orientation": _orientation, "seed": _seed, "no_odometer": _no_odometer,
+    "differential": _differential, "faults": _faults, "network": _network}
 
 
 def _number(value: Any, bad: Any) -> float:
@@ -207,6 +230,10 @@ def axis_from_spec(name: str, spec: Any, method: str, root: Path = Path(".")) ->
     if not isinstance(spec, Mapping):
         raise ConfigError(f"axis {name}: expected a list of values or a table "
                           "{start, stop, num | step}")
+    return _range_axis(name, spec, method, root)
+
+
+def _range_axis(name: str, spec: Mapping[str, Any], method: str, root: Path) -> Axis:
     unknown = set(spec) - {"start", "stop", "num", "step"}
     if unknown:
         raise ConfigError(f"axis {name}: unknown key {sorted(unknown)[0]!r} "
