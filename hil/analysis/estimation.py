@@ -239,6 +239,66 @@ def map_metrics(ser: EstimationSeries, network: Network | None,
     return out
 
 
+@dataclass
+class _SlipFigures:
+    """Per track: RMSE, largest error, valid share, detection latency; and over all
+    tracks the false alarms and the mean NEES."""
+
+    rmse: dict[str, float | None] = field(default_factory=dict)
+    max_err: dict[str, float | None] = field(default_factory=dict)
+    latency: dict[str, float | None] = field(default_factory=dict)
+    valid_fraction: dict[str, float] = field(default_factory=dict)
+    false_alarms: int = 0
+    nees: float = math.nan
+
+
+def _slip_figures(tt: np.ndarray, true: np.ndarray, est: np.ndarray, std: np.ndarray,
+                  valid: np.ndarray) -> _SlipFigures:
+    out = _SlipFigures()
+    err = est - true
+    nees_terms: list[np.ndarray] = []
+    for j, name in enumerate(TRACKS):
+        ok = valid[:, j]
+        out.valid_fraction[name] = round(float(ok.mean()), 4) if ok.size else 0.0
+        e = err[ok, j]
+        out.rmse[name] = _round(float(np.sqrt(np.mean(e * e)))) if e.size else None
+        out.max_err[name] = _round(float(np.max(np.abs(e)))) if e.size else None
+        if e.size:
+            nees_terms.append((e / np.maximum(std[ok, j], 1e-5)) ** 2)
+        true_cross = _rising(tt, np.abs(true[:, j]), np.ones_like(ok))
+        est_cross = _rising(tt, np.abs(est[:, j]), ok)
+        if true_cross:
+            after = [c for c in est_cross if c >= true_cross[0] - MATCH_WINDOW_S]
+            out.latency[name] = _round(after[0] - true_cross[0], 3) if after else None
+        else:
+            out.latency[name] = None
+        out.false_alarms += sum(
+            1 for c in est_cross
+            if not any(abs(c - tc) <= MATCH_WINDOW_S for tc in true_cross))
+    if nees_terms:
+        out.nees = float(np.mean(np.concatenate(nees_terms)))
+    return out
+
+
+def _without_truth(ser: EstimationSeries, odometer: bool, counts: np.ndarray,
+                   mm_per_count: float) -> dict[str, Any]:
+    """What the estimation section gives from the robot's frames alone."""
+    n = len(ser.time_s)
+    return {
+        "samples": n,
+        "odometer_wheel": odometer,
+        "estimated_distance_mm": round(float(ser.distance_mm[-1] - ser.distance_mm[0]), 2),
+        "final_distance_std_mm": round(float(ser.distance_std_mm[-1]), 2),
+        "final_speed_mm_s": round(float(ser.speed_mm_s[-1]), 3),
+        "naive_distance_mm": round(float((counts[-1] - counts[0]).mean() * mm_per_count),
+                                   2),
+        "slip_valid_fraction": {name: round(float(np.mean([v[j] for v in ser.valid])), 4)
+                                for j, name in enumerate(TRACKS)},
+        "needs_truth": ["slip_rmse", "slip_max_abs_error", "detection_latency_s",
+                        "false_alarms", "distance_error_percent", "nees_mean"],
+    }
+
+
 def estimation_metrics(collector: EstimationCollector, params: RobotParams,
                        target_mm_s: float, network: Network | None = None) -> dict[str, Any]:
     """The report's ``estimation`` section (definitions in the module docstring)."""
@@ -251,51 +311,14 @@ def estimation_metrics(collector: EstimationCollector, params: RobotParams,
     counts = np.asarray(ser.counts, dtype=float)
     mm_per_count = params.sprocket_mm_per_count
     if np.isnan(np.asarray(ser.true_position_mm)).all():  # no truth frames on the bus
-        return {
-            "samples": n,
-            "odometer_wheel": odometer,
-            "estimated_distance_mm": round(float(ser.distance_mm[-1] - ser.distance_mm[0]), 2),
-            "final_distance_std_mm": round(float(ser.distance_std_mm[-1]), 2),
-            "final_speed_mm_s": round(float(ser.speed_mm_s[-1]), 3),
-            "naive_distance_mm": round(float((counts[-1] - counts[0]).mean() * mm_per_count),
-                                       2),
-            "slip_valid_fraction": {name: round(float(np.mean([v[j] for v in ser.valid])), 4)
-                                    for j, name in enumerate(TRACKS)},
-            "needs_truth": ["slip_rmse", "slip_max_abs_error", "detection_latency_s",
-                            "false_alarms", "distance_error_percent", "nees_mean"],
-        }
+        return _without_truth(ser, odometer, counts, mm_per_count)
     start = startup_end_index(counts, t, mm_per_count, target_mm_s)
     true = np.asarray(ser.true_slip)[start:]
     est = np.asarray(ser.slip)[start:]
     std = np.asarray(ser.slip_std)[start:]
     valid = np.asarray(ser.valid, dtype=bool)[start:]
     tt = t[start:]
-    err = est - true
-    rmse: dict[str, float | None] = {}
-    max_err: dict[str, float | None] = {}
-    latency: dict[str, float | None] = {}
-    valid_fraction: dict[str, float] = {}
-    false_alarms = 0
-    nees_terms: list[np.ndarray] = []
-    for j, name in enumerate(TRACKS):
-        ok = valid[:, j]
-        valid_fraction[name] = round(float(ok.mean()), 4) if ok.size else 0.0
-        e = err[ok, j]
-        rmse[name] = _round(float(np.sqrt(np.mean(e * e)))) if e.size else None
-        max_err[name] = _round(float(np.max(np.abs(e)))) if e.size else None
-        if e.size:
-            nees_terms.append((e / np.maximum(std[ok, j], 1e-5)) ** 2)
-        true_cross = _rising(tt, np.abs(true[:, j]), np.ones_like(ok))
-        est_cross = _rising(tt, np.abs(est[:, j]), ok)
-        if true_cross:
-            after = [c for c in est_cross if c >= true_cross[0] - MATCH_WINDOW_S]
-            latency[name] = _round(after[0] - true_cross[0], 3) if after else None
-        else:
-            latency[name] = None
-        false_alarms += sum(
-            1 for c in est_cross
-            if not any(abs(c - tc) <= MATCH_WINDOW_S for tc in true_cross))
-    nees = float(np.mean(np.concatenate(nees_terms))) if nees_terms else math.nan
+    slips = _slip_figures(tt, true, est, std, valid)
     pos = np.asarray(ser.true_position_mm)
     true_distance = float(pos[-1] - pos[0])
     naive = float((counts[-1] - counts[0]).mean() * mm_per_count)
@@ -304,13 +327,13 @@ def estimation_metrics(collector: EstimationCollector, params: RobotParams,
     return {
         "samples": n,
         "odometer_wheel": odometer,
-        "slip_rmse": rmse,
-        "slip_max_abs_error": max_err,
-        "slip_valid_fraction": valid_fraction,
+        "slip_rmse": slips.rmse,
+        "slip_max_abs_error": slips.max_err,
+        "slip_valid_fraction": slips.valid_fraction,
         "common_mode_observable_fraction": round(float(common.mean()), 4)
         if common.size else 0.0,
-        "detection_latency_s": latency,
-        "false_alarms": false_alarms,
+        "detection_latency_s": slips.latency,
+        "false_alarms": slips.false_alarms,
         "max_true_abs_slip": {name: _round(float(np.max(np.abs(true[:, j]))))
                               for j, name in enumerate(TRACKS)} if true.size else {},
         "true_distance_mm": round(true_distance, 2),
@@ -323,7 +346,7 @@ def estimation_metrics(collector: EstimationCollector, params: RobotParams,
         "naive_distance_mm": round(naive, 2),
         "naive_distance_error_percent": _round((naive - true_distance) / true_distance
                                                * 100.0, 4) if true_distance else None,
-        "nees_mean": _round(nees, 3),
+        "nees_mean": _round(slips.nees, 3),
         "nees_note": "mean over valid samples and tracks of ((est - true) / std)^2; "
                      "1 for a consistent filter",
     }
