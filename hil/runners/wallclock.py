@@ -265,6 +265,21 @@ def realtime_report(plant: FreeRunningPlant, nodes: dict[str, dict[str, Any]],
     }
 
 
+def _run_threads(threads: list[_Node], done: threading.Event) -> None:
+    """Start the nodes (the plant last in the list); when the plant's loop ends, stop the
+    others; re-raise the first node's error."""
+    with switch_interval(SWITCH_INTERVAL_S):
+        for t in threads:
+            t.start()
+        threads[-1].join()
+        done.set()
+        for t in threads[:-1]:
+            t.join(timeout=10.0)
+    for t in threads:
+        if t.error is not None:
+            raise t.error
+
+
 def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec | None = None,
              progress: Progress | None = None, realtime: bool = True) -> RunResult:
     """Run ``scenario`` with the three nodes free-running on the wall clock, each on its
@@ -302,21 +317,15 @@ def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec |
             _Node("plant", lambda: free.run(ends, safe_stopped, max_cycles, stop=done.is_set),
                   realtime),
         ]
-        with switch_interval(SWITCH_INTERVAL_S):
-            for t in threads:
-                t.start()
-            threads[2].join()
-            done.set()
-            for t in threads[:2]:
-                t.join(timeout=10.0)
+        _run_threads(threads, done)
+    except BaseException:
+        setup.recorder.abort()
+        raise
     finally:
         done.set()
         for bus in buses:
             bus.shutdown()
-        setup.recorder.close()
-    for t in threads:
-        if t.error is not None:
-            raise t.error
+    setup.recorder.close()
     wall = time.perf_counter() - wall0
     outcome = str(threads[2].result)
     report = build_report(scenario, setup, outcome, host.first_command_s, firmware, wall)
