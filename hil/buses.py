@@ -8,6 +8,7 @@ import time
 from typing import Any
 
 import can
+from can.interfaces import virtual
 from can.interfaces.virtual import VirtualBus
 
 from dbc import Codec
@@ -25,7 +26,18 @@ def fresh_virtual_channel() -> str:
 class SharedVirtualBus(VirtualBus):
     """python-can's virtual bus, handing each receiver a plain copy of the frame (its
     fields and a copy of its data) where python-can deep-copies it: the same frames,
-    without ``copy.deepcopy`` on the hot path."""
+    without ``copy.deepcopy`` on the hot path; an unbounded receive queue is a
+    ``queue.SimpleQueue`` (no condition variables)."""
+
+    def __init__(self, channel: Any = None, receive_own_messages: bool = False,
+                 rx_queue_size: int = 0, **kwargs: Any) -> None:
+        super().__init__(channel=channel, receive_own_messages=receive_own_messages,
+                         rx_queue_size=rx_queue_size, **kwargs)
+        if rx_queue_size == 0:
+            with virtual.channels_lock:
+                simple: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+                self.channel[self.channel.index(self.queue)] = simple  # type: ignore[call-overload]
+                self.queue = simple  # type: ignore[assignment]
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self._check_if_open()
