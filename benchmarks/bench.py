@@ -80,8 +80,8 @@ def measure_run(repeats: int, workdir: Path) -> tuple[dict[str, float], Path]:
         t0 = time.perf_counter()
         result = run_lockstep(Scenario(), log_path=log)
         walls.append(time.perf_counter() - t0)
-        sims.append(result.report["sim_time_s"])
-        frames = result.report["bus"]["frames"]
+        sims.append(result.report.sim_time_s)
+        frames = result.report.bus.frames
     wall = statistics.median(walls)
     return {"run_wall_s": round(wall, 3), "run_sim_s": sims[0], "run_frames": frames,
             "run_rtf": round(sims[0] / wall, 2)}, log
@@ -145,7 +145,7 @@ from hil.scenario import Scenario
 t0 = time.perf_counter()
 r = run_lockstep(Scenario(network=sys.argv[1]), log_path=Path(sys.argv[2]))
 wall = time.perf_counter() - t0
-print(wall, r.report["travel_mm"], r.report["sim_time_s"], r.report["outcome"],
+print(wall, r.report.travel_mm, r.report.sim_time_s, r.report.outcome,
       resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
 """
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
 import can
 import numpy as np
@@ -18,6 +18,7 @@ from firmware_model.firmware import Counters, Fault, State
 from firmware_model.ports import BusPort
 from hil.analysis.estimation import EstimationCollector
 from hil.analysis.recorder import Recorder, open_log
+from hil.analysis.reports import RunReport
 from hil.analysis.series import ReportCollector
 from hil.faults.plan import FaultPlan
 from hil.nodes import PlantNode
@@ -78,11 +79,12 @@ class Scenario:
 
 @dataclass
 class RunResult:
-    report: dict[str, Any]
+    """A run's report and what it was computed from."""
+
+    report: RunReport
     collector: ReportCollector
     network: Network
     firmware: Firmware
-    extra: dict[str, Any] = field(default_factory=dict)
     #: The firmware's estimates against the truth, cycle by cycle (the plot's panels).
     estimation: EstimationCollector | None = None
 

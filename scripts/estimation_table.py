@@ -81,7 +81,7 @@ def _run(case: Case, seed: int) -> dict[str, Any]:
     scenario = Scenario(network=network, orientation_deg=case.orientation_deg,
                         differential=case.differential, seed=seed, odometer=case.odometer,
                         faults=plan, map_matching=case.map_matching)
-    report = run_lockstep(scenario).report
+    report = run_lockstep(scenario).report.to_json()
     est: dict[str, Any] = dict(report["estimation"])
     est["outcome"] = report["outcome"]
     return est

@@ -23,7 +23,6 @@ import numpy as np
 
 from dbc import load_codec
 from firmware_model import Firmware
-from hil import lockstep
 from hil.analysis.estimation import EstimationSeries
 from hil.faults.plan import FAULT_START_S, load_plan
 from hil.runners.lockstep import run_lockstep
@@ -56,20 +55,9 @@ def _frozen_count_a(start_s: float) -> Iterator[None]:
 
 
 def _series(scenario: Scenario) -> EstimationSeries:
-    captured: list[lockstep.RunSetup] = []
-    prepare = lockstep.prepare_run
-
-    def keep(*args: object, **kwargs: object) -> lockstep.RunSetup:
-        setup = prepare(*args, **kwargs)  # type: ignore[arg-type]
-        captured.append(setup)
-        return setup
-
-    lockstep.prepare_run = keep
-    try:
-        run_lockstep(scenario)
-    finally:
-        lockstep.prepare_run = prepare
-    return captured[0].estimation.series
+    estimation = run_lockstep(scenario).estimation
+    assert estimation is not None
+    return estimation.series
 
 
 def _row(label: str, ser: EstimationSeries, start_s: float) -> str:

@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> None:
     runs = [(f"three_output, mu = {mu:g}", Scenario(orientation_deg=mu))
             for mu in (0.0, 30.0, 60.0)]
     runs += [(f"{d}, mu = 0", Scenario(differential=d)) for d in ("cascade", "locked")]
-    reports = [(label, run_lockstep(s).report) for label, s in runs]
+    reports = [(label, run_lockstep(s).report.to_json()) for label, s in runs]
     print("| run | worst bend APE % | worst straight error % | max bend slip "
           "| traverse [s] (vs 56.17) | bus load % | wall [s] | real-time factor |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")

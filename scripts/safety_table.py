@@ -55,7 +55,7 @@ def plan_case(plan: str, seed: int) -> dict[str, Any]:
 def clean_case(differential: str, mu: float, seed: int) -> dict[str, Any]:
     result = run_lockstep(Scenario(seed=seed, differential=differential,
                                    orientation_deg=mu))
-    r = result.report
+    r = result.report.to_json()
     return {"differential": differential, "mu": mu, "seed": seed, "outcome": r["outcome"],
             "fault": r["firmware"]["fault"], **r["safety"]}  # true speed and reverse
 
@@ -65,7 +65,7 @@ def scenario_case(name: str, seed: int) -> dict[str, Any]:
     params = replace(PAPER_ROBOT, **spec.pop("params", {}))
     # the empty plan: nothing injected, but the report gets its faults section
     r = run_lockstep(Scenario(seed=seed, params=params, faults=FaultPlan("none"),
-                              **spec)).report
+                              **spec)).report.to_json()
     return {"scenario": name, "seed": seed, "outcome": r["outcome"],
             "fault": r["firmware"]["fault"], "final_position_mm": r["final_position_mm"],
             "fault_latched_s": r["faults"]["fault_latched_s"], **r["safety"]}

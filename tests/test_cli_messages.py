@@ -3,6 +3,7 @@ own header, what a node listens on, a normal end of a node, scripts' --help."""
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import sys
 
@@ -26,7 +27,8 @@ def short_report(short_network):
 
 def test_paper_traverse_time_only_for_the_paper_network(short_report):
     assert "60.04" not in format_table(short_report)
-    assert "the paper quotes 60.04 s" in format_table({**short_report, "scenario": "paper"})
+    paper = dataclasses.replace(short_report, scenario="paper")
+    assert "the paper quotes 60.04 s" in format_table(paper)
 
 
 def test_plant_table_has_its_own_header(short_report):

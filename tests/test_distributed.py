@@ -73,13 +73,13 @@ def test_threads_match_single_process(short_network: Path, tmp_path: Path,
     plant_bus = open_bus("virtual", channel)
     try:
         report = run_plant(scenario, plant_bus, log_path=tmp_path / "multi.log",
-                           timeouts=PlantTimeouts(10.0, 10.0), say=_quiet)
+                           timeouts=PlantTimeouts(10.0, 10.0), say=_quiet).to_json()
     finally:
         plant_bus.shutdown()
         _finish(threads, buses)
     assert (tmp_path / "multi.log").read_bytes() == (tmp_path / "single.log").read_bytes()
     assert {k: v for k, v in report.items() if k not in WALL} == \
-        {k: v for k, v in single.report.items() if k not in WALL}
+        {k: v for k, v in single.report.to_json().items() if k not in WALL}
     assert out["fw_rc"] == 0 and out["host_rc"] == 0
     assert out["firmware"].fault is Fault.SYNC_TIMEOUT  # SYNC stopped while running
     assert report["estimation"]["odometer_wheel"] is odometer
@@ -113,7 +113,7 @@ def test_dead_host_safe_stop(short_network: Path) -> None:
     said: list[str] = []
     try:
         report = run_plant(scenario, plant_bus, timeouts=PlantTimeouts(10.0, 1.0),
-                           say=said.append)
+                           say=said.append).to_json()
     finally:
         plant_bus.shutdown()
         _finish(threads, buses)
@@ -129,7 +129,7 @@ def test_dead_firmware_fails_the_run(short_network: Path) -> None:
     plant_bus = open_bus("virtual", channel)
     try:
         report = run_plant(Scenario(network=short_network), plant_bus,
-                           timeouts=PlantTimeouts(0.2, 0.2), say=_quiet)
+                           timeouts=PlantTimeouts(0.2, 0.2), say=_quiet).to_json()
     finally:
         plant_bus.shutdown()
     assert report["outcome"] == "failed"

@@ -154,8 +154,8 @@ def drop_run():
 
 
 def test_drop5_flip1_estimates_stay_honest(drop_run):
-    est = drop_run.report["estimation"]
-    assert drop_run.report["faults"]["injected"] > 100
+    est = drop_run.report.to_json()["estimation"]
+    assert drop_run.report.to_json()["faults"]["injected"] > 100
     assert est["false_alarms"] == 0
     assert max(est["slip_rmse"].values()) < 0.01
     assert 0.3 <= est["nees_mean"] <= 3.0
@@ -167,7 +167,7 @@ def test_sliding_robot_is_never_reported_valid():
     and the odometer wheel disagree, and no slip may be reported valid."""
     params = PAPER_ROBOT.with_overrides({"wall_friction": "0"})
     result = run_lockstep(Scenario(params=params, time_limit_factor=0.2))
-    est = result.report["estimation"]
+    est = result.report.to_json()["estimation"]
     assert max(est["slip_valid_fraction"].values()) == 0.0
     assert est["common_mode_observable_fraction"] == 0.0
 
@@ -175,10 +175,10 @@ def test_sliding_robot_is_never_reported_valid():
 def test_campaign_columns_are_the_estimators(drop_run):
     from hil.analysis.estimation import CAMPAIGN_COLUMNS, campaign_columns
 
-    cols = campaign_columns(drop_run.report)
-    est = drop_run.report["estimation"]
+    cols = campaign_columns(drop_run.report.estimation)
+    est = drop_run.report.to_json()["estimation"]
     assert tuple(cols) == CAMPAIGN_COLUMNS
     assert cols["estimator_distance_error_percent"] == est["distance_error_percent"]
     assert cols["slip_rmse_max"] == max(est["slip_rmse"].values())
     assert cols["false_alarms"] == 0 and cols["nees_mean"] == est["nees_mean"]
-    assert campaign_columns({"estimation": {"samples": 1}})["slip_rmse_max"] is None
+    assert campaign_columns({"samples": 1})["slip_rmse_max"] is None

@@ -31,7 +31,7 @@ def oil_run() -> RunResult:
 
 
 def test_report_has_estimation_section(short_run):
-    est = short_run[0].report["estimation"]
+    est = short_run[0].report.to_json()["estimation"]
     for key in ("slip_rmse", "slip_max_abs_error", "detection_latency_s", "false_alarms",
                 "distance_error_percent", "naive_distance_error_percent", "odometer_wheel",
                 "nees_mean"):
@@ -46,7 +46,7 @@ def test_report_has_estimation_section(short_run):
 
 def test_every_estimate_frame_is_sent_each_cycle(short_run):
     result = short_run[0]
-    by_name = result.report["bus"]["by_message"]
+    by_name = result.report.to_json()["bus"]["by_message"]
     cycles = by_name["SIM_Sync"]
     for name in ("FW_SlipEstimate", "FW_SlipStd", "FW_OdometryEstimate", "FW_BendEstimate",
                  "FW_MapEstimate", "FW_MapEvent", "PLANT_Odometer"):
@@ -55,15 +55,15 @@ def test_every_estimate_frame_is_sent_each_cycle(short_run):
 
 def test_without_odometer_common_mode_is_reported_not_observable():
     result = run_lockstep(Scenario(network=DATA / "short.toml", odometer=False))
-    est = result.report["estimation"]
+    est = result.report.to_json()["estimation"]
     assert est["odometer_wheel"] is False
-    assert "PLANT_Odometer" not in result.report["bus"]["by_message"]
+    assert "PLANT_Odometer" not in result.report.to_json()["bus"]["by_message"]
     assert est["common_mode_observable_fraction"] < 0.5
     assert max(est["slip_valid_fraction"].values()) < 0.5
 
 
 def test_oil_patch_track_a_flagged_others_not(oil_run):
-    est = oil_run.report["estimation"]
+    est = oil_run.report.to_json()["estimation"]
     assert est["max_true_abs_slip"]["A"] > 0.1
     assert est["detection_latency_s"]["A"] is not None
     assert est["detection_latency_s"]["A"] <= 0.1
@@ -85,12 +85,12 @@ def test_replay_gives_the_same_estimates(short_run):
     result, log = short_run
     replay = _replay(log)
     # the four estimate frames and, with the pipe map, FW_MapEstimate and FW_MapEvent
-    assert len(replay.live) == 6 * result.report["bus"]["by_message"]["SIM_Sync"]
+    assert len(replay.live) == 6 * result.report.to_json()["bus"]["by_message"]["SIM_Sync"]
     assert replay.identical
     metrics = estimation_metrics(replay.collector, PAPER_ROBOT,
                                  PAPER_ROBOT.nominal_track_speed_mm_s,
                                  load_network(DATA / "short.toml"))
-    assert metrics == result.report["estimation"]
+    assert metrics == result.report.to_json()["estimation"]
 
 
 def test_replay_with_another_calibration_differs(short_run):

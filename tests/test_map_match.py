@@ -124,7 +124,7 @@ def paper_no_odometer():
 
 
 def test_paper_traverse_is_map_matched_to_2_mm(paper_no_odometer):
-    est = paper_no_odometer.report["estimation"]
+    est = paper_no_odometer.report.to_json()["estimation"]
     assert abs(est["distance_error_mm"]) <= 2.0
     assert all(abs(e["error_mm"]) <= 2.0 for e in est["distance_error_after_exit_mm"])
     assert est["segment_correct_percent"] >= 99.0

@@ -32,8 +32,8 @@ def test_plot_shows_every_track_and_the_estimates(short_network, tmp_path):
             box = ax.get_legend().get_window_extent()
             assert box.x0 >= ax.get_window_extent().x1
         names = {text.get_text() for text in speed.texts}
-        assert {row["name"] for row in result.report["sections"]} <= names
-        assert len(speed.patches) >= len(result.report["sections"])  # shading
+        assert {row["name"] for row in result.report.to_json()["sections"]} <= names
+        assert len(speed.patches) >= len(result.report.to_json()["sections"])  # shading
     finally:
         plt.close(fig)
     plot_run(result, tmp_path / "run.png")

@@ -31,7 +31,7 @@ def locked_and_cascade():
 
 @pytest.mark.parametrize("mu", [0.0, 30.0, 60.0])
 def test_paper_figures(paper_runs, mu):
-    report = paper_runs[mu][0].report
+    report = paper_runs[mu][0].report.to_json()
     assert report["outcome"] == "completed"
     for row in report["sections"]:
         if not row["steady"]:
@@ -48,7 +48,7 @@ def test_paper_figures(paper_runs, mu):
 
 
 def test_report_keys(paper_runs):
-    report = paper_runs[0.0][0].report
+    report = paper_runs[0.0][0].report.to_json()
     for key in ("scenario", "orientation_deg", "differential", "seed", "traverse_time_s",
                 "theory_traverse_time_s", "travel_mm", "sections", "bus", "wall_time_s",
                 "real_time_factor"):
@@ -63,7 +63,7 @@ def test_report_keys(paper_runs):
 
 
 def test_bend_compression_grows_by_about_1_5_mm(paper_runs):
-    u_bend = paper_runs[0.0][0].report["sections"][3]
+    u_bend = paper_runs[0.0][0].report.to_json()["sections"][3]
     mean = sum(u_bend["mean_compression_mm"].values()) / 3.0
     assert mean - PAPER_ROBOT.spring_preload_mm == pytest.approx(1.5, abs=0.15)
 
@@ -74,9 +74,9 @@ def test_cantools_decodes_every_frame_of_the_log(paper_runs):
                           "dbc/inpipe.dbc"], stdin=log.open("rb"), capture_output=True,
                          check=True, cwd=str(__import__("tests.conftest").conftest.ROOT))
     lines = out.stdout.decode().splitlines()
-    assert len(lines) == result.report["bus"]["frames"]
+    assert len(lines) == result.report.to_json()["bus"]["frames"]
     assert not [line for line in lines if "Unknown frame id" in line or "::" not in line]
-    assert sum("SIM_Sync(" in line for line in lines) == result.report["bus"]["by_message"][
+    assert sum("SIM_Sync(" in line for line in lines) == result.report.bus.by_message[
         "SIM_Sync"]
 
 
@@ -86,13 +86,13 @@ def bend_slips(report):
 
 
 def test_locked_drive_slips_ten_times_more_in_bends(paper_runs, locked_and_cascade):
-    three = max(bend_slips(paper_runs[0.0][0].report))
-    locked = max(bend_slips(locked_and_cascade["locked"].report))
+    three = max(bend_slips(paper_runs[0.0][0].report.to_json()))
+    locked = max(bend_slips(locked_and_cascade["locked"].report.to_json()))
     assert locked >= 10.0 * three
 
 
 def test_cascade_slips_most_on_its_half_torque_output(locked_and_cascade):
-    for row in locked_and_cascade["cascade"].report["sections"]:
+    for row in locked_and_cascade["cascade"].report.to_json()["sections"]:
         if row["kind"] == "bend" and row["steady"]:
             slip = row["max_abs_slip"]
             assert slip["A"] > 1.5 * max(slip["B"], slip["C"]), row

@@ -110,7 +110,7 @@ needs_realtime = pytest.mark.skipif(not _realtime_allowed(),
 def test_wall_run_completes_without_sync(short_network, tmp_path):
     log = tmp_path / "wall.log"
     result = run_wall(Scenario(network=short_network, clock="wall"), log_path=log)
-    report = result.report
+    report = result.report.to_json()
     assert report["outcome"] == "completed"
     assert "SIM_Sync" not in report["bus"]["by_message"]
     rt = report["realtime"]
@@ -131,7 +131,7 @@ def test_wall_run_completes_without_sync(short_network, tmp_path):
 @needs_realtime
 def test_robot_frames_only(short_network):
     result = run_wall(Scenario(network=short_network, clock="wall", robot_frames_only=True))
-    report = result.report
+    report = result.report.to_json()
     assert report["outcome"] == "completed"
     assert not any(name.startswith("SIM_") for name in report["bus"]["by_message"])
     assert report["bus"]["by_message"]["FW_SlipEstimate"] > 500  # the estimator ran

@@ -17,7 +17,7 @@ use the cycles where the firmware flagged the track's estimate valid; a crossing
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -357,11 +357,11 @@ CAMPAIGN_COLUMNS = ("estimator_distance_error_percent", "slip_rmse_max", "false_
                     "nees_mean")
 
 
-def campaign_columns(report: dict[str, Any]) -> dict[str, Any]:
-    """The estimator's figures for a campaign row: its distance error (not the sprocket
-    odometry's), the worst track's slip RMSE over its valid cycles (null when no track
-    was ever valid), false alarms and mean NEES."""
-    est = report.get("estimation") or {}
+def campaign_columns(est: Mapping[str, Any]) -> dict[str, Any]:
+    """The estimator's figures for a campaign row, from a report's ``estimation``
+    section: its distance error (not the sprocket odometry's), the worst track's slip
+    RMSE over its valid cycles (null when no track was ever valid), false alarms and
+    mean NEES."""
     rmse = [v for v in (est.get("slip_rmse") or {}).values() if v is not None]
     return {
         "estimator_distance_error_percent": est.get("distance_error_percent"),
@@ -376,9 +376,8 @@ def _num(value: float | None, spec: str) -> str:
     return "-" if value is None else format(value, spec)
 
 
-def format_estimation(report: dict[str, Any]) -> str:
-    """One block of text for the run's ``estimation`` section."""
-    est = report.get("estimation") or {}
+def format_estimation(est: Mapping[str, Any]) -> str:
+    """One block of text for a run's ``estimation`` section."""
     if "needs_truth" in est:
         return (f"estimation (no truth on the bus): estimated distance "
                 f"{est['estimated_distance_mm']:.1f} mm (naive odometry "

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from hil.analysis.reports import RunReport
 from inpipe.errors import ConfigError
 from sim_plant.params import TRACKS
 
@@ -44,14 +45,14 @@ def _style(j: int, n: int) -> dict[str, Any]:
             "markevery": (j * every // 3, every), "ms": 4, "lw": 1.2}
 
 
-def _sections(axes: list[Any], report: dict[str, Any]) -> None:
+def _sections(axes: list[Any], report: RunReport) -> None:
     """Shade every other section on every panel; name them above the first."""
     top = axes[0]
-    for k, row in enumerate(report["sections"]):
-        t0, t1 = row["t_start_s"], row["t_end_s"]
+    for k, row in enumerate(report.sections):
+        t0, t1 = row.t_start_s, row.t_end_s
         for ax in axes:
             ax.axvspan(t0, t1, color="0.92" if k % 2 == 0 else "0.97", zorder=0, lw=0)
-        top.text((t0 + t1) / 2.0, 1.01, row["name"], transform=top.get_xaxis_transform(),
+        top.text((t0 + t1) / 2.0, 1.01, row.name, transform=top.get_xaxis_transform(),
                  ha="center", va="bottom", fontsize=8, color="0.25")
 
 
@@ -89,20 +90,20 @@ def run_figure(result: RunResult) -> Any:
         ax.plot(t_mid, speed[:, j], label=f"track {name}", **_style(j, len(t_mid)))
         ax_slip.plot(t, slip[:, j] * 100.0, label=f"true {name}", zorder=4,
                      **_style(j, len(t)))
-    for k, row in enumerate(report["sections"]):
-        w0, w1 = row["window_s"]
+    for k, row in enumerate(report.sections):
+        w0, w1 = row.window_s
         for j, name in enumerate(TRACKS):
-            ax.hlines(row["theory_track_speed_mm_s"][name], w0, w1, colors="k",
+            ax.hlines(row.theory_track_speed_mm_s[name], w0, w1, colors="k",
                       linestyles="dashdot", lw=1.0, zorder=5,
                       label="theory (Kim)" if k == 0 and j == 0 else None)
     if est is not None and panels == 3:
         _estimates(axes, est, mm_per_count)
     _sections(list(axes), report)
     ax.set_ylabel("track speed [mm/s]")
-    ax.set_title(f"{report['scenario']} network, mu = {report['orientation_deg']:g} deg, "
-                 f"{report['differential']} differential: traverse "
-                 f"{report['traverse_time_s']:.2f} s (theory "
-                 f"{report['theory_traverse_time_s']:.2f} s)", pad=16)
+    ax.set_title(f"{report.scenario} network, mu = {report.orientation_deg:g} deg, "
+                 f"{report.differential} differential: traverse "
+                 f"{report.traverse_time_s:.2f} s (theory "
+                 f"{report.theory_traverse_time_s:.2f} s)", pad=16)
     ax_slip.set_ylabel("slip [%]")
     for a in axes:
         a.grid(alpha=0.3)

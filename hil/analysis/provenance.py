@@ -11,6 +11,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from hil.analysis.reports import Provenance
 from sim_plant.params import PAPER_ROBOT, RobotParams
 
 
@@ -36,11 +37,8 @@ def changed_params(params: RobotParams, defaults: RobotParams = PAPER_ROBOT) -> 
             if value != base[name]}
 
 
-def report_provenance(params: RobotParams, dbc_path: Path) -> dict[str, Any]:
+def report_provenance(params: RobotParams, dbc_path: Path) -> Provenance:
     """The report's ``robot_overrides``, ``params``, ``tool_version`` and ``dbc_sha256``."""
-    return {
-        "robot_overrides": changed_params(params),
-        "params": dataclasses.asdict(params),
-        "tool_version": tool_version(),
-        "dbc_sha256": file_sha256(Path(dbc_path)),
-    }
+    return Provenance(robot_overrides=changed_params(params),
+                      params=dataclasses.asdict(params), tool_version=tool_version(),
+                      dbc_sha256=file_sha256(Path(dbc_path)))

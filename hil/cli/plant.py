@@ -103,11 +103,11 @@ def _do_plant(args: argparse.Namespace) -> int:
     finally:
         bus.shutdown()
     print(format_table(report, "inpipe plant"))
-    if report.get("realtime", {}).get("clock") == "wall":
+    if (report.realtime or {}).get("clock") == "wall":
         print(format_realtime(report))
     if args.json is not None:
-        write_json_atomic(args.json, report)
-    if "error" in report:
-        print(f"inpipe plant: error: {report['error']}", file=sys.stderr)
+        write_json_atomic(args.json, report.to_json())
+    if report.error is not None:
+        print(f"inpipe plant: error: {report.error}", file=sys.stderr)
         return 1
-    return 0 if report["outcome"] == "completed" else 3
+    return 0 if report.completed else 3

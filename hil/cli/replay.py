@@ -65,7 +65,7 @@ def _do_replay(args: argparse.Namespace) -> int:
                           f"with {codec.path.name}")
     metrics = estimation_metrics(result.collector, params, params.nominal_track_speed_mm_s,
                                  network)
-    print(format_estimation({"estimation": metrics}))
+    print(format_estimation(metrics))
     same = result.identical
     print(f"replay: {len(result.replayed)} estimate frames recomputed, "
           f"{len(result.live)} in the log: "

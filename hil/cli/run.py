@@ -72,13 +72,13 @@ def _do_run(args: argparse.Namespace) -> int:
                               log_path=args.log, bitrate=args.bitrate,
                               progress=None if args.quiet else progress)
     print(format_table(result.report))
-    print(format_estimation(result.report))
-    if "realtime" in result.report:
+    print(format_estimation(result.report.estimation))
+    if result.report.realtime is not None:
         print(format_realtime(result.report))
     if args.json is not None:
-        write_json_atomic(args.json, result.report)
+        write_json_atomic(args.json, result.report.to_json())
     if args.plot is not None:
         from hil.analysis.plot import plot_run
 
         plot_run(result, args.plot)
-    return 0 if result.report["outcome"] == "completed" else 3
+    return 0 if result.report.completed else 3

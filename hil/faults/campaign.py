@@ -20,6 +20,7 @@ import numpy as np
 
 from dbc import Codec, load_codec
 from hil.analysis.estimation import CAMPAIGN_COLUMNS, campaign_columns
+from hil.analysis.reports import RunReport
 from hil.faults.plan import FaultPlan, with_start
 from hil.runners.lockstep import run_lockstep
 from hil.scenario import RunResult, Scenario
@@ -36,9 +37,9 @@ HEADER = ("plan", "seed", "injected", "inj ok", "ok driving", "inj rej", "collat
           "NEES")
 
 
-def mean_ape(report: dict[str, Any]) -> float | None:
+def mean_ape(report: RunReport) -> float | None:
     """Mean APE over the steady sections (None when there are none)."""
-    values = [s["ape_percent"] for s in report["sections"] if s.get("steady")]
+    values = [s.ape_percent for s in report.sections if s.steady]
     return round(float(np.mean(values)), 4) if values else None
 
 
@@ -59,39 +60,41 @@ def odometry_distance_error_percent(result: RunResult, scenario: Scenario) -> fl
 
 def row_for(plan: FaultPlan, result: RunResult, scenario: Scenario) -> dict[str, Any]:
     report = result.report
-    f = report["faults"]
-    stopped = report["outcome"] == "safe_stop"
-    if f["corrupted_accepted"] > 0 or report["outcome"] not in ("completed", "safe_stop") \
-            or (plan.stop_due and not stopped) or f["drove_without_arm"]:
+    f = report.faults
+    if f is None:
+        raise ValueError("row_for: the run had no fault plan")
+    stopped = report.outcome == "safe_stop"
+    if f.corrupted_accepted > 0 or report.outcome not in ("completed", "safe_stop") \
+            or (plan.stop_due and not stopped) or f.drove_without_arm:
         outcome = "failed"
     else:
         outcome = "safe_stop" if stopped else "completed"
     return {
         "plan": plan.name,
         "seed": scenario.seed,
-        "injected": f["injected"],
-        "injected_frames": f["injected_frames"],
-        "injected_accepted": f["injected_accepted"],
-        "injected_accepted_driving": f["injected_accepted_driving"],
-        "injected_rejected": f["injected_rejected"],
-        "collateral_rejected": f["collateral_rejected"],
-        "rejected": f["rejected_firmware"] + f["rejected_plant"],
-        "corrupted_accepted": f["corrupted_accepted"],
+        "injected": f.injected,
+        "injected_frames": f.injected_frames,
+        "injected_accepted": f.injected_accepted,
+        "injected_accepted_driving": f.injected_accepted_driving,
+        "injected_rejected": f.injected_rejected,
+        "collateral_rejected": f.collateral_rejected,
+        "rejected": f.rejected_firmware + f.rejected_plant,
+        "corrupted_accepted": f.corrupted_accepted,
         "outcome": outcome,
-        "time_to_fault_s": f["time_to_fault_s"],
-        "time_to_safe_state_s": f["time_to_safe_state_s"] if plan.stop_due else None,
-        "max_true_speed_mm_s": f["max_true_speed_mm_s"],
-        "max_reverse_mm": f["max_reverse_mm"],
-        "drove_without_arm": f["drove_without_arm"],
+        "time_to_fault_s": f.time_to_fault_s,
+        "time_to_safe_state_s": f.time_to_safe_state_s if plan.stop_due else None,
+        "max_true_speed_mm_s": f.max_true_speed_mm_s,
+        "max_reverse_mm": f.max_reverse_mm,
+        "drove_without_arm": f.drove_without_arm,
         "odometry_distance_error_percent": odometry_distance_error_percent(result, scenario),
-        **campaign_columns(report),
+        **campaign_columns(report.estimation),
         "ape_percent": mean_ape(report),
-        "fault": f["final_fault"],
-        "fault_at_stop": f["fault_at_stop"],
+        "fault": f.final_fault,
+        "fault_at_stop": f.fault_at_stop,
         "stop_due": plan.stop_due,
-        "since_last_host_command_s": f["since_last_host_command_s"],
-        "injected_by_kind": f["injected_by_kind"],
-        "sim_time_s": report["sim_time_s"],
+        "since_last_host_command_s": f.since_last_host_command_s,
+        "injected_by_kind": f.injected_by_kind,
+        "sim_time_s": report.sim_time_s,
     }
 
 

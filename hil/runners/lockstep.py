@@ -12,7 +12,6 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import can
 import numpy as np
@@ -153,11 +152,8 @@ def _run_lockstep(scenario: Scenario, setup: RunSetup, interface: str, channel: 
     setup.recorder.close()
     wall = time.perf_counter() - wall0
     firmware = nodes.firmware
-    report = build_report(scenario, setup, outcome, nodes.host.first_command_s, firmware, wall)
-    extra: dict[str, Any] = {}
-    report["safety"] = safety_figures(ends)
-    if nodes.injector is not None:
-        extra = watch.summary(nodes.injector, firmware, nodes.plant, ends)
-        report["faults"] = extra
-    return RunResult(report, setup.collector, setup.network, firmware, extra,
-                     setup.estimation)
+    faults = None if nodes.injector is None else \
+        watch.summary(nodes.injector, firmware, nodes.plant, ends)
+    report = build_report(scenario, setup, outcome, nodes.host.first_command_s, firmware, wall,
+                          safety=safety_figures(ends), faults=faults)
+    return RunResult(report, setup.collector, setup.network, firmware, setup.estimation)

@@ -43,6 +43,7 @@ from dbc import Codec
 from firmware_model import Firmware
 from firmware_model.firmware import Fault
 from hil.analysis.report import build_report
+from hil.analysis.reports import RunReport
 from hil.nodes import HostNode
 from hil.runners.drivers import LockstepDriver, MonotonicClock, SyncConfig
 from hil.runners.safestop import CycleEnd, FirmwareWatch, safety_figures
@@ -110,7 +111,7 @@ class _Pacer:
 def run_plant(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = None,
               codec: Codec | None = None, timeouts: PlantTimeouts = PlantTimeouts(),
               realtime: bool = False, progress: Progress | None = None,
-              say: Say | None = None) -> dict[str, Any]:
+              say: Say | None = None) -> RunReport:
     """The plant node of a multi-process run on ``bus``; returns the report."""
     say = say or _log.warning
     setup = prepare_run(scenario, codec, log_path)
@@ -153,13 +154,9 @@ def run_plant(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = No
     setup.recorder.close()
     wall = time.perf_counter() - wall0
     firmware: FirmwareOutcome = watch
-    report = build_report(scenario, setup, outcome, watch.first_command_s, firmware, wall)
-    report["safety"] = safety_figures(ends)
-    if error is not None:
-        report["error"] = error
-    if pacer is not None:
-        report["realtime"] = pacer.summary()
-    return report
+    return build_report(scenario, setup, outcome, watch.first_command_s, firmware, wall,
+                        safety=safety_figures(ends), error=error,
+                        realtime=None if pacer is None else pacer.summary())
 
 
 @dataclass(frozen=True)

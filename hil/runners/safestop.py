@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import can
 
@@ -14,6 +13,7 @@ from dbc import Codec, Decoded
 from firmware_model import Firmware
 from firmware_model.firmware import Counters, Fault, State
 from hil.analysis.recorder import DecodingListener
+from hil.analysis.reports import FaultFigures, SafetyFigures
 from hil.faults.injector import FaultInjector
 from hil.faults.plan import FaultPlan
 from hil.nodes import HostNode, PlantNode
@@ -81,10 +81,10 @@ class CycleEnd:
 
 
 
-def safety_figures(ends: CycleEnd) -> dict[str, Any]:
+def safety_figures(ends: CycleEnd) -> SafetyFigures:
     """The report's ``safety`` section: the plant's true motion."""
-    return {"max_true_speed_mm_s": round(ends.max_speed_mm_s, 3),
-            "max_reverse_mm": round(ends.max_reverse_mm, 3)}
+    return SafetyFigures(max_true_speed_mm_s=round(ends.max_speed_mm_s, 3),
+                         max_reverse_mm=round(ends.max_reverse_mm, 3))
 
 
 class FaultWatch:
@@ -128,40 +128,42 @@ class FaultWatch:
         self._driving = driving
 
     def summary(self, injector: FaultInjector, firmware: Firmware,
-                plant_node: PlantNode, ends: CycleEnd) -> dict[str, Any]:
+                plant_node: PlantNode, ends: CycleEnd) -> FaultFigures:
         left = self.left_running_s
         stats = injector.stats
         first = injector.first_injection_s
-        return {
-            "plan": self.plan.name,
-            "stop_due": self.plan.stop_due,
-            "fault_start_s": self.plan.start_s,
-            "first_injection_s": first,
-            "injected": stats.total,
-            "injected_by_kind": dict(sorted(stats.injected.items())),
-            "injected_frames": stats.injected_frames,
-            "injected_accepted": stats.injected_accepted,
-            "injected_accepted_driving": stats.injected_accepted_driving,
-            "injected_rejected": stats.injected_rejected,
-            "collateral_rejected": stats.collateral_rejected,
-            "rejected_firmware": firmware.counters.rejected,
-            "rejected_stale": firmware.counters.rejected_stale,
-            "rejected_plant": plant_node.rejected,
-            "corrupted_accepted": stats.corrupted_accepted,
-            "fault_latched_s": self.fault_latched_s,
-            "time_to_fault_s": None if self.fault_latched_s is None or first is None
+        safety = safety_figures(ends)
+        return FaultFigures(
+            plan=self.plan.name,
+            stop_due=self.plan.stop_due,
+            fault_start_s=self.plan.start_s,
+            first_injection_s=first,
+            injected=stats.total,
+            injected_by_kind=dict(sorted(stats.injected.items())),
+            injected_frames=stats.injected_frames,
+            injected_accepted=stats.injected_accepted,
+            injected_accepted_driving=stats.injected_accepted_driving,
+            injected_rejected=stats.injected_rejected,
+            collateral_rejected=stats.collateral_rejected,
+            rejected_firmware=firmware.counters.rejected,
+            rejected_stale=firmware.counters.rejected_stale,
+            rejected_plant=plant_node.rejected,
+            corrupted_accepted=stats.corrupted_accepted,
+            fault_latched_s=self.fault_latched_s,
+            time_to_fault_s=None if self.fault_latched_s is None or first is None
             else round(max(0.0, self.fault_latched_s - first), 4),
-            **safety_figures(ends),
-            "drove_without_arm": self.drove_without_arm,
-            "left_running_s": left,
-            "fault_at_stop": self.fault,
-            "time_to_safe_state_s": None if left is None or not self.plan.stop_due
+            max_true_speed_mm_s=safety.max_true_speed_mm_s,
+            max_reverse_mm=safety.max_reverse_mm,
+            drove_without_arm=self.drove_without_arm,
+            left_running_s=left,
+            fault_at_stop=self.fault,
+            time_to_safe_state_s=None if left is None or not self.plan.stop_due
             else round(left - self.plan.start_s, 4),
-            "since_last_host_command_s": None if left is None or self.last_host_s is None
+            since_last_host_command_s=None if left is None or self.last_host_s is None
             or not math.isfinite(self.last_host_s) else round(left - self.last_host_s, 4),
-            "final_state": firmware.state.value,
-            "final_fault": firmware.fault.value,
-        }
+            final_state=firmware.state.value,
+            final_fault=firmware.fault.value,
+        )
 
 
 @dataclass

@@ -34,6 +34,7 @@ from firmware_model import Firmware
 from firmware_model.firmware import Fault
 from firmware_model.ports import BusPort, Clock
 from hil.analysis.report import build_report
+from hil.analysis.reports import RunReport
 from hil.buses import fresh_virtual_channel, open_node_bus, own_ids
 from hil.faults.plan import FaultPlan
 from hil.nodes import HostNode, PlantNode
@@ -328,14 +329,14 @@ def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec |
     setup.recorder.close()
     wall = time.perf_counter() - wall0
     outcome = str(threads[2].result)
-    report = build_report(scenario, setup, outcome, host.first_command_s, firmware, wall)
-    report["safety"] = safety_figures(ends)
     host_stats = threads[1].result
     loops = {"firmware_loop": driver.summary()}
     if isinstance(host_stats, PeriodStats):
         loops["host_loop"] = host_stats.summary()
-    report["realtime"] = realtime_report(free, loops, [t.scheduling for t in threads],
-                                         setup.collector.by_name.get("SIM_Sync", 0))
+    timing = realtime_report(free, loops, [t.scheduling for t in threads],
+                             setup.collector.by_name.get("SIM_Sync", 0))
+    report = build_report(scenario, setup, outcome, host.first_command_s, firmware, wall,
+                          safety=safety_figures(ends), realtime=timing)
     return RunResult(report, setup.collector, setup.network, firmware)
 
 
@@ -414,7 +415,7 @@ def serve_host_wall(host: HostNode, bus: BusPort, *, start_s: float, idle_s: flo
 
 def run_plant_wall(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = None,
                    codec: Codec | None = None, firmware_timeout_s: float = 2.0,
-                   progress: Progress | None = None, realtime: bool = True) -> dict[str, Any]:
+                   progress: Progress | None = None, realtime: bool = True) -> RunReport:
     """The free-running plant node of a multi-process run; returns the report. With no
     valid motor command for ``firmware_timeout_s`` the run ends ``failed`` (the power
     stage braked 100 ms after the last one)."""
@@ -432,14 +433,15 @@ def run_plant_wall(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None
                                 power_stage_timeout_s=setup.params.power_stage_timeout_s)
         outcome = free.run(CycleEnd(plant, travel, progress), watch.safe_stopped, max_cycles,
                            silence_s=firmware_timeout_s)
-    finally:
-        setup.recorder.close()
+    except BaseException:
+        setup.recorder.abort()
+        raise
+    setup.recorder.close()
     wall = time.perf_counter() - wall0
-    report = build_report(scenario, setup, outcome, watch.first_command_s, watch, wall)
-    if outcome == "failed":
-        report["error"] = (f"no valid FW_MotorCommand for {firmware_timeout_s:g} s (the "
-                           "power stage braked 100 ms after the last one); ended the run")
-    report["realtime"] = realtime_report(free, {}, [sched],
-                                         setup.collector.by_name.get("SIM_Sync", 0))
-    report["realtime"]["t0_monotonic_s"] = round(free.t0, 6)
-    return report
+    error = None if outcome != "failed" else (
+        f"no valid FW_MotorCommand for {firmware_timeout_s:g} s (the power stage braked "
+        "100 ms after the last one); ended the run")
+    timing = realtime_report(free, {}, [sched], setup.collector.by_name.get("SIM_Sync", 0))
+    timing["t0_monotonic_s"] = round(free.t0, 6)
+    return build_report(scenario, setup, outcome, watch.first_command_s, watch, wall,
+                        error=error, realtime=timing)

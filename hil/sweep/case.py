@@ -130,4 +130,4 @@ def _run(inputs: Mapping[str, Value]) -> tuple[dict[str, Any], dict[str, Any]]:
     extra: dict[str, Any] = {}
     if plan is not None:
         extra["derived.fault_outcome"] = row_for(plan, result, scenario)["outcome"]
-    return result.report, extra
+    return result.report.to_json(), extra

@@ -213,7 +213,7 @@ def test_multiprocess_lockstep_equals_single_process(traverse: dict[str, Any],
     tmp: Path = traverse["tmp"]
     assert traverse["plant_rc"] == 0, traverse["plant"].stderr()
     multi = json.loads((tmp / "multi.json").read_text())
-    single = json.loads(json.dumps(traverse["single"].report))
+    single = json.loads(json.dumps(traverse["single"].report.to_json()))
     assert multi["outcome"] == "completed"
     assert (tmp / "multi.log").read_bytes() == (tmp / "single.log").read_bytes()
     assert {k: v for k, v in multi.items() if k not in WALL} == \
@@ -266,7 +266,7 @@ def test_realtime_mode_reports_jitter_and_keeps_the_lockstep_result(
         spawned.kill_all()
     assert run["plant_rc"] == 0, run["plant"].stderr()
     multi = json.loads((tmp_path / "multi.json").read_text())
-    single = json.loads(json.dumps(traverse["single"].report))
+    single = json.loads(json.dumps(traverse["single"].report.to_json()))
     assert (tmp_path / "multi.log").read_bytes() == \
         (traverse["tmp"] / "single.log").read_bytes()
     assert {k: v for k, v in multi.items() if k not in WALL | {"realtime"}} == \
