@@ -282,68 +282,99 @@ def resolve_network_path(name_or_path: str | Path) -> Path:
 def load_network(name_or_path: str | Path) -> Network:
     """Read and validate a network file; every error is one :class:`NetworkFileError`."""
     path = resolve_network_path(name_or_path)
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise NetworkFileError(f"{path}: network file not found") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise NetworkFileError(f"{path}: cannot read: {err}") from None
-    except tomllib.TOMLDecodeError as err:
-        raise NetworkFileError(f"{path}: not valid TOML: {err}") from None
+    raw = _read_toml(path)
     top = _Reader(path, "top level", raw)
     top.check_keys(_TOP)
     radius = top.number("pipe_inner_radius_mm", positive=True)
-    direction = top.unit_vector("start_direction", (0.0, 0.0, 1.0))
-    normal = top.unit_vector("start_normal", (1.0, 0.0, 0.0))
-    normal = normal - direction * float(np.dot(normal, direction))
-    if float(np.linalg.norm(normal)) < 1e-9:
-        raise top.fail("start_normal", "must not be parallel to start_direction")
-    normal /= np.linalg.norm(normal)
+    direction, normal = _start_frame(top)
     tables = raw.get("segment")
     if not isinstance(tables, list) or not tables:
         raise top.fail("segment", "need at least one [[segment]] table")
     segments: list[Segment] = []
     s = 0.0
     for index, table in enumerate(tables):
-        if not isinstance(table, dict):
-            raise top.fail("segment", f"entry {index + 1} is not a table")
-        label = table.get("name", f"#{index + 1}")
-        reader = _Reader(path, f"segment {index + 1} ({label})", table)
-        name = reader.text("name", f"segment{index + 1}")
-        kind = reader.text("kind")
-        if kind == "straight":
-            reader.check_keys(_STRAIGHT)
-            length = reader.number("length_mm", positive=True)
-            seg = Segment(name, kind, s, length)
-        elif kind == "bend":
-            reader.check_keys(_BEND)
-            angle = reader.number("angle_deg", positive=True)
-            bend_radius = reader.number("radius_mm", positive=True)
-            if bend_radius <= radius:
-                raise reader.fail("radius_mm", f"bend radius {bend_radius:g} mm must exceed "
-                                  f"the pipe inner radius {radius:g} mm")
-            plane = reader.number("plane_deg", default=0.0)
-            if abs(plane) > 360.0:
-                raise reader.fail("plane_deg", f"must be within -360..360 degrees, got "
-                                  f"{plane:g}")
-            most = 360.0 - 2.0 * math.degrees(math.asin(radius / bend_radius))
-            if angle >= most:
-                raise reader.fail("angle_deg", f"a {angle:g} degree bend of radius "
-                                  f"{bend_radius:g} mm runs into its own pipe (radius "
-                                  f"{radius:g} mm): it must be below {most:.1f} degrees")
-            seg = Segment(name, kind, s, math.radians(angle) * bend_radius, bend_radius,
-                          angle, plane)
-        else:
-            raise reader.fail("kind", f"expected 'straight' or 'bend', got {kind!r}")
-        if any(other.name == name for other in segments):
-            raise reader.fail("name", f"duplicate segment name {name!r}")
+        seg = _segment(path, top, index, table, s, radius)
+        if any(other.name == seg.name for other in segments):
+            raise _Reader(path, f"segment {index + 1} ({seg.name})", table).fail(
+                "name", f"duplicate segment name {seg.name!r}")
         segments.append(seg)
         s = seg.s_end_mm
-    patches: list[WallPatch] = []
-    patch_tables = raw.get("patch", [])
+    patches = _patches(path, top, raw.get("patch", []), segments)
+    robot = raw.get("robot", {})
+    if not isinstance(robot, dict):
+        raise top.fail("robot", "expected a [robot] table")
+    known = {f.name for f in dataclasses.fields(RobotParams)}
+    reader = _Reader(path, "[robot]", robot)
+    reader.check_keys(known)
+    overrides = {key: _robot_value(reader, key) for key in robot}
+    name = raw.get("name", path.stem)
+    if not isinstance(name, str):
+        raise top.fail("name", "expected a string")
+    return Network(name, radius, segments, patches, direction, normal, source=path,
+                   robot_overrides=overrides)
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise NetworkFileError(f"{path}: network file not found") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise NetworkFileError(f"{path}: cannot read: {err}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise NetworkFileError(f"{path}: not valid TOML: {err}") from None
+
+
+def _start_frame(top: _Reader) -> tuple[Vector, Vector]:
+    """The start direction and the start normal (made orthogonal to it)."""
+    direction = top.unit_vector("start_direction", (0.0, 0.0, 1.0))
+    normal = top.unit_vector("start_normal", (1.0, 0.0, 0.0))
+    normal = normal - direction * float(np.dot(normal, direction))
+    if float(np.linalg.norm(normal)) < 1e-9:
+        raise top.fail("start_normal", "must not be parallel to start_direction")
+    normal /= np.linalg.norm(normal)
+    return direction, normal
+
+
+def _segment(path: Path, top: _Reader, index: int, table: Any, s: float,
+             radius: float) -> Segment:
+    """One ``[[segment]]`` table, starting at arc length ``s``."""
+    if not isinstance(table, dict):
+        raise top.fail("segment", f"entry {index + 1} is not a table")
+    label = table.get("name", f"#{index + 1}")
+    reader = _Reader(path, f"segment {index + 1} ({label})", table)
+    name = reader.text("name", f"segment{index + 1}")
+    kind = reader.text("kind")
+    if kind == "straight":
+        reader.check_keys(_STRAIGHT)
+        return Segment(name, kind, s, reader.number("length_mm", positive=True))
+    if kind != "bend":
+        raise reader.fail("kind", f"expected 'straight' or 'bend', got {kind!r}")
+    reader.check_keys(_BEND)
+    angle = reader.number("angle_deg", positive=True)
+    bend_radius = reader.number("radius_mm", positive=True)
+    if bend_radius <= radius:
+        raise reader.fail("radius_mm", f"bend radius {bend_radius:g} mm must exceed "
+                          f"the pipe inner radius {radius:g} mm")
+    plane = reader.number("plane_deg", default=0.0)
+    if abs(plane) > 360.0:
+        raise reader.fail("plane_deg", f"must be within -360..360 degrees, got {plane:g}")
+    most = 360.0 - 2.0 * math.degrees(math.asin(radius / bend_radius))
+    if angle >= most:
+        raise reader.fail("angle_deg", f"a {angle:g} degree bend of radius "
+                          f"{bend_radius:g} mm runs into its own pipe (radius "
+                          f"{radius:g} mm): it must be below {most:.1f} degrees")
+    return Segment(name, kind, s, math.radians(angle) * bend_radius, bend_radius, angle,
+                   plane)
+
+
+def _patches(path: Path, top: _Reader, patch_tables: Any,
+             segments: list[Segment]) -> list[WallPatch]:
+    """The ``[[patch]]`` tables: wall patches of other friction on named segments."""
     if not isinstance(patch_tables, list):
         raise top.fail("patch", "expected [[patch]] tables")
     by_name = {seg.name: seg for seg in segments}
+    patches: list[WallPatch] = []
     for index, table in enumerate(patch_tables):
         if not isinstance(table, dict):
             raise top.fail("patch", f"entry {index + 1} is not a table")
@@ -366,15 +397,4 @@ def load_network(name_or_path: str | Path) -> Network:
             width_deg=reader.number("width_deg", positive=True),
             friction=reader.number("friction", minimum=0.0),
         ))
-    robot = raw.get("robot", {})
-    if not isinstance(robot, dict):
-        raise top.fail("robot", "expected a [robot] table")
-    known = {f.name for f in dataclasses.fields(RobotParams)}
-    reader = _Reader(path, "[robot]", robot)
-    reader.check_keys(known)
-    overrides = {key: _robot_value(reader, key) for key in robot}
-    name = raw.get("name", path.stem)
-    if not isinstance(name, str):
-        raise top.fail("name", "expected a string")
-    return Network(name, radius, segments, patches, direction, normal, source=path,
-                   robot_overrides=overrides)
+    return patches
