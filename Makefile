@@ -45,8 +45,8 @@ c-test: $(STAMP)
 		dbc/c/e2e_p01.c $(C_BUILD)/inpipe.c $(C_BUILD)/codec_table.c
 	$(C_BUILD)/codec_test $(C_BUILD)/run.log $(C_BUILD)/expected.txt dbc/c/e2e_p01_vectors.txt
 
-## bench: the benchmark suite: one table, benchmarks/results.json (BENCH_ARGS=--quick: one
-## repeat, no long network)
+## bench: the benchmark suite: one table, benchmarks/results.json (BENCH_ARGS="--quick": one
+## repeat; "--long": also the 100 m pipeline)
 BENCH_ARGS ?=
 bench: $(STAMP)
 	$(PY) benchmarks/bench.py $(BENCH_ARGS)

@@ -47,7 +47,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 RESULTS = HERE / "results.json"
 #: The long network of the memory and per-metre figures.
-LONG_NETWORK = ROOT / "networks" / "long-100m.toml"
+LONG_NETWORK = ROOT / "networks" / "pipeline-100m.toml"
 
 
 def _module(name: str) -> Any | None:
@@ -193,12 +193,34 @@ ROWS = (
 )
 
 
+def table(results: dict[str, Any], markdown: bool = False) -> str:
+    """The results as one table (plain, or markdown for the README)."""
+    lines = ["| part | figure | what |", "| --- | --- | --- |"] if markdown else \
+        [f"{'part':<11} {'figure':>12}  what"]
+    for part, key, what in ROWS:
+        value = results.get(key)
+        text = "-" if value is None else f"{value:.4g}" if isinstance(value, float) \
+            else str(value)
+        lines.append(f"| {part} | {text} | {what} |" if markdown
+                     else f"{part:<11} {text:>12}  {what}")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3, help="runs per figure (median)")
-    parser.add_argument("--quick", action="store_true", help="one repeat, no long network")
+    parser.add_argument("--quick", action="store_true", help="one repeat")
+    parser.add_argument("--long", action="store_true",
+                        help=f"also the long network ({LONG_NETWORK.name}): memory and "
+                             "cost per metre")
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--markdown", action="store_true", help="print a markdown table")
+    parser.add_argument("--from-json", type=Path, metavar="FILE",
+                        help="print the table of an earlier results file; measure nothing")
     args = parser.parse_args(argv)
+    if args.from_json is not None:
+        print(table(json.loads(args.from_json.read_text()), args.markdown))
+        return 0
     repeats = 1 if args.quick else max(1, args.repeats)
     results: dict[str, Any] = {"python": sys.version.split()[0],
                                "load_average": [round(x, 2) for x in
@@ -216,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
         paper = measure_child("paper", work)
         results["peak_rss_mb"] = paper["peak_rss_mb"]
         results["wall_s_per_m"] = paper["wall_s_per_m"]
-        if not args.quick and LONG_NETWORK.is_file():
+        if args.long:
             long = measure_child(str(LONG_NETWORK), work)
             results["long_network"] = long
             results["long_peak_rss_mb"] = long["peak_rss_mb"]
@@ -224,12 +246,7 @@ def main(argv: list[str] | None = None) -> int:
     results.update(measure_help_import())
     results["peak_rss_bench_mb"] = round(
         resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)
-    print(f"{'part':<11} {'figure':>12}  what")
-    for part, key, what in ROWS:
-        value = results.get(key)
-        text = "-" if value is None else f"{value:.4g}" if isinstance(value, float) \
-            else str(value)
-        print(f"{part:<11} {text:>12}  {what}")
+    print(table(results, args.markdown))
     args.out.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
     print(f"written: {args.out}")
     return 0
