@@ -13,7 +13,6 @@ has the figures.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import statistics
 import time
 
@@ -34,7 +33,8 @@ def build_plant(differential: str = "three_output", orientation_deg: float = 0.0
                 seed: int = 1) -> Plant:
     """The paper scenario's plant, as a lockstep run sets it up."""
     network = load_network("paper")
-    params = dataclasses.replace(PAPER_ROBOT, **network.robot_overrides).validate()
+    params = PAPER_ROBOT.with_overrides(
+        {k: repr(v) for k, v in network.robot_overrides.items()})  # none for "paper"
     return Plant(params, network, orientation_deg % 360.0, differential,
                  np.random.default_rng(seed))
 

@@ -13,6 +13,14 @@ mass matrix is ``B^T J B`` and its generalised forces ``B^T tau``. With the moto
 current and the body speed the state is ``x = (i, q, v)``, integrated with a linearly
 implicit (Rosenbrock-Euler) step ``(A - h J) dx = h g(x)``, because track traction is
 very stiff (dt < 2 m v_eps / (mu N) explicitly; see robot-and-paper.md).
+
+:func:`linear_system` builds ``A - h J`` and ``h g`` as matrices (the model written out);
+:meth:`Drivetrain.integrate` solves the same system in closed form with scalar
+arithmetic, many substeps per call (numpy's call overhead dominates at this size): the
+current's row is eliminated first; what is left for the differentials is a diagonal
+plus rank-one block for ``q`` (the input shaft couples the outputs through ``a = B[0]``),
+solved by Sherman-Morrison, bordered by the body speed (a Schur complement); for the
+locked drive a 2 x 2 system. docs/physics-speed.md has the derivation and the figures.
 """
 
 from __future__ import annotations
@@ -23,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sim_plant.geometry import TrackGeometry
+from sim_plant.geometry import ZERO_ROW, GeometryPath, TrackGeometry
 from sim_plant.params import RobotParams
 
 DIFFERENTIALS: dict[str, tuple[float, float, float] | None] = {
@@ -34,6 +42,9 @@ DIFFERENTIALS: dict[str, tuple[float, float, float] | None] = {
 
 Array = NDArray[np.float64]
 
+#: Below this |s| / scale the traction curve is evaluated by its series.
+_SERIES_BELOW = 1e-4
+
 
 def traction(slip: float, scale: float) -> tuple[float, float]:
     """Janosi-Hanamoto traction curve, normalised: ``(F / (mu N), dF/ds / (mu N))``.
@@ -41,7 +52,7 @@ def traction(slip: float, scale: float) -> tuple[float, float]:
     ``F / (mu N) = sign(s) [1 - (1 - exp(-x)) / x]`` with ``x = |s| / scale``.
     """
     x = abs(slip) / scale
-    if x < 1e-4:
+    if x < _SERIES_BELOW:
         value, slope = x / 2.0 - x * x / 6.0, 0.5 - x / 3.0
     else:
         e = math.exp(-x)
@@ -55,16 +66,37 @@ class DriveState:
     """Mechanical and electrical state. SI units inside the integrator."""
 
     current_a: float
-    q: Array  # generalised speeds, rad/s
+    q: tuple[float, ...]  # generalised speeds, rad/s
     body_speed_m_s: float
     position_mm: float
     shaft_angle_rad: float
-    sprocket_angle_rad: Array  # shape (3,)
+    sprocket_angle_rad: tuple[float, float, float]
 
     def copy(self) -> DriveState:
-        return DriveState(self.current_a, self.q.copy(), self.body_speed_m_s,
-                          self.position_mm, self.shaft_angle_rad,
-                          self.sprocket_angle_rad.copy())
+        return DriveState(self.current_a, self.q, self.body_speed_m_s, self.position_mm,
+                          self.shaft_angle_rad, self.sprocket_angle_rad)
+
+
+#: Sherman-Morrison needs the outputs' pivots well away from zero; below this fraction of
+#: an output's inertia the step is solved densely instead (a track dragged backwards hard
+#: enough to make dF/dv_track very negative).
+_PIVOT_FRACTION = 0.1
+
+
+def _solve_dense(d: tuple[float, float, float], c0: float, a: tuple[float, float, float],
+                 rq: tuple[float, float, float], cv: tuple[float, float, float],
+                 vq: tuple[float, float, float], mvv: float,
+                 bv: float) -> tuple[float, float, float, float]:
+    """The differentials' reduced system ``[diag(d) + c0 a a^T, cv; vq^T, mvv]`` solved by
+    LU with partial pivoting (the rare fallback of the closed form)."""
+    av = np.array(a)
+    matrix = np.zeros((4, 4))
+    matrix[:3, :3] = np.diag(d) + c0 * np.outer(av, av)
+    matrix[:3, 3] = cv
+    matrix[3, :3] = vq
+    matrix[3, 3] = mvv
+    x = np.linalg.solve(matrix, np.array((*rq, bv)))
+    return (float(x[0]), float(x[1]), float(x[2]), float(x[3]))
 
 
 class Drivetrain:
@@ -80,13 +112,16 @@ class Drivetrain:
         self.differential = differential
         g_ratio = p.differential_ratio
         weights = DIFFERENTIALS[differential]
+        self.locked = weights is None
         if weights is None:
             self.B = np.array([[1.0], [1.0 / g_ratio], [1.0 / g_ratio], [1.0 / g_ratio]])
+            self._a = (1.0, 0.0, 0.0)  # unused: w_u = q
         else:
             self.B = np.vstack([g_ratio * np.array(weights), np.eye(3)])
+            self._a = (g_ratio * weights[0], g_ratio * weights[1], g_ratio * weights[2])
         self.nq = self.B.shape[1]
-        j_input = p.input_shaft_inertia_kg_m2 + p.worm_ratio**2 * p.motor_inertia_kg_m2
-        inertia = np.diag([j_input, p.output_inertia_kg_m2, p.output_inertia_kg_m2,
+        self._j_input = p.input_shaft_inertia_kg_m2 + p.worm_ratio**2 * p.motor_inertia_kg_m2
+        inertia = np.diag([self._j_input, p.output_inertia_kg_m2, p.output_inertia_kg_m2,
                            p.output_inertia_kg_m2])
         n = self.nq + 2
         self._A = np.zeros((n, n))
@@ -94,22 +129,34 @@ class Drivetrain:
         self._A[1:-1, 1:-1] = self.B.T @ inertia @ self.B
         self._A[-1, -1] = p.mass_kg
         self._rs = p.sprocket_radius_m
+        self._step_h = math.nan
+        self._step: tuple[float, ...] = ()
 
     def initial_state(self, position_mm: float) -> DriveState:
-        return DriveState(0.0, np.zeros(self.nq), 0.0, position_mm, 0.0, np.zeros(3))
+        return DriveState(0.0, (0.0,) * self.nq, 0.0, position_mm, 0.0, (0.0, 0.0, 0.0))
 
     def shaft_speeds(self, q: Array) -> Array:
         """(w_u, w_A, w_B, w_C) in rad/s."""
         return self.B @ q
 
-    def step(self, state: DriveState, voltage_v: float, geo: TrackGeometry, h: float) -> None:
-        """Advance ``state`` in place by ``h`` seconds at motor voltage ``voltage_v``."""
+    def shaft_speeds_tuple(self, q: tuple[float, ...]) -> tuple[float, float, float, float]:
+        """:meth:`shaft_speeds` in scalar arithmetic."""
+        if self.locked:
+            w = q[0] / self.params.differential_ratio
+            return (q[0], w, w, w)
+        a = self._a
+        return (a[0] * q[0] + a[1] * q[1] + a[2] * q[2], q[0], q[1], q[2])
+
+    def linear_system(self, state: DriveState, voltage_v: float, geo: TrackGeometry,
+                      h: float) -> tuple[Array, Array]:
+        """The Rosenbrock-Euler step's system ``(A - h J, h g)`` at ``state``: the step
+        is ``dx = solve(A - h J, h g)`` with ``x = (i, q, v)``."""
         p = self.params
         rs = self._rs
         nw = p.worm_ratio
         kt = p.motor_torque_constant_nm_per_a
         n = self.nq + 2
-        w = self.B @ state.q
+        w = self.B @ np.array(state.q)
         v = state.body_speed_m_s
         i = state.current_a
         v_ref = p.slip_reference_speed_mm_s / 1000.0
@@ -157,11 +204,285 @@ class Drivetrain:
         jac[1:-1, -1] = self.B.T @ d_tau_dv
         jac[-1, 1:-1] = (ratio * track_slopes * rs) @ self.B[1:]
         jac[-1, -1] = -float(ratio * ratio @ slopes) - rolling / v_roll * (1.0 - th_v * th_v)
-        dx = np.linalg.solve(self._A - h * jac, h * g)
-        state.current_a = i + float(dx[0])
-        state.q = state.q + dx[1:-1]
-        state.body_speed_m_s = v + float(dx[-1])
-        w_new = self.B @ state.q
-        state.position_mm += h * state.body_speed_m_s * 1000.0
-        state.shaft_angle_rad += h * float(w_new[0])
-        state.sprocket_angle_rad = state.sprocket_angle_rad + h * w_new[1:]
+        return self._A - h * jac, h * g
+
+    def step(self, state: DriveState, voltage_v: float, geo: TrackGeometry, h: float) -> None:
+        """Advance ``state`` in place by ``h`` seconds at motor voltage ``voltage_v``
+        with the geometry ``geo`` held."""
+        self.integrate(state, voltage_v, h, 1, GeometryPath.constant(geo))
+
+    def integrate(self, state: DriveState, voltage_v: float, h: float, n: int,
+                  path: GeometryPath) -> tuple[float, float, float]:
+        """Advance ``state`` in place by ``n`` steps of ``h`` seconds at motor voltage
+        ``voltage_v``, the geometry taken from ``path`` at the start of each step.
+
+        Returns the distance travelled [mm] and its curvature moments ``sum ds k1``,
+        ``sum ds k2`` (each step's distance times the curvature where it started), which
+        give the travel of the wall under any body-fixed wheel (the odometer).
+        """
+        if self.locked:
+            return self._integrate_locked(state, voltage_v, h, n, path)
+        return self._integrate_differential(state, voltage_v, h, n, path)
+
+    def _step_constants(self, h: float) -> tuple[float, ...]:
+        """The constants of a step of ``h`` seconds (cached for the last ``h``)."""
+        if self._step_h != h:
+            p = self.params
+            rs = self._rs
+            ktnw = p.motor_torque_constant_nm_per_a * p.worm_ratio
+            m00 = p.motor_inductance_h + h * p.motor_resistance_ohm
+            self._step_h = h
+            self._step = (
+                rs,
+                rs * rs,
+                1.0 / p.traction_slip_scale,
+                (p.slip_reference_speed_mm_s / 1000.0) ** 2,
+                ktnw,  # k_t N_w
+                h * ktnw,
+                p.motor_resistance_ohm,
+                1.0 / m00,
+                p.worm_ratio**2 * p.motor_viscous_nm_s,
+                p.worm_friction_nm,
+                1.0 / p.worm_friction_speed_rad_s,
+                p.output_viscous_nm_s,
+                # the input's (A - h J) entry without its friction slope, the current's
+                # elimination included
+                self._j_input + h * p.worm_ratio**2 * p.motor_viscous_nm_s
+                + h * h * ktnw * ktnw / m00,
+                p.output_inertia_kg_m2 + h * p.output_viscous_nm_s,
+                p.mass_kg,
+                p.rolling_resistance,
+                1000.0 / p.rolling_reference_speed_mm_s,  # 1 / v_roll [s/m]
+                1.0 / p.differential_ratio,
+                _PIVOT_FRACTION * p.output_inertia_kg_m2,
+            )
+        return self._step
+
+    def _integrate_differential(self, state: DriveState, voltage_v: float, h: float,
+                                n: int, path: GeometryPath) -> tuple[float, float, float]:
+        (rs, rs2, inv_scale, v_ref2, kt_nw, hk, r_m, inv_m00, visc_in, worm, inv_wc, visc_out,
+         c_in, d_out, mass, crr, inv_vroll, _, pivot) = self._step_constants(h)
+        a1, a2, a3 = self._a
+        series = _SERIES_BELOW
+        exp, sqrt, tanh = math.exp, math.sqrt, math.tanh
+        i = state.current_a
+        q1, q2, q3 = state.q
+        v = state.body_speed_m_s
+        s = state.position_mm
+        shaft = state.shaft_angle_rad
+        ang1, ang2, ang3 = state.sprocket_angle_rad
+        lo = hi = ref = 0.0
+        b = m = ZERO_ROW
+        travel = mom1 = mom2 = 0.0
+        for _ in range(n):
+            if not lo <= s < hi:
+                lo, hi, ref, b, m = path.cell(s)
+            d = s - ref
+            k1 = b[0] + m[0] * d
+            k2 = b[1] + m[1] * d
+            k3 = b[2] + m[2] * d
+            w0 = a1 * q1 + a2 * q2 + a3 * q3
+            # each track's tractive force f, with dF/dv = -sl k and dF/dv_track = ts
+            vt = rs * q1
+            dv = vt - k1 * v
+            den2 = vt * vt + v_ref2
+            den = sqrt(den2)
+            x = dv / den * inv_scale
+            ax = x if x >= 0.0 else -x
+            if ax < series:
+                val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
+            else:
+                e = exp(-ax)
+                val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+            grip = b[3] + m[3] * d
+            f1 = grip * val if x >= 0.0 else -grip * val
+            sl1 = grip * slope * inv_scale / den
+            ts1 = sl1 * (1.0 - dv * vt / den2)
+            vt = rs * q2
+            dv = vt - k2 * v
+            den2 = vt * vt + v_ref2
+            den = sqrt(den2)
+            x = dv / den * inv_scale
+            ax = x if x >= 0.0 else -x
+            if ax < series:
+                val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
+            else:
+                e = exp(-ax)
+                val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+            grip = b[4] + m[4] * d
+            f2 = grip * val if x >= 0.0 else -grip * val
+            sl2 = grip * slope * inv_scale / den
+            ts2 = sl2 * (1.0 - dv * vt / den2)
+            vt = rs * q3
+            dv = vt - k3 * v
+            den2 = vt * vt + v_ref2
+            den = sqrt(den2)
+            x = dv / den * inv_scale
+            ax = x if x >= 0.0 else -x
+            if ax < series:
+                val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
+            else:
+                e = exp(-ax)
+                val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+            grip = b[5] + m[5] * d
+            f3 = grip * val if x >= 0.0 else -grip * val
+            sl3 = grip * slope * inv_scale / den
+            ts3 = sl3 * (1.0 - dv * vt / den2)
+            th_v = tanh(v * inv_vroll)
+            th_w = tanh(w0 * inv_wc)
+            rolling = crr * (b[7] + m[7] * d)
+            # the step's system: h g on the right, (A - h J) on the left, the current's
+            # row eliminated: (diag(d) + c0 a a^T) dq + cv dv = rq;  vq . dq + mvv dv = bv
+            b0 = h * (voltage_v - r_m * i) - hk * w0
+            e0 = hk * b0 * inv_m00
+            tau0 = h * (kt_nw * i - visc_in * w0 - worm * th_w) + e0
+            bv = h * (k1 * f1 + k2 * f2 + k3 * f3 + mass * (b[6] + m[6] * d) - rolling * th_v)
+            mvv = mass + h * (k1 * k1 * sl1 + k2 * k2 * sl2 + k3 * k3 * sl3
+                              + rolling * inv_vroll * (1.0 - th_v * th_v))
+            c0 = c_in + h * worm * inv_wc * (1.0 - th_w * th_w)
+            d1 = d_out + h * rs2 * ts1
+            d2 = d_out + h * rs2 * ts2
+            d3 = d_out + h * rs2 * ts3
+            hrs = h * rs
+            rq1 = a1 * tau0 - h * (rs * f1 + visc_out * q1)
+            rq2 = a2 * tau0 - h * (rs * f2 + visc_out * q2)
+            rq3 = a3 * tau0 - h * (rs * f3 + visc_out * q3)
+            cv1, cv2, cv3 = -hrs * sl1 * k1, -hrs * sl2 * k2, -hrs * sl3 * k3
+            vq1, vq2, vq3 = -hrs * k1 * ts1, -hrs * k2 * ts2, -hrs * k3 * ts3
+            if d1 > pivot and d2 > pivot and d3 > pivot:
+                # Sherman-Morrison for the q block, then the Schur complement in v
+                u1, u2, u3 = a1 / d1, a2 / d2, a3 / d3
+                sm = c0 / (1.0 + c0 * (a1 * u1 + a2 * u2 + a3 * u3))
+                y = sm * (u1 * rq1 + u2 * rq2 + u3 * rq3)
+                p1, p2, p3 = rq1 / d1 - u1 * y, rq2 / d2 - u2 * y, rq3 / d3 - u3 * y
+                y = sm * (u1 * cv1 + u2 * cv2 + u3 * cv3)
+                t1, t2, t3 = cv1 / d1 - u1 * y, cv2 / d2 - u2 * y, cv3 / d3 - u3 * y
+                dv_ = (bv - (vq1 * p1 + vq2 * p2 + vq3 * p3)) \
+                    / (mvv - (vq1 * t1 + vq2 * t2 + vq3 * t3))
+                dq1, dq2, dq3 = p1 - t1 * dv_, p2 - t2 * dv_, p3 - t3 * dv_
+            else:
+                dq1, dq2, dq3, dv_ = _solve_dense(
+                    (d1, d2, d3), c0, self._a, (rq1, rq2, rq3), (cv1, cv2, cv3),
+                    (vq1, vq2, vq3), mvv, bv)
+            i += (b0 - hk * (a1 * dq1 + a2 * dq2 + a3 * dq3)) * inv_m00
+            q1 += dq1
+            q2 += dq2
+            q3 += dq3
+            v += dv_
+            ds = h * v * 1000.0
+            travel += ds
+            mom1 += ds * (b[8] + m[8] * d)
+            mom2 += ds * (b[9] + m[9] * d)
+            s += ds
+            shaft += h * (a1 * q1 + a2 * q2 + a3 * q3)
+            ang1 += h * q1
+            ang2 += h * q2
+            ang3 += h * q3
+        state.current_a = i
+        state.q = (q1, q2, q3)
+        state.body_speed_m_s = v
+        state.position_mm = s
+        state.shaft_angle_rad = shaft
+        state.sprocket_angle_rad = (ang1, ang2, ang3)
+        return travel, mom1, mom2
+
+    def _integrate_locked(self, state: DriveState, voltage_v: float, h: float, n: int,
+                          path: GeometryPath) -> tuple[float, float, float]:
+        (rs, rs2, inv_scale, v_ref2, kt_nw, hk, r_m, inv_m00, visc_in, worm, inv_wc, visc_out,
+         c_in, d_out, mass, crr, inv_vroll, inv_g, _) = self._step_constants(h)
+        series = _SERIES_BELOW
+        exp, sqrt, tanh = math.exp, math.sqrt, math.tanh
+        i = state.current_a
+        q = state.q[0]
+        v = state.body_speed_m_s
+        s = state.position_mm
+        shaft = state.shaft_angle_rad
+        ang1, ang2, ang3 = state.sprocket_angle_rad
+        lo = hi = ref = 0.0
+        b = m = ZERO_ROW
+        travel = mom1 = mom2 = 0.0
+        for _ in range(n):
+            if not lo <= s < hi:
+                lo, hi, ref, b, m = path.cell(s)
+            d = s - ref
+            k1 = b[0] + m[0] * d
+            k2 = b[1] + m[1] * d
+            k3 = b[2] + m[2] * d
+            # one track speed for all three: every output at w_u / G
+            w_out = q * inv_g
+            vt = rs * w_out
+            den2 = vt * vt + v_ref2
+            den = sqrt(den2)
+            dv = vt - k1 * v
+            x = dv / den * inv_scale
+            ax = x if x >= 0.0 else -x
+            if ax < series:
+                val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
+            else:
+                e = exp(-ax)
+                val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+            grip = b[3] + m[3] * d
+            f1 = grip * val if x >= 0.0 else -grip * val
+            sl1 = grip * slope * inv_scale / den
+            ts1 = sl1 * (1.0 - dv * vt / den2)
+            dv = vt - k2 * v
+            x = dv / den * inv_scale
+            ax = x if x >= 0.0 else -x
+            if ax < series:
+                val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
+            else:
+                e = exp(-ax)
+                val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+            grip = b[4] + m[4] * d
+            f2 = grip * val if x >= 0.0 else -grip * val
+            sl2 = grip * slope * inv_scale / den
+            ts2 = sl2 * (1.0 - dv * vt / den2)
+            dv = vt - k3 * v
+            x = dv / den * inv_scale
+            ax = x if x >= 0.0 else -x
+            if ax < series:
+                val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
+            else:
+                e = exp(-ax)
+                val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+            grip = b[5] + m[5] * d
+            f3 = grip * val if x >= 0.0 else -grip * val
+            sl3 = grip * slope * inv_scale / den
+            ts3 = sl3 * (1.0 - dv * vt / den2)
+            th_v = tanh(v * inv_vroll)
+            th_w = tanh(q * inv_wc)
+            rolling = crr * (b[7] + m[7] * d)
+            # the 2 x 2 system in (dq, dv) left once the current's row is eliminated
+            b0 = h * (voltage_v - r_m * i) - hk * q
+            bv = h * (k1 * f1 + k2 * f2 + k3 * f3 + mass * (b[6] + m[6] * d) - rolling * th_v)
+            mvv = mass + h * (k1 * k1 * sl1 + k2 * k2 * sl2 + k3 * k3 * sl3
+                              + rolling * inv_vroll * (1.0 - th_v * th_v))
+            qq = c_in + h * worm * inv_wc * (1.0 - th_w * th_w) \
+                + (3.0 * d_out + h * rs2 * (ts1 + ts2 + ts3)) * inv_g * inv_g
+            rq = h * (kt_nw * i - visc_in * q - worm * th_w) + hk * b0 * inv_m00 \
+                - h * (rs * (f1 + f2 + f3) + 3.0 * visc_out * w_out) * inv_g
+            qv = -h * rs * (sl1 * k1 + sl2 * k2 + sl3 * k3) * inv_g
+            vq = -h * rs * (k1 * ts1 + k2 * ts2 + k3 * ts3) * inv_g
+            det = qq * mvv - qv * vq
+            dq = (rq * mvv - qv * bv) / det
+            dv_ = (qq * bv - vq * rq) / det
+            i += (b0 - hk * dq) * inv_m00
+            q += dq
+            v += dv_
+            ds = h * v * 1000.0
+            travel += ds
+            mom1 += ds * (b[8] + m[8] * d)
+            mom2 += ds * (b[9] + m[9] * d)
+            s += ds
+            shaft += h * q
+            w_out = h * q * inv_g
+            ang1 += w_out
+            ang2 += w_out
+            ang3 += w_out
+        state.current_a = i
+        state.q = (q,)
+        state.body_speed_m_s = v
+        state.position_mm = s
+        state.shaft_angle_rad = shaft
+        state.sprocket_angle_rad = (ang1, ang2, ang3)
+        return travel, mom1, mom2

@@ -35,6 +35,7 @@ File format (see ``networks/paper.toml``)::
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 import tomllib
@@ -102,16 +103,34 @@ class Frame:
     n2: Vector
 
 
+Vec3 = tuple[float, float, float]
+#: A frame as plain floats: (t, n1, n2), each a world-frame unit vector.
+FrameTuple = tuple[Vec3, Vec3, Vec3]
+
+
+def _vec3(v: Vector) -> Vec3:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+def _cross(a: Vec3, b: Vec3) -> Vec3:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
 def cross3(a: Vector, b: Vector) -> Vector:
     """Cross product of two 3-vectors (numpy's general ``cross`` is slow at this size)."""
     return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
                      a[0] * b[1] - a[1] * b[0]))
 
 
-def _rotate(v: Vector, axis: Vector, angle: float) -> Vector:
-    c, s = math.cos(angle), math.sin(angle)
-    dot = float(axis[0] * v[0] + axis[1] * v[1] + axis[2] * v[2])
-    return v * c + cross3(axis, v) * s + axis * (dot * (1.0 - c))
+def _rotate(v: Vec3, axis: Vec3, c: float, s: float) -> Vec3:
+    """Rodrigues' rotation of ``v`` about the unit ``axis`` by the angle whose cosine and
+    sine are ``c`` and ``s`` (scalar arithmetic: numpy's overhead dominates at this size)."""
+    ax, ay, az = axis
+    vx, vy, vz = v
+    k = (ax * vx + ay * vy + az * vz) * (1.0 - c)
+    return (vx * c + (ay * vz - az * vy) * s + ax * k,
+            vy * c + (az * vx - ax * vz) * s + ay * k,
+            vz * c + (ax * vy - ay * vx) * s + az * k)
 
 
 class Network:
@@ -135,36 +154,58 @@ class Network:
         self.segments = segments
         self.patches = patches
         self.source = source
-        self._ends = np.array([seg.s_end_mm for seg in segments])
-        first = Frame(start_direction, start_normal, cross3(start_direction, start_normal))
-        self._frames = [first]
+        self._ends = [seg.s_end_mm for seg in segments]
+        t0 = _vec3(start_direction)
+        n0 = _vec3(start_normal)
+        frame: FrameTuple = (t0, n0, _cross(t0, n0))
+        #: per segment: the frame at its start and, for a bend, its rotation axis
+        self._starts: list[tuple[FrameTuple, Vec3 | None]] = []
         for seg in segments:
-            self._frames.append(self._advance(self._frames[-1], seg, seg.length_mm))
+            axis = self._axis(frame, seg)
+            self._starts.append((frame, axis))
+            frame = self._advance(frame, seg, axis, seg.length_mm)
 
     @property
     def length_mm(self) -> float:
         return self.segments[-1].s_end_mm
 
     def segment_index(self, s_mm: float) -> int:
-        index = int(np.searchsorted(self._ends, s_mm, side="right"))
+        index = bisect.bisect_right(self._ends, s_mm)
         return min(index, len(self.segments) - 1)
 
     @staticmethod
-    def _advance(frame: Frame, seg: Segment, ds_mm: float) -> Frame:
-        if seg.radius_mm is None or ds_mm == 0.0:
-            return frame
+    def _axis(frame: FrameTuple, seg: Segment) -> Vec3 | None:
+        """The bend's rotation axis, t x (unit vector towards the centre of curvature)."""
+        if seg.radius_mm is None:
+            return None
         phi = math.radians(seg.plane_deg)
-        towards_centre = math.cos(phi) * frame.n1 + math.sin(phi) * frame.n2
-        axis = cross3(frame.t, towards_centre)
-        angle = ds_mm / seg.radius_mm
-        return Frame(*(_rotate(v, axis, angle) for v in (frame.t, frame.n1, frame.n2)))
+        c, s = math.cos(phi), math.sin(phi)
+        _, n1, n2 = frame
+        towards = (c * n1[0] + s * n2[0], c * n1[1] + s * n2[1], c * n1[2] + s * n2[2])
+        return _cross(frame[0], towards)
 
-    def frame(self, s_mm: float) -> Frame:
-        """The transported frame (world coordinates) at arc length ``s_mm``."""
+    @staticmethod
+    def _advance(frame: FrameTuple, seg: Segment, axis: Vec3 | None,
+                 ds_mm: float) -> FrameTuple:
+        if axis is None or seg.radius_mm is None or ds_mm == 0.0:
+            return frame
+        angle = ds_mm / seg.radius_mm
+        c, s = math.cos(angle), math.sin(angle)
+        return (_rotate(frame[0], axis, c, s), _rotate(frame[1], axis, c, s),
+                _rotate(frame[2], axis, c, s))
+
+    def frame_tuple(self, s_mm: float) -> FrameTuple:
+        """:meth:`frame` as plain floats ``(t, n1, n2)`` (the simulator's hot path)."""
         index = self.segment_index(s_mm)
         seg = self.segments[index]
         ds = min(max(s_mm - seg.s_start_mm, 0.0), seg.length_mm)
-        return self._advance(self._frames[index], seg, ds)
+        start, axis = self._starts[index]
+        return self._advance(start, seg, axis, ds)
+
+    def frame(self, s_mm: float) -> Frame:
+        """The transported frame (world coordinates) at arc length ``s_mm``."""
+        t, n1, n2 = self.frame_tuple(s_mm)
+        return Frame(np.array(t), np.array(n1), np.array(n2))
 
     def mean_curvature(self, s_mm: float, window_mm: float) -> tuple[float, float]:
         """Curvature 2-vector (1/mm, in the n1/n2 frame) averaged over a window centred

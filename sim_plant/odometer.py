@@ -31,27 +31,34 @@ class OdometerWheel:
         self.unit = (math.cos(roll), math.sin(roll))
         self.slip = params.odometer_slip
         self.angle_rad = 0.0
+        self._dt = math.nan
+        self._decay = self._spread = 0.0
 
     def wall_speed_ratio(self, curvature_per_mm: tuple[float, float],
                          pipe_radius_mm: float) -> float:
         towards = curvature_per_mm[0] * self.unit[0] + curvature_per_mm[1] * self.unit[1]
         return 1.0 - pipe_radius_mm * towards
 
-    def advance(self, h: float, speed_mm_s: float, curvature_per_mm: tuple[float, float],
-                pipe_radius_mm: float) -> None:
-        """Turn the wheel for ``h`` seconds at body speed ``speed_mm_s``."""
+    def roll(self, travel_mm: float, curvature_moments: tuple[float, float],
+             pipe_radius_mm: float) -> None:
+        """Turn the wheel for a stretch of ``travel_mm`` of the body's centre, whose
+        curvature moments (``sum ds k1``, ``sum ds k2`` over its substeps) give the wall's
+        travel under the wheel: ``sum ds (1 - r K . u)``."""
         p = self.params
-        wall = self.wall_speed_ratio(curvature_per_mm, pipe_radius_mm) * speed_mm_s
+        m1, m2 = curvature_moments
+        wall = travel_mm - pipe_radius_mm * (m1 * self.unit[0] + m2 * self.unit[1])
         radius = p.odometer_wheel_diameter_mm * (1.0 + p.odometer_scale_error) / 2.0
-        self.angle_rad += h * wall * (1.0 - self.slip) / radius
+        self.angle_rad += wall * (1.0 - self.slip) / radius
 
     def end_period(self, dt: float) -> None:
         """Update the slow slip variation once per control period."""
         p = self.params
-        a = math.exp(-dt / SLIP_CORRELATION_S)
-        noise = p.odometer_slip_noise * math.sqrt(1.0 - a * a)
-        self.slip = (p.odometer_slip + a * (self.slip - p.odometer_slip)
-                     + noise * float(self.rng.standard_normal()))
+        if dt != self._dt:
+            a = math.exp(-dt / SLIP_CORRELATION_S)
+            self._dt, self._decay, self._spread = dt, a, p.odometer_slip_noise * math.sqrt(
+                1.0 - a * a)
+        self.slip = (p.odometer_slip + self._decay * (self.slip - p.odometer_slip)
+                     + self._spread * float(self.rng.standard_normal()))
 
     def count(self) -> int:
         """Unwrapped encoder count (nominal counts per revolution)."""

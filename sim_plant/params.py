@@ -91,7 +91,7 @@ class RobotParams:
     #: then brakes (the worm self-locks).
     power_stage_timeout_s: float = 0.1
     # simulation
-    substeps_per_period: int = 20
+    substeps_per_period: int = 4
 
     @property
     def sprocket_radius_m(self) -> float:

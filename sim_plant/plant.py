@@ -7,13 +7,14 @@ go out as :class:`~sim_plant.sensors.SensorReadings` and, for evaluation only,
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from sim_plant.drivetrain import Drivetrain
 from sim_plant.fit import check_fits
-from sim_plant.geometry import GeometryModel, TrackGeometry
+from sim_plant.geometry import GeometryModel, PathRow
 from sim_plant.network import Network
 from sim_plant.odometer import OdometerWheel
 from sim_plant.params import RobotParams
@@ -69,7 +70,9 @@ class Plant:
         self.end_mm = network.length_mm - half
         self.state = self.drivetrain.initial_state(self.start_mm)
         self.time_s = 0.0
-        self._geo: TrackGeometry = self.geometry.at(self.state.position_mm)
+        self._sprocket_radius_mm = params.sprocket_diameter_mm / 2.0
+        self._path = self.geometry.path()
+        self._geo: PathRow = self._path.row(self.state.position_mm)
         self._accel_m_s2 = 0.0
 
     @property
@@ -81,36 +84,32 @@ class Plant:
         """Integrate ``dt`` seconds in ``substeps`` equal steps (default: the parameters'
         substeps per control period; a real-time plant integrating part of a period
         passes fewer, keeping the step length)."""
-        n = self.params.substeps_per_period if substeps is None else substeps
-        h = dt / n
-        voltage = 0.0 if drive.brake else max(-1.0, min(1.0, drive.duty)) * \
-            self.params.supply_voltage_v
-        v0 = self.state.body_speed_m_s
-        for _ in range(n):
-            self._geo = self.geometry.at(self.state.position_mm)
-            self.drivetrain.step(self.state, voltage, self._geo, h)
-            self.odometer.advance(h, self.state.body_speed_m_s * 1000.0,
-                                  self._geo.curvature_per_mm,
-                                  self.network.pipe_inner_radius_mm)
+        p = self.params
+        n = p.substeps_per_period if substeps is None else substeps
+        voltage = 0.0 if drive.brake else max(-1.0, min(1.0, drive.duty)) * p.supply_voltage_v
+        state = self.state
+        v0 = state.body_speed_m_s
+        travel, m1, m2 = self.drivetrain.integrate(state, voltage, dt / n, n, self._path)
+        self.odometer.roll(travel, (m1, m2), self.network.pipe_inner_radius_mm)
         self.odometer.end_period(dt)
-        self._geo = self.geometry.at(self.state.position_mm)
-        self._accel_m_s2 = (self.state.body_speed_m_s - v0) / dt
+        self._geo = self._path.row(state.position_mm)
+        self._accel_m_s2 = (state.body_speed_m_s - v0) / dt
         self.time_s += dt
 
     def sense(self) -> SensorReadings:
         st = self.state
         geo = self._geo
-        angles = st.sprocket_angle_rad
         return self.sensors.read(
             shaft_angle_rad=st.shaft_angle_rad,
-            sprocket_angle_rad=(float(angles[0]), float(angles[1]), float(angles[2])),
+            sprocket_angle_rad=st.sprocket_angle_rad,
             current_a=st.current_a,
-            frame=self.network.frame(st.position_mm),
+            frame=self.network.frame_tuple(st.position_mm),
             track_a_roll_deg=self.geometry.roll_deg[0],
-            curvature_per_mm=geo.curvature_per_mm,
+            curvature_per_mm=(geo.curvature_1_per_mm, geo.curvature_2_per_mm),
             speed_mm_s=st.body_speed_m_s * 1000.0,
             accel_along_m_s2=self._accel_m_s2,
-            compression_mm=geo.compression_mm,
+            compression_mm=(geo.compression_a_mm, geo.compression_b_mm,
+                            geo.compression_c_mm),
         )
 
     def odometer_count(self) -> int:
@@ -120,23 +119,23 @@ class Plant:
     def truth(self) -> Truth:
         st = self.state
         geo = self._geo
-        w = self.drivetrain.shaft_speeds(st.q)
-        rs_mm = self.params.sprocket_diameter_mm / 2.0
+        w0, w1, w2, w3 = self.drivetrain.shaft_speeds_tuple(st.q)
+        rs_mm = self._sprocket_radius_mm
         v = st.body_speed_m_s * 1000.0
         eps = self.params.slip_reference_speed_mm_s
-        track = tuple(float(rs_mm * w[j + 1]) for j in range(3))
-        wall = tuple(geo.wall_speed_ratio[j] * v for j in range(3))
-        slip = tuple((track[j] - wall[j]) / max(abs(track[j]), eps) for j in range(3))
+        t1, t2, t3 = rs_mm * w1, rs_mm * w2, rs_mm * w3
+        c1, c2, c3 = geo.ratio_a * v, geo.ratio_b * v, geo.ratio_c * v
         return Truth(
             time_s=self.time_s,
             position_mm=st.position_mm,
             speed_mm_s=v,
             segment=self.network.segment_index(st.position_mm),
-            slip=(slip[0], slip[1], slip[2]),
-            track_speed_mm_s=(track[0], track[1], track[2]),
-            wall_speed_mm_s=(wall[0], wall[1], wall[2]),
-            compression_mm=(geo.compression_mm[0], geo.compression_mm[1],
-                            geo.compression_mm[2]),
+            slip=((t1 - c1) / max(abs(t1), eps), (t2 - c2) / max(abs(t2), eps),
+                  (t3 - c3) / max(abs(t3), eps)),
+            track_speed_mm_s=(t1, t2, t3),
+            wall_speed_mm_s=(c1, c2, c3),
+            compression_mm=(geo.compression_a_mm, geo.compression_b_mm,
+                            geo.compression_c_mm),
             current_a=st.current_a,
-            shaft_speed_rpm=float(w[0]) * 60.0 / (2.0 * np.pi),
+            shaft_speed_rpm=w0 * 60.0 / (2.0 * math.pi),
         )

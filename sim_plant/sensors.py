@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim_plant.network import Frame, cross3
+from sim_plant.network import FrameTuple
 from sim_plant.params import GRAVITY_M_S2, RobotParams
 
 
@@ -35,46 +35,67 @@ class SensorModel:
         self.rng = rng
         self.gyro_bias = rng.normal(0.0, params.gyro_bias_rad_s, 3)
         self.accel_bias = rng.normal(0.0, params.accel_bias_m_s2, 3)
+        gb, ab = self.gyro_bias.tolist(), self.accel_bias.tolist()
+        self._gyro_bias = (gb[0], gb[1], gb[2])
+        self._accel_bias = (ab[0], ab[1], ab[2])
 
     def read(
         self,
         shaft_angle_rad: float,
         sprocket_angle_rad: tuple[float, float, float],
         current_a: float,
-        frame: Frame,
+        frame: FrameTuple,
         track_a_roll_deg: float,
         curvature_per_mm: tuple[float, float],
         speed_mm_s: float,
         accel_along_m_s2: float,
-        compression_mm: tuple[float, ...],
+        compression_mm: tuple[float, float, float],
     ) -> SensorReadings:
+        """One reading; ``frame`` is the transported frame ``(t, n1, n2)`` in world
+        coordinates (:meth:`~sim_plant.network.Network.frame_tuple`)."""
         p = self.params
-        rng = self.rng
         turn = 2.0 * math.pi
         shaft = math.floor(shaft_angle_rad / turn * p.shaft_encoder_cpr)
-        counts = tuple(math.floor(a / turn * p.sprocket_encoder_cpr) for a in sprocket_angle_rad)
+        cpr = p.sprocket_encoder_cpr
+        counts = (math.floor(sprocket_angle_rad[0] / turn * cpr),
+                  math.floor(sprocket_angle_rad[1] / turn * cpr),
+                  math.floor(sprocket_angle_rad[2] / turn * cpr))
         alpha = math.radians(track_a_roll_deg)
-        x = frame.t
-        y = math.cos(alpha) * frame.n1 + math.sin(alpha) * frame.n2
-        z = cross3(x, y)
-        kappa = curvature_per_mm[0] * frame.n1 + curvature_per_mm[1] * frame.n2  # 1/mm
-        omega = cross3(x, kappa) * speed_mm_s  # rad/s, world frame
+        ca, sa = math.cos(alpha), math.sin(alpha)
+        (x1, x2, x3), (n11, n12, n13), (n21, n22, n23) = frame
+        # body axes: x forward (t), y towards track A, z = x cross y
+        y1, y2, y3 = ca * n11 + sa * n21, ca * n12 + sa * n22, ca * n13 + sa * n23
+        z1, z2, z3 = x2 * y3 - x3 * y2, x3 * y1 - x1 * y3, x1 * y2 - x2 * y1
+        k1, k2 = curvature_per_mm
+        c1, c2, c3 = k1 * n11 + k2 * n21, k1 * n12 + k2 * n22, k1 * n13 + k2 * n23  # 1/mm
+        # turn rate: (x cross kappa) v, rad/s, world frame
+        o1 = (x2 * c3 - x3 * c2) * speed_mm_s
+        o2 = (x3 * c1 - x1 * c3) * speed_mm_s
+        o3 = (x1 * c2 - x2 * c1) * speed_mm_s
+        # specific force: acceleration (along and centripetal) minus gravity (0, 0, -g)
         v_m_s = speed_mm_s / 1000.0
-        force = (accel_along_m_s2 * x + v_m_s * v_m_s * kappa * 1000.0
-                 - np.array([0.0, 0.0, -GRAVITY_M_S2]))
-        axes = (x, y, z)
-        gyro = np.array([float(np.dot(a, omega)) for a in axes])
-        accel = np.array([float(np.dot(a, force)) for a in axes])
-        gyro += self.gyro_bias + rng.normal(0.0, p.gyro_noise_rad_s, 3)
-        accel += self.accel_bias + rng.normal(0.0, p.accel_noise_m_s2, 3)
-        springs = np.asarray(compression_mm) + rng.normal(0.0, p.spring_sensor_noise_mm, 3)
-        current = current_a + float(rng.normal(0.0, p.current_sensor_noise_a))
+        centripetal = v_m_s * v_m_s * 1000.0
+        a_t = accel_along_m_s2
+        f1 = a_t * x1 + centripetal * c1
+        f2 = a_t * x2 + centripetal * c2
+        f3 = a_t * x3 + centripetal * c3 + GRAVITY_M_S2
+        # one draw for the cycle's ten noise values, in the order gyro, accel, springs,
+        # current: the same numbers as one draw per sensor
+        e = self.rng.standard_normal(10).tolist()
+        gn, an, sn = p.gyro_noise_rad_s, p.accel_noise_m_s2, p.spring_sensor_noise_mm
+        gb1, gb2, gb3 = self._gyro_bias
+        ab1, ab2, ab3 = self._accel_bias
         return SensorReadings(
             shaft_count=shaft,
-            motor_current_a=current,
+            motor_current_a=current_a + p.current_sensor_noise_a * e[9],
             supply_voltage_v=p.supply_voltage_v,
-            sprocket_counts=(counts[0], counts[1], counts[2]),
-            gyro_rad_s=(float(gyro[0]), float(gyro[1]), float(gyro[2])),
-            accel_m_s2=(float(accel[0]), float(accel[1]), float(accel[2])),
-            compression_mm=(float(springs[0]), float(springs[1]), float(springs[2])),
+            sprocket_counts=counts,
+            gyro_rad_s=(x1 * o1 + x2 * o2 + x3 * o3 + (gb1 + gn * e[0]),
+                        y1 * o1 + y2 * o2 + y3 * o3 + (gb2 + gn * e[1]),
+                        z1 * o1 + z2 * o2 + z3 * o3 + (gb3 + gn * e[2])),
+            accel_m_s2=(x1 * f1 + x2 * f2 + x3 * f3 + (ab1 + an * e[3]),
+                        y1 * f1 + y2 * f2 + y3 * f3 + (ab2 + an * e[4]),
+                        z1 * f1 + z2 * f2 + z3 * f3 + (ab3 + an * e[5])),
+            compression_mm=(compression_mm[0] + sn * e[6], compression_mm[1] + sn * e[7],
+                            compression_mm[2] + sn * e[8]),
         )
