@@ -129,8 +129,10 @@ class Drivetrain:
         self._A[1:-1, 1:-1] = self.B.T @ inertia @ self.B
         self._A[-1, -1] = p.mass_kg
         self._rs = p.sprocket_radius_m
-        self._step_h = math.nan
-        self._step: tuple[float, ...] = ()
+        self._consts = self._constants()
+        self._by_length: dict[float, tuple[float, float, float, float, float]] = {}
+        #: Steps redone as finer steps (see :meth:`integrate`).
+        self.refined_steps = 0
 
     def initial_state(self, position_mm: float) -> DriveState:
         return DriveState(0.0, (0.0,) * self.nq, 0.0, position_mm, 0.0, (0.0, 0.0, 0.0))
@@ -212,59 +214,79 @@ class Drivetrain:
         self.integrate(state, voltage_v, h, 1, GeometryPath.constant(geo))
 
     def integrate(self, state: DriveState, voltage_v: float, h: float, n: int,
-                  path: GeometryPath) -> tuple[float, float, float]:
+                  path: GeometryPath, refine: int = 1,
+                  slip_change: float = math.inf) -> tuple[float, float, float]:
         """Advance ``state`` in place by ``n`` steps of ``h`` seconds at motor voltage
         ``voltage_v``, the geometry taken from ``path`` at the start of each step.
+
+        A step that would change a track's slip argument ``|s| / scale`` by more than
+        ``slip_change`` (a hard transient: the traction curve is far from linear over the
+        step) is redone as ``refine`` equal steps; :attr:`refined_steps` counts them.
 
         Returns the distance travelled [mm] and its curvature moments ``sum ds k1``,
         ``sum ds k2`` (each step's distance times the curvature where it started), which
         give the travel of the wall under any body-fixed wheel (the odometer).
         """
+        if refine < 1:
+            raise ValueError("refine must be at least 1")
         if self.locked:
-            return self._integrate_locked(state, voltage_v, h, n, path)
-        return self._integrate_differential(state, voltage_v, h, n, path)
+            return self._integrate_locked(state, voltage_v, h, n, path, refine, slip_change)
+        return self._integrate_differential(state, voltage_v, h, n, path, refine,
+                                            slip_change)
 
-    def _step_constants(self, h: float) -> tuple[float, ...]:
-        """The constants of a step of ``h`` seconds (cached for the last ``h``)."""
-        if self._step_h != h:
+    def _constants(self) -> tuple[float, ...]:
+        """The step's constants that do not depend on its length."""
+        p = self.params
+        rs = self._rs
+        return (
+            rs,
+            rs * rs,
+            1.0 / p.traction_slip_scale,
+            (p.slip_reference_speed_mm_s / 1000.0) ** 2,
+            p.motor_torque_constant_nm_per_a * p.worm_ratio,  # k_t N_w
+            p.motor_resistance_ohm,
+            p.worm_ratio**2 * p.motor_viscous_nm_s,
+            p.worm_friction_nm,
+            1.0 / p.worm_friction_speed_rad_s,
+            p.output_viscous_nm_s,
+            p.mass_kg,
+            p.rolling_resistance,
+            1000.0 / p.rolling_reference_speed_mm_s,  # 1 / v_roll [s/m]
+            1.0 / p.differential_ratio,
+            _PIVOT_FRACTION * p.output_inertia_kg_m2,
+            p.traction_slip_scale,
+        )
+
+    def _length_constants(self, h: float) -> tuple[float, float, float, float, float]:
+        """``(h, h k_t N_w, 1 / (L + h R), c_in, d_out)`` of a step of ``h`` seconds:
+        c_in is the input's ``(A - h J)`` entry without the worm friction's slope, the
+        current's elimination included; d_out an output's without its traction slope."""
+        cached = self._by_length.get(h)
+        if cached is None:
             p = self.params
-            rs = self._rs
             ktnw = p.motor_torque_constant_nm_per_a * p.worm_ratio
             m00 = p.motor_inductance_h + h * p.motor_resistance_ohm
-            self._step_h = h
-            self._step = (
-                rs,
-                rs * rs,
-                1.0 / p.traction_slip_scale,
-                (p.slip_reference_speed_mm_s / 1000.0) ** 2,
-                ktnw,  # k_t N_w
-                h * ktnw,
-                p.motor_resistance_ohm,
-                1.0 / m00,
-                p.worm_ratio**2 * p.motor_viscous_nm_s,
-                p.worm_friction_nm,
-                1.0 / p.worm_friction_speed_rad_s,
-                p.output_viscous_nm_s,
-                # the input's (A - h J) entry without its friction slope, the current's
-                # elimination included
-                self._j_input + h * p.worm_ratio**2 * p.motor_viscous_nm_s
-                + h * h * ktnw * ktnw / m00,
-                p.output_inertia_kg_m2 + h * p.output_viscous_nm_s,
-                p.mass_kg,
-                p.rolling_resistance,
-                1000.0 / p.rolling_reference_speed_mm_s,  # 1 / v_roll [s/m]
-                1.0 / p.differential_ratio,
-                _PIVOT_FRACTION * p.output_inertia_kg_m2,
-            )
-        return self._step
+            cached = (h, h * ktnw, 1.0 / m00,
+                      self._j_input + h * p.worm_ratio**2 * p.motor_viscous_nm_s
+                      + h * h * ktnw * ktnw / m00,
+                      p.output_inertia_kg_m2 + h * p.output_viscous_nm_s)
+            if len(self._by_length) > 16:
+                self._by_length.clear()
+            self._by_length[h] = cached
+        return cached
 
     def _integrate_differential(self, state: DriveState, voltage_v: float, h: float,
-                                n: int, path: GeometryPath) -> tuple[float, float, float]:
-        (rs, rs2, inv_scale, v_ref2, kt_nw, hk, r_m, inv_m00, visc_in, worm, inv_wc, visc_out,
-         c_in, d_out, mass, crr, inv_vroll, _, pivot) = self._step_constants(h)
-        a1, a2, a3 = self._a
+                                n: int, path: GeometryPath, refine: int,
+                                slip_change: float) -> tuple[float, float, float]:
+        (rs, rs2, inv_scale, v_ref2, kt_nw, r_m, visc_in, worm, inv_wc, visc_out, mass, crr,
+         inv_vroll, _, pivot, scale) = self._consts
+        coarse = self._length_constants(h)
+        fine = self._length_constants(h / refine) if refine > 1 else coarse
+        check = refine > 1
+        lim = slip_change * scale  # the slip change's limit, times the track's |v_t|-scale
         series = _SERIES_BELOW
         exp, sqrt, tanh = math.exp, math.sqrt, math.tanh
+        a1, a2, a3 = self._a
         i = state.current_a
         q1, q2, q3 = state.q
         v = state.body_speed_m_s
@@ -275,109 +297,132 @@ class Drivetrain:
         b = m = ZERO_ROW
         travel = mom1 = mom2 = 0.0
         for _ in range(n):
-            if not lo <= s < hi:
-                lo, hi, ref, b, m = path.cell(s)
-            d = s - ref
-            k1 = b[0] + m[0] * d
-            k2 = b[1] + m[1] * d
-            k3 = b[2] + m[2] * d
-            w0 = a1 * q1 + a2 * q2 + a3 * q3
-            # each track's tractive force f, with dF/dv = -sl k and dF/dv_track = ts
-            vt = rs * q1
-            dv = vt - k1 * v
-            den2 = vt * vt + v_ref2
-            den = sqrt(den2)
-            x = dv / den * inv_scale
-            ax = x if x >= 0.0 else -x
-            if ax < series:
-                val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
-            else:
-                e = exp(-ax)
-                val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
-            grip = b[3] + m[3] * d
-            f1 = grip * val if x >= 0.0 else -grip * val
-            sl1 = grip * slope * inv_scale / den
-            ts1 = sl1 * (1.0 - dv * vt / den2)
-            vt = rs * q2
-            dv = vt - k2 * v
-            den2 = vt * vt + v_ref2
-            den = sqrt(den2)
-            x = dv / den * inv_scale
-            ax = x if x >= 0.0 else -x
-            if ax < series:
-                val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
-            else:
-                e = exp(-ax)
-                val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
-            grip = b[4] + m[4] * d
-            f2 = grip * val if x >= 0.0 else -grip * val
-            sl2 = grip * slope * inv_scale / den
-            ts2 = sl2 * (1.0 - dv * vt / den2)
-            vt = rs * q3
-            dv = vt - k3 * v
-            den2 = vt * vt + v_ref2
-            den = sqrt(den2)
-            x = dv / den * inv_scale
-            ax = x if x >= 0.0 else -x
-            if ax < series:
-                val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
-            else:
-                e = exp(-ax)
-                val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
-            grip = b[5] + m[5] * d
-            f3 = grip * val if x >= 0.0 else -grip * val
-            sl3 = grip * slope * inv_scale / den
-            ts3 = sl3 * (1.0 - dv * vt / den2)
-            th_v = tanh(v * inv_vroll)
-            th_w = tanh(w0 * inv_wc)
-            rolling = crr * (b[7] + m[7] * d)
-            # the step's system: h g on the right, (A - h J) on the left, the current's
-            # row eliminated: (diag(d) + c0 a a^T) dq + cv dv = rq;  vq . dq + mvv dv = bv
-            b0 = h * (voltage_v - r_m * i) - hk * w0
-            e0 = hk * b0 * inv_m00
-            tau0 = h * (kt_nw * i - visc_in * w0 - worm * th_w) + e0
-            bv = h * (k1 * f1 + k2 * f2 + k3 * f3 + mass * (b[6] + m[6] * d) - rolling * th_v)
-            mvv = mass + h * (k1 * k1 * sl1 + k2 * k2 * sl2 + k3 * k3 * sl3
-                              + rolling * inv_vroll * (1.0 - th_v * th_v))
-            c0 = c_in + h * worm * inv_wc * (1.0 - th_w * th_w)
-            d1 = d_out + h * rs2 * ts1
-            d2 = d_out + h * rs2 * ts2
-            d3 = d_out + h * rs2 * ts3
-            hrs = h * rs
-            rq1 = a1 * tau0 - h * (rs * f1 + visc_out * q1)
-            rq2 = a2 * tau0 - h * (rs * f2 + visc_out * q2)
-            rq3 = a3 * tau0 - h * (rs * f3 + visc_out * q3)
-            cv1, cv2, cv3 = -hrs * sl1 * k1, -hrs * sl2 * k2, -hrs * sl3 * k3
-            vq1, vq2, vq3 = -hrs * k1 * ts1, -hrs * k2 * ts2, -hrs * k3 * ts3
-            if d1 > pivot and d2 > pivot and d3 > pivot:
-                # Sherman-Morrison for the q block, then the Schur complement in v
-                u1, u2, u3 = a1 / d1, a2 / d2, a3 / d3
-                sm = c0 / (1.0 + c0 * (a1 * u1 + a2 * u2 + a3 * u3))
-                y = sm * (u1 * rq1 + u2 * rq2 + u3 * rq3)
-                p1, p2, p3 = rq1 / d1 - u1 * y, rq2 / d2 - u2 * y, rq3 / d3 - u3 * y
-                y = sm * (u1 * cv1 + u2 * cv2 + u3 * cv3)
-                t1, t2, t3 = cv1 / d1 - u1 * y, cv2 / d2 - u2 * y, cv3 / d3 - u3 * y
-                dv_ = (bv - (vq1 * p1 + vq2 * p2 + vq3 * p3)) \
-                    / (mvv - (vq1 * t1 + vq2 * t2 + vq3 * t3))
-                dq1, dq2, dq3 = p1 - t1 * dv_, p2 - t2 * dv_, p3 - t3 * dv_
-            else:
-                dq1, dq2, dq3, dv_ = _solve_dense(
-                    (d1, d2, d3), c0, self._a, (rq1, rq2, rq3), (cv1, cv2, cv3),
-                    (vq1, vq2, vq3), mvv, bv)
-            i += (b0 - hk * (a1 * dq1 + a2 * dq2 + a3 * dq3)) * inv_m00
-            q1 += dq1
-            q2 += dq2
-            q3 += dq3
-            v += dv_
-            ds = h * v * 1000.0
-            travel += ds
-            mom1 += ds * (b[8] + m[8] * d)
-            mom2 += ds * (b[9] + m[9] * d)
-            s += ds
-            shaft += h * (a1 * q1 + a2 * q2 + a3 * q3)
-            ang1 += h * q1
-            ang2 += h * q2
-            ang3 += h * q3
+            hs, hk, inv_m00, c_in, d_out = coarse
+            left = 1
+            trial = check
+            while left:
+                if not lo <= s < hi:
+                    lo, hi, ref, b, m = path.cell(s)
+                d = s - ref
+                k1 = b[0] + m[0] * d
+                k2 = b[1] + m[1] * d
+                k3 = b[2] + m[2] * d
+                n1 = b[6] + m[6] * d  # normal forces
+                n2 = b[7] + m[7] * d
+                n3 = b[8] + m[8] * d
+                w0 = a1 * q1 + a2 * q2 + a3 * q3
+                # each track's tractive force f, with dF/dv = -sl k and dF/dv_track = ts
+                vt = rs * q1
+                dv = vt - k1 * v
+                dd = vt * vt + v_ref2
+                dn1 = sqrt(dd)
+                x = dv / dn1 * inv_scale
+                ax = x if x >= 0.0 else -x
+                if ax < series:
+                    val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
+                else:
+                    e = exp(-ax)
+                    val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+                grip = (b[3] + m[3] * d) * n1
+                f1 = grip * val if x >= 0.0 else -grip * val
+                sl1 = grip * slope * inv_scale / dn1
+                ts1 = sl1 * (1.0 - dv * vt / dd)
+                vt = rs * q2
+                dv = vt - k2 * v
+                dd = vt * vt + v_ref2
+                dn2 = sqrt(dd)
+                x = dv / dn2 * inv_scale
+                ax = x if x >= 0.0 else -x
+                if ax < series:
+                    val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
+                else:
+                    e = exp(-ax)
+                    val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+                grip = (b[4] + m[4] * d) * n2
+                f2 = grip * val if x >= 0.0 else -grip * val
+                sl2 = grip * slope * inv_scale / dn2
+                ts2 = sl2 * (1.0 - dv * vt / dd)
+                vt = rs * q3
+                dv = vt - k3 * v
+                dd = vt * vt + v_ref2
+                dn3 = sqrt(dd)
+                x = dv / dn3 * inv_scale
+                ax = x if x >= 0.0 else -x
+                if ax < series:
+                    val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
+                else:
+                    e = exp(-ax)
+                    val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+                grip = (b[5] + m[5] * d) * n3
+                f3 = grip * val if x >= 0.0 else -grip * val
+                sl3 = grip * slope * inv_scale / dn3
+                ts3 = sl3 * (1.0 - dv * vt / dd)
+                th_v = tanh(v * inv_vroll)
+                th_w = tanh(w0 * inv_wc)
+                rolling = crr * (n1 + n2 + n3)
+                # the step's system, h g on the right, (A - h J) on the left, with the
+                # current's row eliminated:
+                # (diag(d) + c0 a a^T) dq + cv dv = rq;  vq . dq + mvv dv = bv
+                b0 = hs * (voltage_v - r_m * i) - hk * w0
+                e0 = hk * b0 * inv_m00
+                tau0 = hs * (kt_nw * i - visc_in * w0 - worm * th_w) + e0
+                bv = hs * (k1 * f1 + k2 * f2 + k3 * f3 + mass * (b[9] + m[9] * d)
+                           - rolling * th_v)
+                mvv = mass + hs * (k1 * k1 * sl1 + k2 * k2 * sl2 + k3 * k3 * sl3
+                                   + rolling * inv_vroll * (1.0 - th_v * th_v))
+                c0 = c_in + hs * worm * inv_wc * (1.0 - th_w * th_w)
+                d1 = d_out + hs * rs2 * ts1
+                d2 = d_out + hs * rs2 * ts2
+                d3 = d_out + hs * rs2 * ts3
+                hrs = hs * rs
+                rq1 = a1 * tau0 - hs * (rs * f1 + visc_out * q1)
+                rq2 = a2 * tau0 - hs * (rs * f2 + visc_out * q2)
+                rq3 = a3 * tau0 - hs * (rs * f3 + visc_out * q3)
+                cv1, cv2, cv3 = -hrs * sl1 * k1, -hrs * sl2 * k2, -hrs * sl3 * k3
+                vq1, vq2, vq3 = -hrs * k1 * ts1, -hrs * k2 * ts2, -hrs * k3 * ts3
+                if d1 > pivot and d2 > pivot and d3 > pivot:
+                    # Sherman-Morrison for the q block, then the Schur complement in v
+                    u1, u2, u3 = a1 / d1, a2 / d2, a3 / d3
+                    sm = c0 / (1.0 + c0 * (a1 * u1 + a2 * u2 + a3 * u3))
+                    y = sm * (u1 * rq1 + u2 * rq2 + u3 * rq3)
+                    p1, p2, p3 = rq1 / d1 - u1 * y, rq2 / d2 - u2 * y, rq3 / d3 - u3 * y
+                    y = sm * (u1 * cv1 + u2 * cv2 + u3 * cv3)
+                    t1, t2, t3 = cv1 / d1 - u1 * y, cv2 / d2 - u2 * y, cv3 / d3 - u3 * y
+                    dv_ = (bv - (vq1 * p1 + vq2 * p2 + vq3 * p3)) \
+                        / (mvv - (vq1 * t1 + vq2 * t2 + vq3 * t3))
+                    dq1, dq2, dq3 = p1 - t1 * dv_, p2 - t2 * dv_, p3 - t3 * dv_
+                else:
+                    dq1, dq2, dq3, dv_ = _solve_dense(
+                        (d1, d2, d3), c0, self._a, (rq1, rq2, rq3), (cv1, cv2, cv3),
+                        (vq1, vq2, vq3), mvv, bv)
+                if trial:
+                    trial = False
+                    # the change of each track's slip speed v_t - k v over the step (the
+                    # wall speed ratio k moving on with the body) against its limit
+                    ds = hs * (v + dv_) * 1000.0
+                    if (abs(rs * dq1 - k1 * dv_ - m[0] * ds * v) > lim * dn1
+                            or abs(rs * dq2 - k2 * dv_ - m[1] * ds * v) > lim * dn2
+                            or abs(rs * dq3 - k3 * dv_ - m[2] * ds * v) > lim * dn3):
+                        # too far for the linearisation: the same span in finer steps
+                        self.refined_steps += 1
+                        hs, hk, inv_m00, c_in, d_out = fine
+                        left = refine
+                        continue
+                i += (b0 - hk * (a1 * dq1 + a2 * dq2 + a3 * dq3)) * inv_m00
+                q1 += dq1
+                q2 += dq2
+                q3 += dq3
+                v += dv_
+                ds = hs * v * 1000.0
+                travel += ds
+                mom1 += ds * (b[10] + m[10] * d)
+                mom2 += ds * (b[11] + m[11] * d)
+                s += ds
+                shaft += hs * (a1 * q1 + a2 * q2 + a3 * q3)
+                ang1 += hs * q1
+                ang2 += hs * q2
+                ang3 += hs * q3
+                left -= 1
         state.current_a = i
         state.q = (q1, q2, q3)
         state.body_speed_m_s = v
@@ -387,9 +432,14 @@ class Drivetrain:
         return travel, mom1, mom2
 
     def _integrate_locked(self, state: DriveState, voltage_v: float, h: float, n: int,
-                          path: GeometryPath) -> tuple[float, float, float]:
-        (rs, rs2, inv_scale, v_ref2, kt_nw, hk, r_m, inv_m00, visc_in, worm, inv_wc, visc_out,
-         c_in, d_out, mass, crr, inv_vroll, inv_g, _) = self._step_constants(h)
+                          path: GeometryPath, refine: int,
+                          slip_change: float) -> tuple[float, float, float]:
+        (rs, rs2, inv_scale, v_ref2, kt_nw, r_m, visc_in, worm, inv_wc, visc_out, mass, crr,
+         inv_vroll, inv_g, _, scale) = self._consts
+        coarse = self._length_constants(h)
+        fine = self._length_constants(h / refine) if refine > 1 else coarse
+        check = refine > 1
+        lim = slip_change * scale  # the slip change's limit, times the track's |v_t|-scale
         series = _SERIES_BELOW
         exp, sqrt, tanh = math.exp, math.sqrt, math.tanh
         i = state.current_a
@@ -402,83 +452,103 @@ class Drivetrain:
         b = m = ZERO_ROW
         travel = mom1 = mom2 = 0.0
         for _ in range(n):
-            if not lo <= s < hi:
-                lo, hi, ref, b, m = path.cell(s)
-            d = s - ref
-            k1 = b[0] + m[0] * d
-            k2 = b[1] + m[1] * d
-            k3 = b[2] + m[2] * d
-            # one track speed for all three: every output at w_u / G
-            w_out = q * inv_g
-            vt = rs * w_out
-            den2 = vt * vt + v_ref2
-            den = sqrt(den2)
-            dv = vt - k1 * v
-            x = dv / den * inv_scale
-            ax = x if x >= 0.0 else -x
-            if ax < series:
-                val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
-            else:
-                e = exp(-ax)
-                val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
-            grip = b[3] + m[3] * d
-            f1 = grip * val if x >= 0.0 else -grip * val
-            sl1 = grip * slope * inv_scale / den
-            ts1 = sl1 * (1.0 - dv * vt / den2)
-            dv = vt - k2 * v
-            x = dv / den * inv_scale
-            ax = x if x >= 0.0 else -x
-            if ax < series:
-                val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
-            else:
-                e = exp(-ax)
-                val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
-            grip = b[4] + m[4] * d
-            f2 = grip * val if x >= 0.0 else -grip * val
-            sl2 = grip * slope * inv_scale / den
-            ts2 = sl2 * (1.0 - dv * vt / den2)
-            dv = vt - k3 * v
-            x = dv / den * inv_scale
-            ax = x if x >= 0.0 else -x
-            if ax < series:
-                val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
-            else:
-                e = exp(-ax)
-                val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
-            grip = b[5] + m[5] * d
-            f3 = grip * val if x >= 0.0 else -grip * val
-            sl3 = grip * slope * inv_scale / den
-            ts3 = sl3 * (1.0 - dv * vt / den2)
-            th_v = tanh(v * inv_vroll)
-            th_w = tanh(q * inv_wc)
-            rolling = crr * (b[7] + m[7] * d)
-            # the 2 x 2 system in (dq, dv) left once the current's row is eliminated
-            b0 = h * (voltage_v - r_m * i) - hk * q
-            bv = h * (k1 * f1 + k2 * f2 + k3 * f3 + mass * (b[6] + m[6] * d) - rolling * th_v)
-            mvv = mass + h * (k1 * k1 * sl1 + k2 * k2 * sl2 + k3 * k3 * sl3
-                              + rolling * inv_vroll * (1.0 - th_v * th_v))
-            qq = c_in + h * worm * inv_wc * (1.0 - th_w * th_w) \
-                + (3.0 * d_out + h * rs2 * (ts1 + ts2 + ts3)) * inv_g * inv_g
-            rq = h * (kt_nw * i - visc_in * q - worm * th_w) + hk * b0 * inv_m00 \
-                - h * (rs * (f1 + f2 + f3) + 3.0 * visc_out * w_out) * inv_g
-            qv = -h * rs * (sl1 * k1 + sl2 * k2 + sl3 * k3) * inv_g
-            vq = -h * rs * (k1 * ts1 + k2 * ts2 + k3 * ts3) * inv_g
-            det = qq * mvv - qv * vq
-            dq = (rq * mvv - qv * bv) / det
-            dv_ = (qq * bv - vq * rq) / det
-            i += (b0 - hk * dq) * inv_m00
-            q += dq
-            v += dv_
-            ds = h * v * 1000.0
-            travel += ds
-            mom1 += ds * (b[8] + m[8] * d)
-            mom2 += ds * (b[9] + m[9] * d)
-            s += ds
-            shaft += h * q
-            w_out = h * q * inv_g
-            ang1 += w_out
-            ang2 += w_out
-            ang3 += w_out
+            hs, hk, inv_m00, c_in, d_out = coarse
+            left = 1
+            trial = check
+            while left:
+                if not lo <= s < hi:
+                    lo, hi, ref, b, m = path.cell(s)
+                d = s - ref
+                k1 = b[0] + m[0] * d
+                k2 = b[1] + m[1] * d
+                k3 = b[2] + m[2] * d
+                n1 = b[6] + m[6] * d  # normal forces
+                n2 = b[7] + m[7] * d
+                n3 = b[8] + m[8] * d
+                # one track speed for all three: every output at w_u / G
+                w_out = q * inv_g
+                vt = rs * w_out
+                dd = vt * vt + v_ref2
+                dn = sqrt(dd)
+                dv = vt - k1 * v
+                x = dv / dn * inv_scale
+                ax = x if x >= 0.0 else -x
+                if ax < series:
+                    val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
+                else:
+                    e = exp(-ax)
+                    val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+                grip = (b[3] + m[3] * d) * n1
+                f1 = grip * val if x >= 0.0 else -grip * val
+                sl1 = grip * slope * inv_scale / dn
+                ts1 = sl1 * (1.0 - dv * vt / dd)
+                dv = vt - k2 * v
+                x = dv / dn * inv_scale
+                ax = x if x >= 0.0 else -x
+                if ax < series:
+                    val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
+                else:
+                    e = exp(-ax)
+                    val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+                grip = (b[4] + m[4] * d) * n2
+                f2 = grip * val if x >= 0.0 else -grip * val
+                sl2 = grip * slope * inv_scale / dn
+                ts2 = sl2 * (1.0 - dv * vt / dd)
+                dv = vt - k3 * v
+                x = dv / dn * inv_scale
+                ax = x if x >= 0.0 else -x
+                if ax < series:
+                    val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
+                else:
+                    e = exp(-ax)
+                    val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+                grip = (b[5] + m[5] * d) * n3
+                f3 = grip * val if x >= 0.0 else -grip * val
+                sl3 = grip * slope * inv_scale / dn
+                ts3 = sl3 * (1.0 - dv * vt / dd)
+                th_v = tanh(v * inv_vroll)
+                th_w = tanh(q * inv_wc)
+                rolling = crr * (n1 + n2 + n3)
+                # the 2 x 2 system in (dq, dv) left once the current's row is eliminated
+                b0 = hs * (voltage_v - r_m * i) - hk * q
+                bv = hs * (k1 * f1 + k2 * f2 + k3 * f3 + mass * (b[9] + m[9] * d)
+                           - rolling * th_v)
+                mvv = mass + hs * (k1 * k1 * sl1 + k2 * k2 * sl2 + k3 * k3 * sl3
+                                   + rolling * inv_vroll * (1.0 - th_v * th_v))
+                qq = c_in + hs * worm * inv_wc * (1.0 - th_w * th_w) \
+                    + (3.0 * d_out + hs * rs2 * (ts1 + ts2 + ts3)) * inv_g * inv_g
+                rq = hs * (kt_nw * i - visc_in * q - worm * th_w) + hk * b0 * inv_m00 \
+                    - hs * (rs * (f1 + f2 + f3) + 3.0 * visc_out * w_out) * inv_g
+                qv = -hs * rs * (sl1 * k1 + sl2 * k2 + sl3 * k3) * inv_g
+                vq = -hs * rs * (k1 * ts1 + k2 * ts2 + k3 * ts3) * inv_g
+                det = qq * mvv - qv * vq
+                dq = (rq * mvv - qv * bv) / det
+                dv_ = (qq * bv - vq * rq) / det
+                if trial:
+                    trial = False
+                    dvt = rs * dq * inv_g
+                    ds = hs * (v + dv_) * 1000.0
+                    if (abs(dvt - k1 * dv_ - m[0] * ds * v) > lim * dn
+                            or abs(dvt - k2 * dv_ - m[1] * ds * v) > lim * dn
+                            or abs(dvt - k3 * dv_ - m[2] * ds * v) > lim * dn):
+                        self.refined_steps += 1
+                        hs, hk, inv_m00, c_in, d_out = fine
+                        left = refine
+                        continue
+                i += (b0 - hk * dq) * inv_m00
+                q += dq
+                v += dv_
+                ds = hs * v * 1000.0
+                travel += ds
+                mom1 += ds * (b[10] + m[10] * d)
+                mom2 += ds * (b[11] + m[11] * d)
+                s += ds
+                shaft += hs * q
+                w_out = hs * q * inv_g
+                ang1 += w_out
+                ang2 += w_out
+                ang3 += w_out
+                left -= 1
         state.current_a = i
         state.q = (q,)
         state.body_speed_m_s = v

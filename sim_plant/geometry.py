@@ -121,11 +121,13 @@ class PathRow(NamedTuple):
     ratio_a: float  # wall speed ratios k_i
     ratio_b: float
     ratio_c: float
-    grip_a_n: float  # friction * normal force: the largest tractive force [N]
-    grip_b_n: float
-    grip_c_n: float
+    friction_a: float
+    friction_b: float
+    friction_c: float
+    normal_a_n: float
+    normal_b_n: float
+    normal_c_n: float
     gravity_along_m_s2: float
-    normal_total_n: float  # sum of the three normal forces (rolling resistance)
     curvature_1_per_mm: float  # mean curvature vector in the (n1, n2) frame
     curvature_2_per_mm: float
     compression_a_mm: float
@@ -135,9 +137,9 @@ class PathRow(NamedTuple):
 
 def _row(geo: TrackGeometry) -> PathRow:
     k, c, n, f = geo.wall_speed_ratio, geo.compression_mm, geo.normal_force_n, geo.friction
-    return PathRow(k[0], k[1], k[2], f[0] * n[0], f[1] * n[1], f[2] * n[2],
-                   geo.gravity_along_m_s2, n[0] + n[1] + n[2], geo.curvature_per_mm[0],
-                   geo.curvature_per_mm[1], c[0], c[1], c[2])
+    return PathRow(k[0], k[1], k[2], f[0], f[1], f[2], n[0], n[1], n[2],
+                   geo.gravity_along_m_s2, geo.curvature_per_mm[0], geo.curvature_per_mm[1],
+                   c[0], c[1], c[2])
 
 
 ZERO_ROW = PathRow(*([0.0] * len(PathRow._fields)))
@@ -159,8 +161,9 @@ class GeometryPath:
     point where a sag or a compression meets a kink (``max(0, ...)``: sag starting,
     contact lost, end stop), and inside bends no more than ``step_rad`` of the bend
     apart: interpolation is then exact but for gravity in bends, whose error is at most
-    ``g step^2 / 8`` (3e-5 m/s^2 for 0.005 rad). Beyond ``contact_length_mm`` past the
-    network's ends the geometry is constant (straight pipe, no patches).
+    ``g step^2 / 8`` (3e-5 m/s^2 for 0.005 rad, and with it 2e-6 mm of compression).
+    Beyond ``contact_length_mm`` past the network's ends the geometry is constant
+    (straight pipe, no patches).
     """
 
     def __init__(self, knots: list[float], rows: list[PathRow]) -> None:

@@ -92,6 +92,13 @@ class RobotParams:
     power_stage_timeout_s: float = 0.1
     # simulation
     substeps_per_period: int = 4
+    #: A substep that would change a track's slip argument |s| / traction_slip_scale by
+    #: more than transient_slip_change (a hard transient, where the linearly implicit
+    #: step's linearised traction is far off) is redone as transient_refinement equal
+    #: steps: 4 x 5 = the 20 substeps per period of the old fixed step
+    #: (docs/physics-speed.md).
+    transient_refinement: int = 5
+    transient_slip_change: float = 0.25
 
     @property
     def sprocket_radius_m(self) -> float:
@@ -125,6 +132,7 @@ class RobotParams:
             "module_stiffness_n_per_mm", "motor_resistance_ohm", "motor_inductance_h",
             "worm_ratio", "shaft_encoder_cpr", "supply_voltage_v", "input_speed_rpm",
             "motor_torque_constant_nm_per_a", "sprocket_encoder_cpr", "substeps_per_period",
+            "transient_refinement", "transient_slip_change",
             "contact_length_mm", "traction_slip_scale", "slip_reference_speed_mm_s",
             "rolling_reference_speed_mm_s", "worm_friction_speed_rad_s",
             "odometer_wheel_diameter_mm", "odometer_encoder_cpr", "power_stage_timeout_s",

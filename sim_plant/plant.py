@@ -89,7 +89,9 @@ class Plant:
         voltage = 0.0 if drive.brake else max(-1.0, min(1.0, drive.duty)) * p.supply_voltage_v
         state = self.state
         v0 = state.body_speed_m_s
-        travel, m1, m2 = self.drivetrain.integrate(state, voltage, dt / n, n, self._path)
+        travel, m1, m2 = self.drivetrain.integrate(state, voltage, dt / n, n, self._path,
+                                                   p.transient_refinement,
+                                                   p.transient_slip_change)
         self.odometer.roll(travel, (m1, m2), self.network.pipe_inner_radius_mm)
         self.odometer.end_period(dt)
         self._geo = self._path.row(state.position_mm)

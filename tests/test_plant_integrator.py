@@ -1,0 +1,151 @@
+"""The fast plant's arithmetic against the model written out: the closed-form step against
+``numpy.linalg.solve`` of the step's matrices, the geometry path against the geometry,
+and the default (coarse, refined in transients) substeps against the old fixed 20."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from sim_plant import PAPER_ROBOT, DriveInput, Plant, load_network
+from sim_plant import drivetrain as drivetrain_module
+from sim_plant.drivetrain import DriveState, Drivetrain
+from sim_plant.geometry import GeometryModel, GeometryPath, _row
+from sim_plant.network import NETWORKS_DIR
+
+DIFFS = ("three_output", "cascade", "locked")
+
+
+def states(differential: str, rng: np.random.Generator) -> list[DriveState]:
+    """Driving, braking, sliding back, tracks fighting each other."""
+    d = Drivetrain(PAPER_ROBOT, differential)
+    out = []
+    for v, w_out, spread, current in ((0.05, 1.25, 0.0, 0.4), (0.0, 0.0, 0.0, 0.0),
+                                      (-0.03, 0.2, 0.3, -0.5), (0.04, 1.0, 1.5, 2.0)):
+        w = w_out + spread * rng.standard_normal(3)
+        q = (PAPER_ROBOT.differential_ratio * w_out,) if d.locked else tuple(w.tolist())
+        out.append(DriveState(current, q, v, 1500.0, 3.0, (1.0, 2.0, 3.0)))
+    return out
+
+
+@pytest.mark.parametrize("differential", DIFFS)
+@pytest.mark.parametrize("h", [0.001, 0.005])
+def test_closed_form_step_is_the_dense_solve(differential, h):
+    d = Drivetrain(PAPER_ROBOT, differential)
+    geometry = GeometryModel(PAPER_ROBOT, load_network("paper"), 30.0)
+    rng = np.random.default_rng(5)
+    for s_mm in (300.0, 600.0, 1800.0):  # vertical, entering the elbow, in the U-bend
+        geo = geometry.at(s_mm)
+        for state in states(differential, rng):
+            for voltage in (0.0, 13.0, -24.0):
+                start = dataclasses.replace(state, position_mm=s_mm)
+                matrix, rhs = d.linear_system(start, voltage, geo, h)
+                dx = np.linalg.solve(matrix, rhs)
+                after = start.copy()
+                d.step(after, voltage, geo, h)
+                x0 = np.array((start.current_a, *start.q, start.body_speed_m_s))
+                x1 = np.array((after.current_a, *after.q, after.body_speed_m_s))
+                np.testing.assert_allclose(x1 - x0, dx, rtol=1e-9, atol=1e-12)
+                w = d.shaft_speeds(np.array(after.q))
+                assert after.position_mm == pytest.approx(s_mm + h * x1[-1] * 1000.0)
+                assert after.shaft_angle_rad == pytest.approx(3.0 + h * w[0])
+                assert after.sprocket_angle_rad == pytest.approx(
+                    np.array((1.0, 2.0, 3.0)) + h * w[1:])
+
+
+def test_dense_fallback_gives_the_same_step(monkeypatch):
+    """The LU fallback (taken where an output's pivot is near zero) solves the same
+    system: forced on every step, a traverse stretch ends where Sherman-Morrison does."""
+    def run():
+        plant = Plant(PAPER_ROBOT, load_network("paper"), 0.0, "three_output",
+                      np.random.default_rng(0))
+        for _ in range(60):
+            plant.step(0.02, DriveInput(brake=False, duty=0.55))
+        return plant.state
+    fast = run()
+    monkeypatch.setattr(drivetrain_module, "_PIVOT_FRACTION", 1e12)
+    dense = run()
+    assert dense.position_mm == pytest.approx(fast.position_mm, rel=1e-12)
+    assert dense.q == pytest.approx(fast.q, rel=1e-9)
+
+
+@pytest.mark.parametrize("name", ["paper", "paper-oil-patch", "s-bend-horizontal",
+                                  "bends-45-out-of-plane"])
+@pytest.mark.parametrize("orientation", [0.0, 30.0, 100.0])
+def test_path_is_the_geometry(name, orientation):
+    network = load_network(NETWORKS_DIR / f"{name}.toml")
+    model = GeometryModel(PAPER_ROBOT, network, orientation)
+    path = GeometryPath.along(model)
+    fields = path.row(0.0)._fields
+    for s_mm in np.linspace(-300.0, network.length_mm + 300.0, 3001):
+        exact, interpolated = _row(model.at(float(s_mm))), path.row(float(s_mm))
+        for field, a, b in zip(fields, exact, interpolated, strict=True):
+            # linear but for gravity in bends: its error is g step^2 / 8
+            tol = 2e-4 if field.startswith("normal") else \
+                5e-5 if field.startswith("gravity") else 1e-5 if field.startswith(
+                    "compression") else 1e-12
+            assert b == pytest.approx(a, abs=tol), (field, s_mm)
+
+
+def test_noise_is_drawn_as_one_draw_per_sensor():
+    """SensorModel draws a reading's ten noise values at once: the same numbers, in the
+    same order, as three, three, three and one draw."""
+    a, b = np.random.default_rng(3), np.random.default_rng(3)
+    batch = a.standard_normal(10) * 0.5
+    apart = np.concatenate([b.normal(0.0, 0.5, 3), b.normal(0.0, 0.5, 3),
+                            b.normal(0.0, 0.5, 3), [b.normal(0.0, 0.5)]])
+    assert batch.tolist() == apart.tolist()
+
+
+def _sections(differential: str, params):
+    """Section mean track and wall speeds (from the truth, over each section's steady
+    part) of a plant-only traverse at the firmware's typical duty."""
+    network = load_network("paper")
+    plant = Plant(params, network, 30.0, differential, np.random.default_rng(1))
+    drive = DriveInput(brake=False, duty=0.55)
+    samples = []
+    while not plant.finished and len(samples) < 5000:
+        plant.step(0.02, drive)
+        t = plant.truth()
+        samples.append((t.time_s, t.position_mm, *t.track_speed_mm_s, *t.slip))
+    rows = np.array(samples)[:, 1:]
+    after_start = np.array(samples)[:, 0] > 4.0  # the start-up transient left out
+    out = []
+    for seg in network.segments:
+        inside = after_start & (rows[:, 0] > seg.s_start_mm + 100.0) \
+            & (rows[:, 0] < seg.s_end_mm - 100.0)
+        if inside.sum() > 10:
+            out.append((rows[inside, 1:4].mean(axis=0), np.abs(rows[inside, 4:]).max(axis=0)))
+    return len(samples), out
+
+
+@pytest.mark.parametrize("differential", DIFFS)
+def test_default_substeps_keep_the_old_fixed_step_figures(differential):
+    """4 substeps per period (refined in hard transients) against the old fixed 20: the
+    same traverse, steady track speeds within 0.002 %, the sections' largest slips within
+    2e-4 (the locked drive's U-bend, where a track's slip climbs steeply at the window's
+    end, differs most: 1.6e-4; the old step's own error there, against 100 substeps, is
+    3e-5)."""
+    fixed = dataclasses.replace(PAPER_ROBOT, substeps_per_period=20, transient_refinement=1)
+    periods, new = _sections(differential, PAPER_ROBOT)
+    periods_old, old = _sections(differential, fixed)
+    assert abs(periods - periods_old) <= 1
+    for (speed, slip), (speed_old, slip_old) in zip(new, old, strict=True):
+        np.testing.assert_allclose(speed, speed_old, rtol=2e-5)
+        np.testing.assert_allclose(slip, slip_old, atol=2e-4)
+
+
+def test_hard_transient_steps_are_refined():
+    plant = Plant(PAPER_ROBOT, load_network("paper"), 0.0, "three_output",
+                  np.random.default_rng(0))
+    plant.state.position_mm = 1700.0  # in the U-bend, past its ramp
+    for _ in range(100):
+        plant.step(0.02, DriveInput(brake=False, duty=0.45))
+    before = plant.drivetrain.refined_steps
+    for _ in range(50):
+        plant.step(0.02, DriveInput(brake=False, duty=0.45))
+    assert plant.drivetrain.refined_steps == before  # steady driving: coarse steps only
+    plant.step(0.02, DriveInput(brake=False, duty=-0.95))
+    assert plant.drivetrain.refined_steps > before
