@@ -44,6 +44,8 @@ Array = NDArray[np.float64]
 
 #: Below this |s| / scale the traction curve is evaluated by its series.
 _SERIES_BELOW = 1e-4
+# (tanh(y) is exactly +-1.0 in double precision for |y| > 19.1: the kernels skip the call
+# beyond 20.)
 
 
 def traction(slip: float, scale: float) -> tuple[float, float]:
@@ -357,8 +359,10 @@ class Drivetrain:
                 f3 = grip * val if x >= 0.0 else -grip * val
                 sl3 = grip * slope * inv_scale / dn3
                 ts3 = sl3 * (1.0 - dv * vt / dd)
-                th_v = tanh(v * inv_vroll)
-                th_w = tanh(w0 * inv_wc)
+                y = v * inv_vroll
+                th_v = 1.0 if y > 20.0 else -1.0 if y < -20.0 else tanh(y)
+                y = w0 * inv_wc
+                th_w = 1.0 if y > 20.0 else -1.0 if y < -20.0 else tanh(y)
                 rolling = crr * (n1 + n2 + n3)
                 # the step's system, h g on the right, (A - h J) on the left, with the
                 # current's row eliminated:
@@ -506,8 +510,10 @@ class Drivetrain:
                 f3 = grip * val if x >= 0.0 else -grip * val
                 sl3 = grip * slope * inv_scale / dn
                 ts3 = sl3 * (1.0 - dv * vt / dd)
-                th_v = tanh(v * inv_vroll)
-                th_w = tanh(q * inv_wc)
+                y = v * inv_vroll
+                th_v = 1.0 if y > 20.0 else -1.0 if y < -20.0 else tanh(y)
+                y = q * inv_wc
+                th_w = 1.0 if y > 20.0 else -1.0 if y < -20.0 else tanh(y)
                 rolling = crr * (n1 + n2 + n3)
                 # the 2 x 2 system in (dq, dv) left once the current's row is eliminated
                 b0 = hs * (voltage_v - r_m * i) - hk * q

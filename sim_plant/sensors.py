@@ -38,6 +38,8 @@ class SensorModel:
         gb, ab = self.gyro_bias.tolist(), self.accel_bias.tolist()
         self._gyro_bias = (gb[0], gb[1], gb[2])
         self._accel_bias = (ab[0], ab[1], ab[2])
+        self._roll_deg = math.nan
+        self._roll = (1.0, 0.0)
 
     def read(
         self,
@@ -60,8 +62,10 @@ class SensorModel:
         counts = (math.floor(sprocket_angle_rad[0] / turn * cpr),
                   math.floor(sprocket_angle_rad[1] / turn * cpr),
                   math.floor(sprocket_angle_rad[2] / turn * cpr))
-        alpha = math.radians(track_a_roll_deg)
-        ca, sa = math.cos(alpha), math.sin(alpha)
+        if track_a_roll_deg != self._roll_deg:
+            alpha = math.radians(track_a_roll_deg)
+            self._roll_deg, self._roll = track_a_roll_deg, (math.cos(alpha), math.sin(alpha))
+        ca, sa = self._roll
         (x1, x2, x3), (n11, n12, n13), (n21, n22, n23) = frame
         # body axes: x forward (t), y towards track A, z = x cross y
         y1, y2, y3 = ca * n11 + sa * n21, ca * n12 + sa * n22, ca * n13 + sa * n23

@@ -105,7 +105,7 @@ def _sections(differential: str, params):
     network = load_network("paper")
     plant = Plant(params, network, 30.0, differential, np.random.default_rng(1))
     drive = DriveInput(brake=False, duty=0.55)
-    samples = []
+    samples: list[tuple[float, ...]] = []
     while not plant.finished and len(samples) < 5000:
         plant.step(0.02, drive)
         t = plant.truth()
