@@ -29,7 +29,7 @@ INCLINE_STEP_MM = 5.0
 def steepest_incline_deg(network: Network) -> float:
     """Largest climbing angle along the centre line (z is up), in degrees."""
     samples = np.arange(0.0, network.length_mm + INCLINE_STEP_MM, INCLINE_STEP_MM)
-    rises = [float(network.frame(min(s, network.length_mm)).t[2]) for s in samples]
+    rises = [network.frame_tuple(min(float(s), network.length_mm))[0][2] for s in samples]
     return math.degrees(math.asin(max(-1.0, min(1.0, max(rises)))))
 
 
