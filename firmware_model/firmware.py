@@ -398,6 +398,21 @@ class Firmware:
         if self.state is State.BOOT:
             self.state = State.IDLE
         self._apply_requests()
+        self._watchdogs(now)
+        if self.state is State.ARMED and self._in.host_target_mm_s != 0.0 and \
+                not self.calibrating(now):
+            self.state = State.RUNNING
+        self._ramp_reference(dt)
+        self._control(dt)
+        self._measure_track_speed(dt)
+        if self.estimator is not None:
+            self.estimate = self.estimator.step(now)
+        self._send_outputs()
+        self.steps += 1
+
+    def _watchdogs(self, now: float) -> None:
+        """Babbling, the physics checks and the host and sensor timeouts of this period."""
+        cfg = self.config
         if self.safety.end_period():
             self.latch_fault(Fault.BABBLING)
         direction = math.copysign(1.0, self._in.host_target_mm_s) \
@@ -410,10 +425,11 @@ class Firmware:
                 self.latch_fault(Fault.HOST_TIMEOUT)
             if now - self._in.shaft_time > cfg.sensor_timeout_s + _TIME_EPS_S:
                 self.latch_fault(Fault.SENSOR_TIMEOUT)
-        if self.state is State.ARMED and self._in.host_target_mm_s != 0.0 and \
-                not self.calibrating(now):
-            self.state = State.RUNNING
-        # speed reference
+
+    def _ramp_reference(self, dt: float) -> None:
+        """The speed reference towards the host's target (RUNNING) or to a stop, within
+        the ramp limits; a stop that reaches standstill ends in IDLE (or FAULT)."""
+        cfg = self.config
         if self.state is State.RUNNING:
             target = self._in.host_target_mm_s
             step = cfg.accel_limit_mm_s2 * dt
@@ -424,12 +440,6 @@ class Firmware:
         if self.state is State.STOPPING and abs(self.speed_ref_mm_s) < cfg.stopped_speed_mm_s:
             self.speed_ref_mm_s = 0.0
             self.state = State.FAULT if self.fault_latched else State.IDLE
-        self._control(dt)
-        self._measure_track_speed(dt)
-        if self.estimator is not None:
-            self.estimate = self.estimator.step(now)
-        self._send_outputs()
-        self.steps += 1
 
     def calibrating(self, now: float) -> bool:
         """In the standstill calibration hold after an ARM (``calibration_hold_s``, only
