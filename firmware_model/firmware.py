@@ -163,21 +163,8 @@ class Firmware:
         self.acknowledged = Request.NONE
         self.plausibility = Plausibility(config.calibration, config.plausibility,
                                          config.max_speed_mm_s, period)
-        self._odometer = Encoder(self.codec.wrap_modulus("PLANT_Odometer", "OdometerCount"))
         self._driving = False  # the motor command last sent was DRIVE
-        self._shaft = Encoder(self.codec.wrap_modulus("PLANT_MotorEncoder", "ShaftCount"))
-        modulus = self.codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
-        self._sprockets = (Encoder(modulus), Encoder(modulus), Encoder(modulus))
-        self._state_code = {v: k for k, v in self.codec.choices("FW_Heartbeat", "State").items()}
-        self._fault_code = {v: k for k, v in self.codec.choices("FW_Heartbeat", "Fault").items()}
-        self._request_of = {k: Request(v) for k, v in
-                            self.codec.choices("HOST_Command", "Request").items()}
-        self._ack_code = {v: k for k, v in self.codec.choices("FW_Heartbeat",
-                                                              "AckRequest").items()}
-        self._every = {
-            name: max(1, round((self.codec.info(name).cycle_time_s or period) / period))
-            for name in ("FW_Heartbeat", "FW_Status")
-        }
+        self._init_from_dbc(period)
         self._handlers: dict[str, Callable[[Decoded], None]] = {
             "HOST_Command": self._on_host_command,
             "PLANT_MotorEncoder": self._on_motor_encoder,
@@ -207,6 +194,24 @@ class Firmware:
         self.on_accept: Callable[[can.Message], None] | None = None
         #: ... and with every frame meant for the firmware that a check refused.
         self.on_reject: Callable[[can.Message], None] | None = None
+
+    def _init_from_dbc(self, period: float) -> None:
+        """The encoders' wraps, the value tables and the send periods, from the DBC."""
+        codec = self.codec
+        self._odometer = Encoder(codec.wrap_modulus("PLANT_Odometer", "OdometerCount"))
+        self._shaft = Encoder(codec.wrap_modulus("PLANT_MotorEncoder", "ShaftCount"))
+        modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
+        self._sprockets = (Encoder(modulus), Encoder(modulus), Encoder(modulus))
+        self._state_code = {v: k for k, v in codec.choices("FW_Heartbeat", "State").items()}
+        self._fault_code = {v: k for k, v in codec.choices("FW_Heartbeat", "Fault").items()}
+        self._request_of = {k: Request(v) for k, v in
+                            codec.choices("HOST_Command", "Request").items()}
+        self._ack_code = {v: k for k, v in codec.choices("FW_Heartbeat",
+                                                         "AckRequest").items()}
+        self._every = {
+            name: max(1, round((codec.info(name).cycle_time_s or period) / period))
+            for name in ("FW_Heartbeat", "FW_Status")
+        }
 
     @property
     def fault_latched(self) -> bool:
