@@ -1,12 +1,31 @@
+"""Fixtures: the codec, the short network, the fault injector's buses, and the runs that
+several test modules assert different things about (each run once per session)."""
+
 from __future__ import annotations
 
+import contextlib
+import io
+import os
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any, NamedTuple
 
+import can
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, settings
 
+import hil.buses
 from dbc import Codec, load_codec
-from tests.fault_fixtures import faulty_pair, make_injector  # noqa: F401  (fixtures)
+from hil.buses import fresh_virtual_channel
+from hil.faults.injector import FaultInjector, FaultyBus
+from hil.faults.plan import FaultPlan
+from hil.runners.lockstep import run_lockstep
+from hil.scenario import RunResult, Scenario
+from tests.helpers import DATA, ROOT, SHORT, cli
+
+# tests/test_estimator*.py and tests/test_map_match.py still import these from here.
+__all__ = ["DATA", "ROOT"]
 
 # The fuzz job: ``pytest -m fuzz --hypothesis-profile=fuzz`` (7 receive paths x 10,000).
 settings.register_profile("fuzz", max_examples=10_000, deadline=None,
@@ -16,9 +35,6 @@ settings.register_profile("default", max_examples=60, deadline=None,
                           suppress_health_check=[HealthCheck.function_scoped_fixture])
 settings.load_profile("default")
 
-DATA = Path(__file__).with_name("data")
-ROOT = Path(__file__).resolve().parents[1]
-
 
 @pytest.fixture(scope="session")
 def codec() -> Codec:
@@ -27,4 +43,102 @@ def codec() -> Codec:
 
 @pytest.fixture(scope="session")
 def short_network() -> Path:
-    return DATA / "short.toml"
+    return SHORT
+
+
+# -- fault injection ---------------------------------------------------------------------
+@pytest.fixture
+def make_injector(codec: Codec) -> Callable[..., FaultInjector]:
+    """``make_injector(plan, seed=0, clock=None)``: an injector with a seeded RNG."""
+    def make(plan: FaultPlan, seed: int = 0,
+             clock: Callable[[], float] | None = None) -> FaultInjector:
+        return FaultInjector(plan, np.random.default_rng(seed), codec, clock)
+    return make
+
+
+@pytest.fixture
+def faulty_pair(make_injector: Callable[..., FaultInjector]
+                ) -> Iterator[Callable[..., tuple[FaultyBus, can.BusABC, FaultInjector]]]:
+    """``faulty_pair(plan, seed=0)``: (faulty sender, plain receiver, injector) on a fresh
+    virtual channel; shut down after the test."""
+    opened: list[can.BusABC] = []
+
+    def make(plan: FaultPlan, seed: int = 0, clock: Callable[[], float] | None = None
+             ) -> tuple[FaultyBus, can.BusABC, FaultInjector]:
+        channel = fresh_virtual_channel()
+        injector = make_injector(plan, seed, clock)
+        tx = FaultyBus(can.Bus(interface="virtual", channel=channel,
+                               preserve_timestamps=True), injector)
+        rx = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+        opened.extend([tx, rx])
+        return tx, rx, injector
+
+    yield make
+    for bus in opened:
+        bus.shutdown()
+
+
+# -- shared runs -------------------------------------------------------------------------
+class RunAndLog(NamedTuple):
+    result: RunResult
+    log: Path
+
+
+@pytest.fixture(scope="session")
+def short_run(tmp_path_factory: pytest.TempPathFactory) -> RunAndLog:
+    """The short network in lockstep, seed 1 (the golden log's run), with its candump
+    log."""
+    log = tmp_path_factory.mktemp("short-seed1") / "run.log"
+    return RunAndLog(run_lockstep(Scenario(network=SHORT, seed=1), log_path=log), log)
+
+
+class CliRun(NamedTuple):
+    status: int
+    out: str
+    err: str
+    folder: Path
+    #: The bit rate of every bus the run opened.
+    bitrates: list[Any]
+
+
+def _cli_run(folder: Path, argv: list[str]) -> CliRun:
+    """``inpipe ARGV`` in process with umask 022, its output captured and the bit rate of
+    every bus it opens recorded."""
+    seen: list[Any] = []
+    real_open_bus = hil.buses.open_bus
+
+    def recording_open_bus(interface: Any, channel: Any, bitrate: Any = None,
+                           **kwargs: Any) -> can.BusABC:
+        seen.append(bitrate)
+        return real_open_bus(interface, channel, bitrate, **kwargs)
+
+    out, err = io.StringIO(), io.StringIO()
+    old_umask = os.umask(0o022)
+    try:
+        with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(out), \
+                contextlib.redirect_stderr(err):
+            mp.setattr(hil.buses, "open_bus", recording_open_bus)
+            status = cli(argv)
+    finally:
+        os.umask(old_umask)
+    return CliRun(status, out.getvalue(), err.getvalue(), folder, seen)
+
+
+@pytest.fixture(scope="session")
+def cli_short_run(tmp_path_factory: pytest.TempPathFactory) -> CliRun:
+    """``inpipe run -q --network short.toml --bitrate 250000 --json r.json --log r.log
+    --plot r.png``: the same run as ``short_run`` (seed 1), through the command line."""
+    folder = tmp_path_factory.mktemp("cli-short")
+    return _cli_run(folder, ["run", "-q", "--network", str(SHORT), "--bitrate", "250000",
+                             "--json", str(folder / "r.json"), "--log", str(folder / "r.log"),
+                             "--plot", str(folder / "r.png")])
+
+
+@pytest.fixture(scope="session")
+def cli_fault_run(tmp_path_factory: pytest.TempPathFactory) -> CliRun:
+    """``inpipe run -q --network short.toml --faults host-silence --param mass_kg=6
+    --json r.json``: a run the firmware stops safely, with a robot parameter changed."""
+    folder = tmp_path_factory.mktemp("cli-fault")
+    return _cli_run(folder, ["run", "-q", "--network", str(SHORT), "--faults",
+                             "host-silence", "--param", "mass_kg=6", "--json",
+                             str(folder / "r.json")])

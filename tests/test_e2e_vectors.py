@@ -8,24 +8,9 @@ from pathlib import Path
 from e2e import p01
 
 from dbc import E2EState
+from tests.helpers import crc8, documented_crc
 
 VECTORS = Path(__file__).resolve().parents[1] / "dbc" / "c" / "e2e_p01_vectors.txt"
-
-
-def crc8(data: bytes, poly: int, init: int, xor_out: int) -> int:
-    """Plain MSB-first CRC-8 with the given parameters (the reference of the docs)."""
-    crc = init
-    for byte in data:
-        crc ^= byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ poly) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ xor_out
-
-
-def documented_crc(data_id: int, payload: bytes) -> int:
-    """docs/e2e-profile1.md: poly 0x1D, init 0x00, no final XOR, over
-    [data ID low byte, data ID high byte, payload bytes 1..n-1]."""
-    return crc8(bytes([data_id & 0xFF, data_id >> 8]) + payload[1:], 0x1D, 0x00, 0x00)
 
 
 def vectors() -> list[tuple[int, bytes, int]]:

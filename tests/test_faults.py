@@ -7,13 +7,8 @@ import pytest
 
 from dbc import E2EState
 from hil.faults.plan import FaultPlan, FaultSpec
-
-
-def drain(bus):
-    out = []
-    while (m := bus.recv(timeout=0.0)) is not None:
-        out.append(m)
-    return out
+from inpipe.errors import FrameError
+from tests.helpers import drain
 
 
 def frames(codec, n, name="PLANT_MotorEncoder", t0=0.0, dt=0.02):
@@ -59,7 +54,7 @@ def test_bitflip_is_one_bit_and_caught_by_e2e(codec, faulty_pair):
         diff = int.from_bytes(sent.data, "big") ^ int.from_bytes(got.data, "big")
         assert bin(diff).count("1") == 1
         assert inj.is_corrupted(got)
-        with pytest.raises(Exception, match="CRC"):
+        with pytest.raises(FrameError, match="CRC"):
             codec.decode(got)
     assert sum(1 for m in msgs if inj.is_corrupted(m)) == 0
 

@@ -6,7 +6,7 @@ import pytest
 
 from hil.faults.plan import BUILTIN_PLANS, load_plan
 from inpipe.errors import ConfigError
-from tests.test_cli import inpipe
+from tests.helpers import one_line_error
 
 
 def test_builtin_plans_load(codec):
@@ -38,7 +38,7 @@ def test_toml_plan(codec, tmp_path):
 def test_bad_plan_files(codec, tmp_path, text, needle):
     f = tmp_path / "bad.toml"
     f.write_text(text)
-    with pytest.raises(ConfigError, match=None) as err:
+    with pytest.raises(ConfigError) as err:
         load_plan(f, codec)
     assert needle in str(err.value) and "\n" not in str(err.value)
 
@@ -50,13 +50,11 @@ def test_binary_plan_file(codec, tmp_path):
         load_plan(f, codec)
 
 
-def test_cli_bad_plan_one_line(tmp_path):
+def test_cli_bad_plan_one_line(tmp_path, capsys):
     f = tmp_path / "bad.toml"
     f.write_text('[[fault]]\nkind = "drop"\nprobability = 7\n')
-    out = inpipe("run", "-q", "--faults", str(f), "--json", str(tmp_path / "r.json"))
-    assert out.returncode == 1 and "Traceback" not in out.stderr
-    assert len(out.stderr.strip().splitlines()) == 1 and "probability" in out.stderr
-    assert not (tmp_path / "r.json").exists()
-    out = inpipe("faults", "nosuch", "--json", str(tmp_path / "r.json"))
-    assert out.returncode == 1 and "no such fault plan" in out.stderr
-    assert len(out.stderr.strip().splitlines()) == 1 and not (tmp_path / "r.json").exists()
+    err = one_line_error(capsys, ["run", "-q", "--faults", str(f), "--json",
+                                  str(tmp_path / "r.json")])
+    assert "probability" in err and not (tmp_path / "r.json").exists()
+    err = one_line_error(capsys, ["faults", "nosuch", "--json", str(tmp_path / "r.json")])
+    assert "no such fault plan" in err and not (tmp_path / "r.json").exists()

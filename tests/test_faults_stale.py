@@ -11,13 +11,7 @@ from dbc import E2EState
 from hil.faults.injector import FaultyBus, _Channel
 from hil.faults.plan import FaultPlan, FaultSpec, load_plan
 from inpipe.errors import FrameError
-
-
-def drain(bus):
-    out = []
-    while (m := bus.recv(timeout=0.0)) is not None:
-        out.append(m)
-    return out
+from tests.helpers import drain
 
 
 def encoder_frames(codec, n, e2e=None, t0=0.0):

@@ -9,13 +9,10 @@ import pytest
 from dbc import E2EState
 from hil.analysis.recorder import Recorder
 from hil.nodes import PlantNode
+from inpipe.errors import WaitTimeoutError
 from sim_plant import PAPER_ROBOT, Plant, load_network
 from tests.fakes import ListBus
-
-
-class _NullSink:
-    def on_message_received(self, msg):
-        pass
+from tests.helpers import NullSink
 
 
 @pytest.fixture
@@ -23,7 +20,7 @@ def node(codec):
     plant = Plant(PAPER_ROBOT, load_network("paper"), 0.0, "three_output",
                   np.random.default_rng(0))
     return PlantNode(plant, ListBus(), codec, 0.02,  # type: ignore[arg-type]
-                     Recorder([_NullSink()]))
+                     Recorder([NullSink()]))
 
 
 def command(codec, e2e, node, mode, duty=40.0):
@@ -59,6 +56,6 @@ def test_stale_command_is_refused(codec, node):
         e2e.next_counter("FW_MotorCommand")
     node.bus.inbox.append(command(codec, e2e, node, 1))  # counter 14 ahead: stale
     node.bus.inbox.append(command(codec, E2EState(), node, 1))  # counter 0: a duplicate
-    with pytest.raises(Exception, match="no FW_MotorCommand"):
+    with pytest.raises(WaitTimeoutError, match="no FW_MotorCommand"):
         node.wait_command(timeout_s=0.0)
     assert node.drive.brake and node.rejected == 2
