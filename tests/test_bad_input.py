@@ -4,38 +4,17 @@ reason; outputs with ordinary permissions; ``--bitrate`` reaches the bus."""
 
 from __future__ import annotations
 
-import json
-import os
 import stat
 
 import pytest
 
-import hil.buses
 from hil.analysis.logfiles import LogWriter
-from hil.cli import main
 from hil.overrides import apply_network_overrides
 from sim_plant import PAPER_ROBOT, load_network
-from tests.conftest import DATA
 from tests.fakes import sample_frames
+from tests.helpers import SHORT, one_line_error
 
-SHORT = (DATA / "short.toml").read_text()
-
-
-def one_line_error(capsys, argv, code=1):
-    with pytest.raises(SystemExit) if code == 2 else _nothing():
-        assert main(argv) == code
-    err = capsys.readouterr().err
-    assert "Traceback" not in err
-    assert err.count("\n") == 1, err
-    return err
-
-
-class _nothing:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
+SHORT_TEXT = SHORT.read_text()
 
 
 NETWORKS = {
@@ -43,11 +22,12 @@ NETWORKS = {
             "length_mm = 150.0\n",
     "equal": 'pipe_inner_radius_mm = 137.96\n[[segment]]\nname = "in"\nkind = "straight"\n'
              "length_mm = 200.0\n",
-    "bend720": SHORT.replace("angle_deg = 45.0", "angle_deg = 720.0"),
-    "plane": SHORT.replace("angle_deg = 45.0", "angle_deg = 45.0\nplane_deg = 1e300"),
-    "radius": SHORT.replace("pipe_inner_radius_mm = 137.96", "pipe_inner_radius_mm = 1e-300"),
-    "preload": SHORT + "[robot]\nspring_preload_mm = 17.0\n",
-    "halfcount": SHORT + "[robot]\nshaft_encoder_cpr = 2048.5\n",
+    "bend720": SHORT_TEXT.replace("angle_deg = 45.0", "angle_deg = 720.0"),
+    "plane": SHORT_TEXT.replace("angle_deg = 45.0", "angle_deg = 45.0\nplane_deg = 1e300"),
+    "radius": SHORT_TEXT.replace("pipe_inner_radius_mm = 137.96",
+                                 "pipe_inner_radius_mm = 1e-300"),
+    "preload": SHORT_TEXT + "[robot]\nspring_preload_mm = 17.0\n",
+    "halfcount": SHORT_TEXT + "[robot]\nshaft_encoder_cpr = 2048.5\n",
     "empty": "pipe_inner_radius_mm = 100\n",
 }
 
@@ -72,7 +52,7 @@ NETWORKS = {
 def test_impossible_setups_rejected_with_the_reason(tmp_path, capsys, monkeypatch, network,
                                                     args, needle):
     monkeypatch.chdir(tmp_path)
-    net = DATA / "short.toml" if network == "short" else tmp_path / f"{network}.toml"
+    net = SHORT if network == "short" else tmp_path / f"{network}.toml"
     if network != "short":
         net.write_text(NETWORKS[network])
     before = set(tmp_path.iterdir())
@@ -89,7 +69,7 @@ def test_drive_too_weak_for_the_climb(capsys):
 
 def test_integer_parameters_in_a_network_robot_table(tmp_path):
     net = tmp_path / "int.toml"
-    net.write_text(SHORT + "[robot]\nshaft_encoder_cpr = 2048\nmass_kg = 6\n")
+    net.write_text(SHORT_TEXT + "[robot]\nshaft_encoder_cpr = 2048\nmass_kg = 6\n")
     params = apply_network_overrides(PAPER_ROBOT, load_network(net))
     assert params.shaft_encoder_cpr == 2048 and isinstance(params.shaft_encoder_cpr, int)
     assert params.mass_kg == 6.0
@@ -97,7 +77,7 @@ def test_integer_parameters_in_a_network_robot_table(tmp_path):
 
 @pytest.mark.parametrize("failure", [
     ["--network", "EMPTY"],
-    ["--network", str(DATA / "short.toml"), "--interface", "nosuchbus", "--allow-transmit"],
+    ["--network", str(SHORT), "--interface", "nosuchbus", "--allow-transmit"],
 ])
 def test_a_failed_run_keeps_an_existing_log(tmp_path, capsys, monkeypatch, failure):
     """``echo keep > p.log; inpipe run --network empty.toml --log p.log`` keeps p.log."""
@@ -112,7 +92,7 @@ def test_a_failed_run_keeps_an_existing_log(tmp_path, capsys, monkeypatch, failu
 
 
 def test_json_to_a_folder_fails_before_the_run(tmp_path, capsys):
-    err = one_line_error(capsys, ["run", "--network", str(DATA / "short.toml"), "--json",
+    err = one_line_error(capsys, ["run", "--network", str(SHORT), "--json",
                                   str(tmp_path)])
     assert "cannot write JSON report: it is a folder" in err  # one line: no progress
 
@@ -124,30 +104,15 @@ def test_bad_bitrate(capsys, argv):
     assert "bit rate" in err
 
 
-def test_run_outputs_mode_and_bitrate(tmp_path, capsys, monkeypatch):
-    """The JSON report and the log get 0666 less the umask (0644 here); ``--bitrate``
-    reaches python-can."""
-    seen = []
-    real_open_bus = hil.buses.open_bus
-
-    def recording_open_bus(interface, channel, bitrate=None, **kwargs):
-        seen.append(bitrate)
-        return real_open_bus(interface, channel, bitrate, **kwargs)
-
-    monkeypatch.setattr(hil.buses, "open_bus", recording_open_bus)
-    old = os.umask(0o022)
-    try:
-        assert main(["run", "-q", "--network", str(DATA / "short.toml"), "--bitrate",
-                     "250000", "--json", str(tmp_path / "r.json"), "--log",
-                     str(tmp_path / "r.log")]) == 0
-    finally:
-        os.umask(old)
-    capsys.readouterr()
-    assert seen == [250000] * 3
-    for name in ("r.json", "r.log"):
-        assert stat.S_IMODE((tmp_path / name).stat().st_mode) == 0o644, name
-    assert json.loads((tmp_path / "r.json").read_text())["outcome"] == "completed"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.json", "r.log"]
+def test_run_outputs_mode_and_bitrate(cli_short_run):
+    """The JSON report, the log and the plot get 0666 less the umask (0644 here), no
+    temporary file stays behind; ``--bitrate`` reaches python-can for every node's bus."""
+    assert cli_short_run.status == 0, cli_short_run.err
+    assert cli_short_run.bitrates == [250000] * 3
+    folder = cli_short_run.folder
+    for name in ("r.json", "r.log", "r.png"):
+        assert stat.S_IMODE((folder / name).stat().st_mode) == 0o644, name
+    assert sorted(p.name for p in folder.iterdir()) == ["r.json", "r.log", "r.png"]
 
 
 @pytest.mark.parametrize(("content", "name", "needle"), [
@@ -161,7 +126,7 @@ def test_run_outputs_mode_and_bitrate(tmp_path, capsys, monkeypatch):
 def test_replay_bad_logs_one_line(tmp_path, capsys, content, name, needle):
     log = tmp_path / name
     log.write_bytes(content)
-    err = one_line_error(capsys, ["replay", "--network", str(DATA / "short.toml"), str(log)])
+    err = one_line_error(capsys, ["replay", "--network", str(SHORT), str(log)])
     assert needle in err
 
 
@@ -173,5 +138,5 @@ def test_replay_truncated_blf_names_the_truncation(tmp_path, capsys):
     writer.stop()
     cut = tmp_path / "cut.blf"
     cut.write_bytes(log.read_bytes()[: log.stat().st_size // 2])
-    err = one_line_error(capsys, ["replay", "--network", str(DATA / "short.toml"), str(cut)])
+    err = one_line_error(capsys, ["replay", "--network", str(SHORT), str(cut)])
     assert "truncated blf log" in err

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import can
+import cantools
 import pytest
 
 from dbc import DBC_PATH, Codec, E2EState, frame_bits_worst_case
@@ -15,10 +13,12 @@ MAX_LOAD_PERCENT = 30.0
 BITRATE = 500_000
 
 
-def test_cantools_dump_works():
-    out = subprocess.run([sys.executable, "-m", "cantools", "dump", str(DBC_PATH)],
-                         capture_output=True, text=True, check=True)
-    assert "HOST_Command" in out.stdout and "SIM_Sync" in out.stdout
+def test_cantools_dump_works(capsys, monkeypatch):
+    """``cantools dump dbc/inpipe.dbc`` (cantools' own command, in process)."""
+    monkeypatch.setattr("sys.argv", ["cantools", "dump", str(DBC_PATH)])
+    cantools._main()
+    out = capsys.readouterr().out
+    assert "HOST_Command" in out and "SIM_Sync" in out
 
 
 def test_nodes_and_required_messages(codec: Codec):

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 
 import pytest
 
 from firmware_model.config import FirmwareConfig
 from hil.faults.campaign import COLUMNS
-from tests.test_cli import inpipe
+from tests.helpers import cli
 
 pytestmark = pytest.mark.slow
 
@@ -19,11 +21,13 @@ START_S = FirmwareConfig.calibration_hold_s + 1.0
 @pytest.fixture(scope="module")
 def rows(short_network, tmp_path_factory):
     out_file = tmp_path_factory.mktemp("campaign") / "rows.json"
-    out = inpipe("faults", "none", "drop5-flip1", "host-silence", "sensor-silence",
-                 "babbling", "--network", str(short_network), "--start", str(START_S),
-                 "--seed", "2", "--json", str(out_file), "-q")
-    assert out.returncode == 0, out.stderr
-    assert "drop5-flip1" in out.stdout and "outcome" in out.stdout
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = cli(["faults", "none", "drop5-flip1", "host-silence", "sensor-silence",
+                      "babbling", "--network", str(short_network), "--start", str(START_S),
+                      "--seed", "2", "--json", str(out_file), "-q"])
+    assert status == 0, err.getvalue()
+    assert "drop5-flip1" in out.getvalue() and "outcome" in out.getvalue()
     return {r["plan"]: r for r in json.loads(out_file.read_text())}
 
 
@@ -56,10 +60,8 @@ def test_silence_and_babble_stop_in_time(rows, plan, fault, bound):
         assert row["since_last_host_command_s"] <= 0.1 + 0.02 + 1e-9
 
 
-def test_run_with_faults_option(short_network, tmp_path):
-    out = inpipe("run", "-q", "--network", str(short_network), "--faults", "host-silence",
-                 "--json", str(tmp_path / "r.json"))
-    report = json.loads((tmp_path / "r.json").read_text())
-    assert out.returncode == 3  # not completed: the firmware stopped safely
+def test_run_with_faults_option(cli_fault_run):
+    report = json.loads((cli_fault_run.folder / "r.json").read_text())
+    assert cli_fault_run.status == 3  # not completed: the firmware stopped safely
     assert report["outcome"] == "safe_stop"
     assert report["faults"]["final_fault"] == "HOST_TIMEOUT"

@@ -1,17 +1,21 @@
 """Logs in every python-can format: frame-for-frame round trips, the fixed start epoch,
-header dates, reproducible bytes, the mf4 extra, and what can-utils makes of them."""
+header dates, reproducible bytes, the mf4 extra, and what can-utils and cantools make of
+them."""
 
 from __future__ import annotations
 
 import gzip
+import io
 import shutil
 import subprocess
 import time
 from datetime import UTC, datetime
 
 import can
+import cantools
 import pytest
 
+from dbc import DBC_PATH
 from hil.analysis.logfiles import (
     FORMATS,
     GZ_FORMATS,
@@ -134,3 +138,16 @@ def test_can_utils_log2asc_reads_our_candump_log(tmp_path):
     assert text.count("date ") == 1 and "2024" in text.splitlines()[0]
     back = list(can.ASCReader(str(out)))
     assert_same_frames(back, frames, epoch=back[0].timestamp)
+
+
+def test_cantools_decodes_every_frame_of_a_run_log(short_run, capsys, monkeypatch):
+    """``cantools decode --single-line dbc/inpipe.dbc < run.log`` (cantools' own command,
+    in process): every frame of a run is one of the DBC's."""
+    monkeypatch.setattr("sys.argv", ["cantools", "decode", "--single-line", str(DBC_PATH)])
+    monkeypatch.setattr("sys.stdin", io.StringIO(short_run.log.read_text()))
+    cantools._main()
+    lines = capsys.readouterr().out.splitlines()
+    report = short_run.result.report
+    assert len(lines) == report["bus"]["frames"]
+    assert not [line for line in lines if "Unknown frame id" in line or "::" not in line]
+    assert sum("SIM_Sync(" in line for line in lines) == report["bus"]["by_message"]["SIM_Sync"]

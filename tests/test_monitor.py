@@ -10,7 +10,7 @@ import pytest
 from dbc import E2EState
 from hil.buses import fresh_virtual_channel, open_bus
 from hil.cli.monitor import monitor
-from tests.test_cli import inpipe
+from tests.helpers import one_line_error
 
 
 class NoSendBus(can.BusABC):
@@ -47,12 +47,11 @@ def test_monitor_decodes_and_never_sends(codec, tmp_path):
     assert "unknown frame ID 0x123" in lines[1]
 
 
-def test_monitor_bad_arguments_one_line(tmp_path):
-    out = inpipe("monitor", "--interface", "nosuchbus", cwd=tmp_path)
-    assert out.returncode == 1 and "cannot open CAN bus" in out.stderr
-    assert "Traceback" not in out.stderr
-    out = inpipe("monitor", "--interface", "virtual", "--count", "0", cwd=tmp_path)
-    assert out.returncode == 1 and "--count must be positive" in out.stderr
+def test_monitor_bad_arguments_one_line(capsys):
+    err = one_line_error(capsys, ["monitor", "--interface", "nosuchbus"])
+    assert "cannot open CAN bus" in err
+    err = one_line_error(capsys, ["monitor", "--interface", "virtual", "--count", "0"])
+    assert "--count must be positive" in err
 
 
 def heartbeats(codec, n, e2e=None):
@@ -114,11 +113,9 @@ def test_table_filters_by_message_and_node(codec):
     (["--node", "ROBOT"], "--node ROBOT: no node sends"),
 ])
 def test_monitor_bad_filters_one_line(capsys, option, needle):
-    from hil.cli import main
-
-    assert main(["monitor", "--interface", "virtual", "--count", "1", *option]) == 1
-    err = capsys.readouterr().err
-    assert needle in err and err.count("\n") == 1
+    err = one_line_error(capsys, ["monitor", "--interface", "virtual", "--count", "1",
+                                  *option])
+    assert needle in err
 
 
 def test_live_table_on_a_virtual_bus(codec):

@@ -5,18 +5,18 @@ from __future__ import annotations
 
 import pytest
 
-from hil.runners.lockstep import run_lockstep
-from hil.scenario import Scenario
+from tests.helpers import one_line_error
 
 pytest.importorskip("matplotlib")
 
 
-def test_plot_shows_every_track_and_the_estimates(short_network, tmp_path):
+def test_plot_shows_every_track_and_the_estimates(short_run):
+    """The figure of the short run at mu = 0 (its PNG file: tests/test_cli.py)."""
     import matplotlib.pyplot as plt
 
-    from hil.analysis.plot import plot_run, run_figure
+    from hil.analysis.plot import run_figure
 
-    result = run_lockstep(Scenario(network=short_network, orientation_deg=0.0))
+    result = short_run.result
     fig = run_figure(result)
     try:
         speed, slip, distance = fig.axes[:3]
@@ -36,18 +36,13 @@ def test_plot_shows_every_track_and_the_estimates(short_network, tmp_path):
         assert len(speed.patches) >= len(result.report["sections"])  # shading
     finally:
         plt.close(fig)
-    plot_run(result, tmp_path / "run.png")
-    assert (tmp_path / "run.png").read_bytes()[:4] == b"\x89PNG"
 
 
 def test_plot_without_matplotlib_is_one_line(short_network, tmp_path, capsys, monkeypatch):
     import sys
 
-    from hil.cli import main
-
     monkeypatch.setitem(sys.modules, "matplotlib", None)
-    assert main(["run", "-q", "--network", str(short_network), "--plot",
-                 str(tmp_path / "r.png")]) == 1
-    err = capsys.readouterr().err
-    assert "pip install 'inpipe[plot]'" in err and err.count("\n") == 1
+    err = one_line_error(capsys, ["run", "-q", "--network", str(short_network), "--plot",
+                                  str(tmp_path / "r.png")])
+    assert "pip install 'inpipe[plot]'" in err
     assert not list(tmp_path.iterdir())

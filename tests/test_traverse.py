@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import pytest
 
 from hil.runners.lockstep import run_lockstep
@@ -66,18 +63,6 @@ def test_bend_compression_grows_by_about_1_5_mm(paper_runs):
     u_bend = paper_runs[0.0][0].report["sections"][3]
     mean = sum(u_bend["mean_compression_mm"].values()) / 3.0
     assert mean - PAPER_ROBOT.spring_preload_mm == pytest.approx(1.5, abs=0.15)
-
-
-def test_cantools_decodes_every_frame_of_the_log(paper_runs):
-    result, log = paper_runs[0.0]
-    out = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line",
-                          "dbc/inpipe.dbc"], stdin=log.open("rb"), capture_output=True,
-                         check=True, cwd=str(__import__("tests.conftest").conftest.ROOT))
-    lines = out.stdout.decode().splitlines()
-    assert len(lines) == result.report["bus"]["frames"]
-    assert not [line for line in lines if "Unknown frame id" in line or "::" not in line]
-    assert sum("SIM_Sync(" in line for line in lines) == result.report["bus"]["by_message"][
-        "SIM_Sync"]
 
 
 def bend_slips(report):
