@@ -12,16 +12,15 @@ import pytest
 from dbc import load_codec
 from hil.analysis.report import format_table
 from hil.buses import describe_bus
-from hil.runners.lockstep import run_lockstep
 from hil.runners.processes import ServeTimeouts, serve_firmware
 from hil.scenario import Scenario, make_firmware, prepare_run
-from tests.conftest import ROOT
 from tests.fakes import ListBus
+from tests.helpers import ROOT
 
 
-@pytest.fixture(scope="module")
-def short_report(short_network):
-    return run_lockstep(Scenario(network=short_network)).report
+@pytest.fixture
+def short_report(short_run):
+    return short_run.result.report
 
 
 def test_paper_traverse_time_only_for_the_paper_network(short_report):

@@ -1,35 +1,39 @@
-"""Same seed, same bytes; another seed changes only the noise."""
+"""Same seed, same bytes and the same report (the library and the command line alike);
+another seed changes only the noise."""
 
 from __future__ import annotations
+
+import json
 
 import pytest
 
 from hil.runners.lockstep import run_lockstep
 from hil.scenario import Scenario
+from tests.helpers import SHORT
+
+#: The report's wall-clock figures, the only ones that differ between runs.
+WALL = {"wall_time_s", "real_time_factor"}
 
 
-def run(short_network, tmp_path, seed, name):
-    log = tmp_path / f"{name}.log"
-    result = run_lockstep(Scenario(network=short_network, seed=seed), log_path=log)
-    return result, log.read_bytes()
+def _steady(report):
+    return json.dumps({k: v for k, v in report.items() if k not in WALL}, sort_keys=True)
 
 
-def test_same_seed_same_log(short_network, tmp_path):
-    r1, log1 = run(short_network, tmp_path, 7, "a")
-    r2, log2 = run(short_network, tmp_path, 7, "b")
-    assert log1 == log2
-    drop = {"wall_time_s", "real_time_factor"}
-    assert {k: v for k, v in r1.report.items() if k not in drop} == \
-        {k: v for k, v in r2.report.items() if k not in drop}
+def test_same_seed_same_log_and_report(short_run, cli_short_run):
+    """``inpipe run`` of seed 1 and ``run_lockstep`` of seed 1 in the same process."""
+    assert cli_short_run.status == 0, cli_short_run.err
+    assert (cli_short_run.folder / "r.log").read_bytes() == short_run.log.read_bytes()
+    cli_report = json.loads((cli_short_run.folder / "r.json").read_text())
+    assert _steady(cli_report) == _steady(short_run.result.report)
 
 
-def test_other_seed_differs_only_in_noise(short_network, tmp_path):
-    r1, log1 = run(short_network, tmp_path, 7, "a")
-    r2, log2 = run(short_network, tmp_path, 8, "b")
-    assert log1 != log2
-    assert r1.report["traverse_time_s"] == pytest.approx(r2.report["traverse_time_s"],
-                                                         abs=0.05)
-    for s1, s2 in zip(r1.report["sections"], r2.report["sections"], strict=True):
+def test_other_seed_differs_only_in_noise(short_run, tmp_path):
+    log = tmp_path / "seed2.log"
+    other = run_lockstep(Scenario(network=SHORT, seed=2), log_path=log).report
+    first = short_run.result.report
+    assert log.read_bytes() != short_run.log.read_bytes()
+    assert first["traverse_time_s"] == pytest.approx(other["traverse_time_s"], abs=0.05)
+    for s1, s2 in zip(first["sections"], other["sections"], strict=True):
         for track in "ABC":
             assert s1["mean_track_speed_mm_s"][track] == pytest.approx(
                 s2["mean_track_speed_mm_s"][track], rel=2e-3)

@@ -64,10 +64,15 @@ def _finish(threads: list[threading.Thread], buses: list[can.BusABC]) -> None:
 
 
 @pytest.mark.parametrize("odometer", [True, False], ids=["odometer", "no-odometer"])
-def test_threads_match_single_process(short_network: Path, tmp_path: Path,
+def test_threads_match_single_process(short_run: Any, short_network: Path, tmp_path: Path,
                                       odometer: bool) -> None:
-    scenario = Scenario(network=short_network, seed=4, odometer=odometer)
-    single = run_lockstep(scenario, log_path=tmp_path / "single.log")
+    """Seed 1: with the odometer the single-process run is the session's short run."""
+    scenario = Scenario(network=short_network, seed=1, odometer=odometer)
+    if odometer:
+        single_log, single_report = short_run.log, short_run.result.report
+    else:
+        single_log = tmp_path / "single.log"
+        single_report = run_lockstep(scenario, log_path=single_log).report
     channel = fresh_virtual_channel()
     threads, out, buses = _start_nodes(scenario, channel)
     plant_bus = open_bus("virtual", channel)
@@ -77,9 +82,9 @@ def test_threads_match_single_process(short_network: Path, tmp_path: Path,
     finally:
         plant_bus.shutdown()
         _finish(threads, buses)
-    assert (tmp_path / "multi.log").read_bytes() == (tmp_path / "single.log").read_bytes()
+    assert (tmp_path / "multi.log").read_bytes() == single_log.read_bytes()
     assert {k: v for k, v in report.items() if k not in WALL} == \
-        {k: v for k, v in single.report.items() if k not in WALL}
+        {k: v for k, v in single_report.items() if k not in WALL}
     assert out["fw_rc"] == 0 and out["host_rc"] == 0
     assert out["firmware"].fault is Fault.SYNC_TIMEOUT  # SYNC stopped while running
     assert report["estimation"]["odometer_wheel"] is odometer

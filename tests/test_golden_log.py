@@ -3,26 +3,14 @@ before: tests/data/golden-short-seed1.log, written by ``inpipe run --network
 tests/data/short.toml --seed 1 --log ...``. It was recorded before the firmware got its
 time boundary and stayed identical across that change; a change that is meant to alter
 the frames (the estimator's arithmetic, a new frame) re-records it and says so in its
-commit."""
+commit. (tests/test_determinism.py shows that the command line writes the same bytes.)"""
 
 from __future__ import annotations
 
-from pathlib import Path
-
-import pytest
-
-from hil.cli import main
-
-DATA = Path(__file__).with_name("data")
+from tests.helpers import DATA
 
 
-@pytest.mark.slow
-def test_sim_clock_log_equals_golden(tmp_path, capsys):
-    log = tmp_path / "run.log"
-    rc = main(["run", "--network", str(DATA / "short.toml"), "--seed", "1", "--log",
-               str(log), "-q"])
-    capsys.readouterr()
-    assert rc == 0
+def test_sim_clock_log_equals_golden(short_run):
     golden = (DATA / "golden-short-seed1.log").read_bytes()
     assert len(golden) > 100_000
-    assert log.read_bytes() == golden
+    assert short_run.log.read_bytes() == golden
