@@ -6,27 +6,45 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dbc import Decoded
 from hil.cli.decode import parse_line
-from hil.faults.plan import FaultPlan, plan_from_mapping
+from hil.faults.plan import plan_from_mapping
 from inpipe.errors import ConfigError, FrameError
-from tests.fuzzing import frames
+from tests.fuzzing import Sent, corrupted_frames, frames, sent_frames
+from tests.helpers import documented_crc
 
 pytestmark = pytest.mark.fuzz
 
 
 @given(frames)
 def test_decode_returns_or_raises_frame_error(codec, msg):
+    """Anything: FrameError, or a frame of ours that is intact by every check."""
     try:
         d = codec.decode(msg)
     except FrameError:
         return
-    assert isinstance(d, Decoded)
     info = codec.info(d.name)
+    assert msg.arbitration_id == info.frame_id and not msg.is_extended_id
     assert len(msg.data) == info.length
+    assert set(d.signals) == set(info.signals)
     assert (d.counter is not None) == info.protected
-    if d.counter is not None:
-        assert 0 <= d.counter <= 14
+    if info.e2e_data_id is not None:
+        assert d.counter is not None and 0 <= d.counter <= 14
+        assert msg.data[0] == documented_crc(info.e2e_data_id, bytes(msg.data))
+
+
+@given(sent_frames())
+def test_decode_gives_back_the_values_sent(codec, sent: Sent):
+    d = codec.decode(sent.msg)
+    assert d.name == sent.name and d.counter == sent.counter
+    for name, value in sent.values.items():
+        assert d.signals[name] == pytest.approx(value, rel=1e-9, abs=1e-9), name
+
+
+@given(corrupted_frames())
+def test_one_corrupted_byte_is_always_caught(codec, msg):
+    """The CRC-8 catches every error burst of up to 8 bits: any one byte changed."""
+    with pytest.raises(FrameError, match="CRC"):
+        codec.decode(msg)
 
 
 _line_chars = st.sampled_from(list("0123456789abcdefABCDEF#R().  \tvcan-x\x00é"))
@@ -39,6 +57,11 @@ def test_log_line_parser_returns_or_raises_value_error(text):
     except ValueError:
         return
     assert len(msg.data) <= 8
+    ident = f"{msg.arbitration_id:08X}" if msg.is_extended_id else f"{msg.arbitration_id:03X}"
+    written = text.upper()
+    assert f"{ident}#" in written  # the frame is the one the line says
+    if not msg.is_remote_frame:
+        assert f"#{bytes(msg.data).hex().upper()}" in written
 
 
 _values = st.recursive(
@@ -58,4 +81,5 @@ def test_plan_reader_returns_or_raises_config_error(codec, data):
     except ConfigError as err:
         assert "\n" not in str(err)
         return
-    assert isinstance(plan, FaultPlan)
+    assert plan.name == data.get("name", "fuzz")  # the file's stem without a name
+    assert len(plan.faults) == len(data.get("fault", []))

@@ -18,15 +18,15 @@ from firmware_model import State
 from hil.analysis.recorder import Recorder
 from hil.analysis.series import ReportCollector
 from hil.nodes import HostNode, PlantNode
-from inpipe.errors import WaitTimeoutError
+from inpipe.errors import FrameError, WaitTimeoutError
 from sim_plant import PAPER_ROBOT, Plant, load_network
-from tests.conftest import DATA
 from tests.fakes import Driver, ListBus
-from tests.fuzzing import frame_lists
+from tests.fuzzing import corrupted_frames, frame_lists
+from tests.helpers import SHORT, NullSink
 
 pytestmark = pytest.mark.fuzz
 
-_NETWORK = load_network(DATA / "short.toml")
+_NETWORK = load_network(SHORT)
 
 
 @given(frame_lists, st.lists(st.integers(0, 3), min_size=1, max_size=30))
@@ -42,7 +42,6 @@ def test_firmware_never_raises_never_overspeeds(codec, junk, schedule):
         for _ in range(min(len(junk), 3)):
             drv.bus.inbox.append(junk.pop())
         sent = drv.cycle_frames(160)
-        assert isinstance(drv.fw.state, State)
         assert abs(drv.fw.speed_ref_mm_s) <= cfg.max_speed_mm_s + 1e-9
         assert abs(drv.fw.duty) <= cfg.duty_limit + 1e-12
         assert math.isfinite(drv.fw.duty)
@@ -50,21 +49,46 @@ def test_firmware_never_raises_never_overspeeds(codec, junk, schedule):
             assert abs(cmd["Duty"]) <= cfg.duty_limit * 100.0 + 1e-9
             if drv.fw.state not in (State.RUNNING, State.STOPPING):
                 assert cmd["Mode"] == 0
-    for msg in junk:
+    counters = drv.fw.counters
+    for msg in junk:  # the rest alone: every frame counted, the undecodable rejected
+        received, rejected = counters.received, counters.rejected_decode
+        try:
+            codec.decode(msg)
+            undecodable = False
+        except FrameError:
+            undecodable = True
         drv.lockstep.handle(msg)
-    assert isinstance(drv.fw.state, State)
+        assert counters.received == received + 1
+        if undecodable:
+            assert counters.rejected_decode == rejected + 1
+        else:  # only a SIM_Sync its check refused counts here
+            assert counters.rejected_decode <= rejected + 1
 
 
-class _NullSink:
-    def on_message_received(self, msg):
-        pass
+@given(st.lists(corrupted_frames(), min_size=1, max_size=12))
+def test_corrupted_frames_are_counted_and_change_nothing(codec, bad):
+    """Frames of ours with one byte changed, mixed into an idle firmware's traffic: each
+    one raises the rejected-frame count that FW_Status reports, and none is obeyed."""
+    drv = Driver(codec)
+    drv.cycle_frames()
+    for k in range(0, len(bad), 3):
+        drv.host("NONE", 50.0)
+        drv.cycle_frames(extra=bad[k:k + 3])
+    frames = []
+    for _ in range(5):  # FW_Status goes out every 100 ms
+        drv.host("NONE", 50.0)
+        frames += drv.cycle_frames()
+    assert drv.fw.counters.rejected_decode == len(bad)
+    assert drv.fw.counters.rejected == len(bad)
+    assert drv.decoded(frames, "FW_Status")[-1]["RejectedFrames"] == len(bad)
+    assert drv.fw.state is State.IDLE and not drv.fw.fault_latched
 
 
 @given(frame_lists)
 def test_plant_node_receive_never_raises(codec, junk):
     plant = Plant(PAPER_ROBOT, _NETWORK, 0.0, "three_output", np.random.default_rng(0))
     bus = ListBus()
-    node = PlantNode(plant, bus, codec, 0.02, Recorder([_NullSink()]))  # type: ignore[arg-type]
+    node = PlantNode(plant, bus, codec, 0.02, Recorder([NullSink()]))  # type: ignore[arg-type]
     for k in range(0, len(junk) + 1, 8):
         bus.inbox.extend(junk[k:k + 8])
         with contextlib.suppress(WaitTimeoutError):
