@@ -1,4 +1,5 @@
-"""Firmware model: state machine, watchdog, clamping, speed control output."""
+"""Firmware model: state machine, clamping, ramps, speed control output, E2E rejection
+(the watchdogs: tests/test_watchdogs.py)."""
 
 from __future__ import annotations
 
@@ -44,41 +45,6 @@ def test_target_without_arm_does_nothing(drv):
     assert all(c["Mode"] == 0 for c in drv.decoded(frames, "FW_MotorCommand"))
 
 
-def test_host_silence_stops_and_latches(drv):
-    drv.host("ARM", 50.0)
-    run_cycles(drv, 30)
-    assert drv.fw.state is State.RUNNING
-    last_host_time = (drv.cycle - 2) * drv.period
-    # silence: sensors keep coming, no host frames
-    stop_time = None
-    for _ in range(40):
-        drv.cycle_frames(160)
-        if stop_time is None and drv.fw.state is not State.RUNNING:
-            stop_time = drv.fw.now
-    assert drv.fw.fault is Fault.HOST_TIMEOUT
-    assert stop_time - last_host_time <= 0.1 + drv.period + 1e-9
-    assert drv.fw.state is State.FAULT
-    # host returns (after 0.8 s of silence its counter resynchronises on the third
-    # consecutive frame), asks to arm: refused until CLEAR
-    for _ in range(3):
-        drv.host("ARM", 50.0)
-        drv.cycle_frames()
-    assert drv.fw.state is State.FAULT
-    drv.host("CLEAR", 0.0)
-    drv.cycle_frames()
-    assert drv.fw.state is State.IDLE and drv.fw.fault is Fault.NONE
-
-
-def test_sensor_silence_stops(drv):
-    drv.host("ARM", 50.0)
-    run_cycles(drv, 10)
-    for k in range(20):
-        if k % 2 == 0:
-            drv.host("NONE", 50.0)
-        drv.cycle_frames(sensors=False)
-    assert drv.fw.fault is Fault.SENSOR_TIMEOUT
-
-
 def test_out_of_range_target_clamped_and_reported(drv):
     drv.host("ARM", 250.0)
     frames = run_cycles(drv, 10, target=250.0)
@@ -95,7 +61,7 @@ def test_ramp_limits_reference(drv):
     assert drv.fw.speed_ref_mm_s <= 5 * limit + 1e-9
 
 
-def test_bad_crc_and_repeated_counter_rejected(drv, codec):
+def test_bad_crc_duplicate_and_late_frames_rejected(drv):
     msg = drv.host("ARM", 50.0)
     data = bytearray(msg.data)
     data[2] ^= 0x01
@@ -105,10 +71,19 @@ def test_bad_crc_and_repeated_counter_rejected(drv, codec):
     assert drv.fw.state is State.IDLE
     assert drv.fw.counters.rejected_decode == 1
     good = drv.host("ARM", 50.0)
-    drv.bus.inbox.append(good)  # replay of the same frame: same counter
+    drv.bus.inbox.append(good)  # a duplicate of the same frame: same counter
     drv.cycle_frames()
     assert drv.fw.counters.rejected_counter == 1
     assert drv.fw.state is State.RUNNING
+    old = drv.host("NONE", 50.0)
+    drv.cycle_frames(160)
+    for _ in range(3):
+        drv.host("NONE", 50.0)
+    drv.cycle_frames(160)
+    drv.bus.inbox.append(old)  # an old frame, its counter 3 behind: late
+    drv.cycle_frames(160)
+    assert drv.fw.counters.rejected_counter == 2
+    assert drv.fw.counters.rejected_stale == 0 and drv.fw.fault is Fault.NONE
 
 
 def test_disarm_ramps_to_stop(drv):

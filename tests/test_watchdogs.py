@@ -46,11 +46,13 @@ def left_running_at(drv, cycles, each=None):
 
 def test_host_silence_stop_within_timeout_plus_period_and_latched(drv):
     last = drv.fw.last_host_command_s
-    stop = left_running_at(drv, 20)
+    stop = left_running_at(drv, 20)  # sensors keep coming, no host frames
     assert stop is not None and stop - last <= 0.1 + drv.period + 1e-9
     assert stop - last > 0.1 - 1e-9  # not before the timeout either
     assert drv.fw.fault is Fault.HOST_TIMEOUT
-    for k in range(40):  # host back, ARM requests: still latched
+    # the host returns (after its silence its counter resynchronises on the third
+    # consecutive frame) and asks to arm: refused, the fault stays latched until CLEAR
+    for k in range(40):
         drv.host("ARM" if k % 2 else "NONE", 50.0)
         drv.cycle_frames(0)
     assert drv.fw.state is State.FAULT and drv.fw.fault is Fault.HOST_TIMEOUT
@@ -106,18 +108,6 @@ def test_foreign_traffic_does_not_feed_host_watchdog(drv, codec):
     assert drv.fw.last_host_command_s == last
     assert stop is not None and stop - last <= 0.12 + 1e-9
     assert drv.fw.fault is Fault.HOST_TIMEOUT
-
-
-def test_replayed_host_command_rejected(drv, codec):
-    old = drv.host("NONE", 50.0)
-    drv.cycle_frames(160)
-    before = drv.fw.counters.rejected_counter
-    for _ in range(3):
-        drv.host("NONE", 50.0)
-    drv.cycle_frames(160)
-    drv.bus.inbox.append(old)  # an old frame, its counter 3 behind
-    drv.cycle_frames(160)
-    assert drv.fw.counters.rejected_counter == before + 1
 
 
 def test_sync_loss_stops_the_firmware(codec):
@@ -201,11 +191,6 @@ def test_normal_traffic_is_not_babbling(drv):
 def test_send_refused_by_the_interface_is_bus_error(codec):
     """Bus-off reported by ``send`` (python-can raises CanOperationError): the firmware
     goes to its safe state with BUS_ERROR instead of crashing its loop."""
-    import can as _can
-
-    from firmware_model import Fault, State
-    from tests.fakes import Driver
-
     drv = Driver(codec)
     drv.host("ARM", 50.0)
     for k in range(70):
@@ -215,7 +200,7 @@ def test_send_refused_by_the_interface_is_bus_error(codec):
     assert drv.fw.state is State.RUNNING
 
     def refuse(msg, timeout=None):
-        raise _can.CanOperationError("bus-off")
+        raise can.CanOperationError("bus-off")
 
     drv.bus.send = refuse  # type: ignore[method-assign]
     drv.host("NONE", 50.0)
