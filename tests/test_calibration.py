@@ -17,42 +17,60 @@ from tests.fakes import Driver
 #: The paper robot's calibration, as a run configures the firmware.
 CONFIG = estimator_config_for(PAPER_ROBOT, load_network("paper"), "three_output")
 DT = 0.02
-_S, _C = slice(4, 7), slice(2, 4)
-_B = slice(7, 9)
+BIAS = (0.0012, -0.0008)  # the gyro's cross-axis biases y and z, rad/s
+NOISE = 0.002  # the gyro's noise, rad/s
+#: Three standard deviations of a bias learnt from 50 samples of that noise.
+LEARNT = 3.0 * NOISE / np.sqrt(50)
+
+
+def _hold(est: SlipEstimator, steps: int, moving: bool, seed: int = 5) -> None:
+    """``steps`` periods of a straight pipe: at standstill (a ZUPT each period) or
+    driving at 50 mm/s; the gyro reads its biases plus noise."""
+    rng = np.random.default_rng(seed)
+    v = 50.0 if moving else 0.0
+    for _ in range(steps):
+        est.step(DT, Measurements(
+            track_speed_mm_s=(v, v, v), shaft_speed_mm_s=v,
+            gyro_yz_rad_s=(BIAS[0] + float(rng.normal(0.0, NOISE)),
+                           BIAS[1] + float(rng.normal(0.0, NOISE))),
+            odometer_speed_mm_s=v, standstill=not moving))
+
+
+def _bias_error(est: SlipEstimator) -> float:
+    *_, by, bz = est.kinematics()
+    return max(abs(by - BIAS[0]), abs(bz - BIAS[1]))
 
 
 def test_zupt_learns_the_gyro_bias_and_holds_slip_and_curvature():
-    rng = np.random.default_rng(5)
-    bias = (0.0012, -0.0008)
     est = SlipEstimator(CONFIG)
-    p_slip = est.ekf.P[_S, _S].copy()
-    p_curv = est.ekf.P[_C, _C].copy()
-    for _ in range(50):  # the 1 s hold
-        est.step(DT, Measurements(
-            track_speed_mm_s=(0.0, 0.0, 0.0), shaft_speed_mm_s=0.0,
-            gyro_yz_rad_s=(bias[0] + float(rng.normal(0.0, 0.002)),
-                           bias[1] + float(rng.normal(0.0, 0.002))),
-            odometer_speed_mm_s=0.0, standstill=True))
-    b_est = est.ekf.x[_B, 0]
-    b_std = np.sqrt(np.diag(est.ekf.P[_B, _B]))
-    assert float(b_std.max()) < 0.0003  # from 0.001: about 0.002 / sqrt(50)
-    assert np.all(np.abs(b_est - bias) < 3.0 * b_std)
-    assert abs(float(est.ekf.x[1, 0])) < 0.01  # speed pinned to zero
-    np.testing.assert_allclose(est.ekf.P[_S, _S], p_slip, rtol=1e-9, atol=1e-15)
-    np.testing.assert_allclose(est.ekf.P[_C, _C], p_curv, rtol=1e-9, atol=1e-15)
+    before = est.estimate(0.0)
+    _hold(est, 50, moving=False)  # the 1 s hold
+    after = est.estimate(1.0)
+    assert _bias_error(est) < LEARNT
+    assert abs(after.speed_mm_s) < 0.01  # speed pinned to zero
+    assert after.distance_mm == pytest.approx(0.0, abs=0.01)
+    # a biased gyro at standstill is no bend, and it tells nothing about slip
+    assert after.curvature_per_mm == (0.0, 0.0) and not after.bend_valid
+    assert after.slip_std == pytest.approx(before.slip_std, rel=1e-9)
 
 
-def test_moving_without_zupt_learns_the_bias_less():
-    rng = np.random.default_rng(5)
-    est = SlipEstimator(CONFIG)
-    for _ in range(50):
-        est.step(DT, Measurements(track_speed_mm_s=(50.0, 50.0, 50.0),
-                                  shaft_speed_mm_s=50.0,
-                                  gyro_yz_rad_s=(float(rng.normal(0.0, 0.002)),
-                                                 float(rng.normal(0.0, 0.002))),
-                                  odometer_speed_mm_s=50.0))
-    moving = float(np.sqrt(est.ekf.P[7, 7]))
-    assert moving > 0.0003
+def _learnt(est: SlipEstimator) -> float:
+    """The fraction of the true bias vector in the estimate (1: all of it)."""
+    *_, by, bz = est.kinematics()
+    return float(np.dot((by, bz), BIAS) / np.dot(BIAS, BIAS))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_moving_without_zupt_learns_the_bias_less(seed):
+    """Driving, the gyro reads the bias plus speed times curvature: the filter puts part
+    of the bias into a curvature that is not there, and learns less of the bias from the
+    same 50 samples than at standstill."""
+    still, moving = SlipEstimator(CONFIG), SlipEstimator(CONFIG)
+    _hold(still, 50, moving=False, seed=seed)
+    _hold(moving, 50, moving=True, seed=seed)
+    assert _learnt(moving) < _learnt(still)
+    assert still.estimate(1.0).curvature_per_mm == (0.0, 0.0)
+    assert moving.estimate(1.0).curvature_per_mm != (0.0, 0.0)
 
 
 def _driver(codec, hold_s: float | None = None):
@@ -72,11 +90,12 @@ def _arm_and_run(drv, cycles: int) -> list[tuple[State, int]]:
     return out
 
 
-def test_firmware_holds_armed_and_braked_for_the_calibration_time(codec):
-    drv = _driver(codec)
-    hold_s = drv.fw.config.calibration_hold_s
-    assert hold_s == pytest.approx(3.0)
-    hold_cycles = round(hold_s / drv.period)
+@pytest.mark.parametrize("hold_s", [None, 0.5], ids=["default", "0.5s"])
+def test_firmware_holds_armed_and_braked_for_the_calibration_time(codec, hold_s):
+    drv = _driver(codec, hold_s)
+    hold_cycles = round(drv.fw.config.calibration_hold_s / drv.period)
+    if hold_s is not None:
+        assert hold_cycles == 25
     seen = _arm_and_run(drv, hold_cycles + 10)
     assert all(s is State.ARMED and mode == 0 for s, mode in seen[:hold_cycles])
     assert seen[hold_cycles] == (State.RUNNING, 1)
