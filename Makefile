@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint bench clean c-test lock
+.PHONY: run test test-fast lint bench clean c-test lock
 
 # CI (CI=true, as GitHub Actions and .ci/run set it) installs the exact versions of the
 # lock file; elsewhere pip resolves the ranges of pyproject.toml (docs/dependencies.md).
@@ -21,9 +21,14 @@ $(STAMP): pyproject.toml $(LOCK)
 run: $(STAMP)
 	$(VENV)/bin/inpipe run
 
-## test: install, then the whole test suite
+## test: install, then the whole test suite (CI: every behaviour is tested here)
 test: $(STAMP)
 	$(PY) -m pytest
+
+## test-fast: the edit loop: the suite without the slow traverses and the fuzz
+## properties, stopping at the first failure
+test-fast: $(STAMP)
+	$(PY) -m pytest -x -q -m "not slow and not fuzz"
 
 ## lint: ruff and mypy (strict)
 lint: $(STAMP)
