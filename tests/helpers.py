@@ -15,6 +15,8 @@ from hil.cli import main
 DATA = Path(__file__).with_name("data")
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = DATA / "short.toml"
+#: One straight, the least a run can use: for tests of the wiring, not of the pipe.
+TINY = DATA / "tiny.toml"
 
 
 def cli(argv: Sequence[str]) -> int:

@@ -25,6 +25,7 @@ from hil.runners.processes import (
     serve_host,
 )
 from hil.scenario import Scenario, make_firmware, prepare_run
+from tests.helpers import TINY
 
 WALL = {"wall_time_s", "real_time_factor"}
 
@@ -64,15 +65,11 @@ def _finish(threads: list[threading.Thread], buses: list[can.BusABC]) -> None:
 
 
 @pytest.mark.parametrize("odometer", [True, False], ids=["odometer", "no-odometer"])
-def test_threads_match_single_process(short_run: Any, short_network: Path, tmp_path: Path,
-                                      odometer: bool) -> None:
-    """Seed 1: with the odometer the single-process run is the session's short run."""
-    scenario = Scenario(network=short_network, seed=1, odometer=odometer)
-    if odometer:
-        single_log, single_report = short_run.log, short_run.result.report
-    else:
-        single_log = tmp_path / "single.log"
-        single_report = run_lockstep(scenario, log_path=single_log).report
+def test_threads_match_single_process(tmp_path: Path, odometer: bool) -> None:
+    """On the tiny network: the wiring is under test, not the pipe."""
+    scenario = Scenario(network=TINY, seed=4, odometer=odometer)
+    single_log = tmp_path / "single.log"
+    single_report = run_lockstep(scenario, log_path=single_log).report
     channel = fresh_virtual_channel()
     threads, out, buses = _start_nodes(scenario, channel)
     plant_bus = open_bus("virtual", channel)

@@ -9,7 +9,7 @@ import json
 import pytest
 
 from firmware_model.config import FirmwareConfig
-from hil.faults.campaign import COLUMNS
+from hil.faults.campaign import COLUMNS, mean_ape
 from tests.helpers import cli
 
 pytestmark = pytest.mark.slow
@@ -23,9 +23,9 @@ def rows(short_network, tmp_path_factory):
     out_file = tmp_path_factory.mktemp("campaign") / "rows.json"
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        status = cli(["faults", "none", "drop5-flip1", "host-silence", "sensor-silence",
+        status = cli(["faults", "drop5-flip1", "host-silence", "sensor-silence",
                       "babbling", "--network", str(short_network), "--start", str(START_S),
-                      "--seed", "2", "--json", str(out_file), "-q"])
+                      "--seed", "1", "--json", str(out_file), "-q"])
     assert status == 0, err.getvalue()
     assert "drop5-flip1" in out.getvalue() and "outcome" in out.getvalue()
     return {r["plan"]: r for r in json.loads(out_file.read_text())}
@@ -37,13 +37,14 @@ def test_rows_have_the_columns(rows):
         assert row["outcome"] in ("completed", "safe_stop", "failed")
 
 
-def test_drop_and_flip_completes_without_corruption(rows):
-    base, row = rows["none"], rows["drop5-flip1"]
+def test_drop_and_flip_completes_without_corruption(rows, short_run):
+    """Against the same run (seed 1) on a clean bus: the session's short run."""
+    row = rows["drop5-flip1"]
     assert row["outcome"] == "completed"
     assert row["corrupted_accepted"] == 0
     assert row["injected"] > 0 and row["rejected"] > 0
     assert row["time_to_safe_state_s"] is None
-    assert row["ape_percent"] <= 2 * max(base["ape_percent"], 0.05)
+    assert row["ape_percent"] <= 2 * max(mean_ape(short_run.result.report) or 0.0, 0.05)
 
 
 @pytest.mark.parametrize(("plan", "fault", "bound"), [

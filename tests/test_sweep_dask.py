@@ -15,8 +15,8 @@ import pytest
 from hil.sweep.case import WALL_CLOCK
 from hil.sweep.execute import run_study
 from hil.sweep.study import load_study
+from tests.helpers import TINY
 
-SHORT = Path(__file__).parent / "data" / "short.toml"
 DASK = Path(sys.executable).with_name("dask")
 START_TIMEOUT_S = 90.0
 
@@ -48,8 +48,8 @@ def test_external_cluster_gives_the_embedded_rows(tmp_path: Path) -> None:
     from distributed import Client
 
     study_file = tmp_path / "s.toml"
-    study_file.write_text(f'name = "ext"\n[base]\nnetwork = "{SHORT}"\n[axes]\n'
-                          'orientation = [0, 45]\n')
+    study_file.write_text(f'name = "ext"\n[base]\nnetwork = "{TINY}"\n[axes]\n'
+                          'orientation = [0, 45]\n')  # the tiny network: cheap cases
     study = load_study(str(study_file))
     info = tmp_path / "scheduler.json"
     procs: list[subprocess.Popen[bytes]] = []

@@ -1,4 +1,5 @@
-"""The paper's scenario end to end in lockstep: the figures the core issue asks for."""
+"""The paper's scenario end to end in lockstep: the figures the core issue asks for (on the
+paper's network at its three orientations), and the other differentials on short ones."""
 
 from __future__ import annotations
 
@@ -7,28 +8,20 @@ import pytest
 from hil.runners.lockstep import run_lockstep
 from hil.scenario import Scenario
 from sim_plant import PAPER_ROBOT
+from tests.helpers import DATA, SHORT
 
 pytestmark = pytest.mark.slow
 V = PAPER_ROBOT.nominal_track_speed_mm_s
 
 
 @pytest.fixture(scope="module")
-def paper_runs(tmp_path_factory):
-    out = {}
-    for mu in (0.0, 30.0, 60.0):
-        log = tmp_path_factory.mktemp(f"mu{mu:g}") / "run.log"
-        out[mu] = (run_lockstep(Scenario(orientation_deg=mu), log_path=log), log)
-    return out
-
-
-@pytest.fixture(scope="module")
-def locked_and_cascade():
-    return {d: run_lockstep(Scenario(differential=d)) for d in ("locked", "cascade")}
+def paper_runs():
+    return {mu: run_lockstep(Scenario(orientation_deg=mu)) for mu in (0.0, 30.0, 60.0)}
 
 
 @pytest.mark.parametrize("mu", [0.0, 30.0, 60.0])
 def test_paper_figures(paper_runs, mu):
-    report = paper_runs[mu][0].report
+    report = paper_runs[mu].report
     assert report["outcome"] == "completed"
     for row in report["sections"]:
         if not row["steady"]:
@@ -45,7 +38,7 @@ def test_paper_figures(paper_runs, mu):
 
 
 def test_report_keys(paper_runs):
-    report = paper_runs[0.0][0].report
+    report = paper_runs[0.0].report
     for key in ("scenario", "orientation_deg", "differential", "seed", "traverse_time_s",
                 "theory_traverse_time_s", "travel_mm", "sections", "bus", "wall_time_s",
                 "real_time_factor"):
@@ -60,7 +53,7 @@ def test_report_keys(paper_runs):
 
 
 def test_bend_compression_grows_by_about_1_5_mm(paper_runs):
-    u_bend = paper_runs[0.0][0].report["sections"][3]
+    u_bend = paper_runs[0.0].report["sections"][3]
     mean = sum(u_bend["mean_compression_mm"].values()) / 3.0
     assert mean - PAPER_ROBOT.spring_preload_mm == pytest.approx(1.5, abs=0.15)
 
@@ -70,14 +63,19 @@ def bend_slips(report):
             if r["kind"] == "bend" and r["steady"]]
 
 
-def test_locked_drive_slips_ten_times_more_in_bends(paper_runs, locked_and_cascade):
-    three = max(bend_slips(paper_runs[0.0][0].report))
-    locked = max(bend_slips(locked_and_cascade["locked"].report))
-    assert locked >= 10.0 * three
+def test_locked_drive_slips_ten_times_more_in_bends(short_run):
+    """Against the three-output drive on the same network (the short one: one bend is
+    enough)."""
+    locked = run_lockstep(Scenario(network=SHORT, differential="locked")).report
+    assert max(bend_slips(locked)) >= 10.0 * max(bend_slips(short_run.result.report))
 
 
-def test_cascade_slips_most_on_its_half_torque_output(locked_and_cascade):
-    for row in locked_and_cascade["cascade"].report["sections"]:
-        if row["kind"] == "bend" and row["steady"]:
-            slip = row["max_abs_slip"]
-            assert slip["A"] > 1.5 * max(slip["B"], slip["C"]), row
+def test_cascade_slips_most_on_its_half_torque_output():
+    """On a climb (tests/data/climb.toml): the weight loads the tracks, and the output
+    with half the torque slips most in the bend."""
+    cascade = run_lockstep(Scenario(network=DATA / "climb.toml", differential="cascade"))
+    rows = [r for r in cascade.report["sections"] if r["kind"] == "bend" and r["steady"]]
+    assert rows
+    for row in rows:
+        slip = row["max_abs_slip"]
+        assert slip["A"] > 1.5 * max(slip["B"], slip["C"]), row

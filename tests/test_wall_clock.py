@@ -8,13 +8,17 @@ import threading
 import can
 import pytest
 
-from dbc import E2EState
+from dbc import E2EState, load_codec
 from hil.analysis.logfiles import LOG_EPOCH_S
 from hil.buses import OwnFrameFilter, fresh_virtual_channel, open_bus, own_ids
 from hil.cli import main
 from hil.runners.drivers import Deadlines, realtime_scheduling
 from hil.runners.wallclock import CommandTiming, run_wall
 from hil.scenario import Scenario
+from tests.helpers import TINY
+
+#: The firmware's control period: FW_MotorCommand's cycle time in the DBC.
+PERIOD_S = load_codec().info("FW_MotorCommand").cycle_time_s or 0.0
 
 
 class FakeClock:
@@ -107,21 +111,25 @@ needs_realtime = pytest.mark.skipif(not _realtime_allowed(),
 
 @pytest.mark.slow
 @needs_realtime
-def test_wall_run_completes_without_sync(short_network, tmp_path):
+def test_wall_run_completes_without_sync(tmp_path):
+    """On the tiny network (about 5 s of real time): a command every period, the log in
+    time order from the run's start."""
     log = tmp_path / "wall.log"
-    result = run_wall(Scenario(network=short_network, clock="wall"), log_path=log)
+    result = run_wall(Scenario(network=TINY, clock="wall"), log_path=log)
     report = result.report
     assert report["outcome"] == "completed"
     assert "SIM_Sync" not in report["bus"]["by_message"]
     rt = report["realtime"]
-    assert rt["sim_sync_frames"] == 0 and rt["commands"] > 500
+    periods = report["sim_time_s"] / PERIOD_S
+    assert rt["sim_sync_frames"] == 0 and rt["commands"] >= 0.9 * periods
     assert set(rt["command_latency_ms"]) == {"median", "p99", "max"}
     assert rt["realtime_scheduling"] is True
     stamps = [float(line.split(")")[0][1:]) - LOG_EPOCH_S  # the logs' fixed start epoch
               for line in log.read_text().splitlines()]
     inversions = sum(1 for a, b in itertools.pairwise(stamps) if b < a)
     assert inversions <= len(stamps) // 100  # in time order, bar frames held up in transit
-    assert 10.0 < stamps[-1] < 60.0  # wall time from the run's start
+    assert stamps[-1] == pytest.approx(report["sim_time_s"], abs=1.0)  # from the start
+    assert report["sections"]
     for row in report["sections"]:
         if row["steady"]:
             assert row["ape_percent"] < 1.0
@@ -129,12 +137,13 @@ def test_wall_run_completes_without_sync(short_network, tmp_path):
 
 @pytest.mark.slow
 @needs_realtime
-def test_robot_frames_only(short_network):
-    result = run_wall(Scenario(network=short_network, clock="wall", robot_frames_only=True))
+def test_robot_frames_only():
+    result = run_wall(Scenario(network=TINY, clock="wall", robot_frames_only=True))
     report = result.report
     assert report["outcome"] == "completed"
     assert not any(name.startswith("SIM_") for name in report["bus"]["by_message"])
-    assert report["bus"]["by_message"]["FW_SlipEstimate"] > 500  # the estimator ran
+    periods = report["sim_time_s"] / PERIOD_S
+    assert report["bus"]["by_message"]["FW_SlipEstimate"] >= 0.9 * periods  # it ran
     assert report["traverse_start_s"] > 3.0  # armed, calibrated, then drove
     assert report["sections"] == [] and "sections" in report["needs_truth"]
     speeds = report["encoder_track_speeds"]["mean_track_speed_mm_s"]
