@@ -1,5 +1,6 @@
 """Fixtures: the codec, the short network, the fault injector's buses, and the runs that
-several test modules assert different things about (each run once per session)."""
+several test modules assert different things about (each run once per session; the
+longest in a background process, tests/background.py)."""
 
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ from hil.faults.injector import FaultInjector, FaultyBus
 from hil.faults.plan import FaultPlan
 from hil.runners.lockstep import run_lockstep
 from hil.scenario import RunResult, Scenario
+from tests import background
 from tests.helpers import DATA, ROOT, SHORT, cli
 
 # tests/test_estimator*.py and tests/test_map_match.py still import these from here.
@@ -142,3 +144,62 @@ def cli_fault_run(tmp_path_factory: pytest.TempPathFactory) -> CliRun:
     return _cli_run(folder, ["run", "-q", "--network", str(SHORT), "--faults",
                              "host-silence", "--param", "mass_kg=6", "--json",
                              str(folder / "r.json")])
+
+
+# -- runs in the background process ----------------------------------------------------
+#: Fixture name -> (job name, function, arguments) of the runs it needs, in the order the
+#: worker takes them (the suite's order of first use).
+BACKGROUND_JOBS: dict[str, list[tuple[str, Callable[..., Any], tuple[Any, ...]]]] = {
+    "short_seed2": [("short-seed2", background.report_and_log, ({"network": SHORT, "seed": 2},))],
+    "locked_short_report": [("locked-short", background.traverse_report,
+                             ({"network": SHORT, "differential": "locked"},))],
+    "cascade_climb_report": [("cascade-climb", background.traverse_report,
+                              ({"network": DATA / "climb.toml", "differential": "cascade"},))],
+    "paper_reports": [(f"paper-{mu:g}", background.traverse_report,
+                       ({"orientation_deg": mu},)) for mu in (0.0, 30.0, 60.0)],
+}
+_BACKGROUND = background.Background()
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Hand the runs the selected tests need to the background process."""
+    wanted = {name for item in session.items for name in getattr(item, "fixturenames", ())}
+    for fixture, jobs in BACKGROUND_JOBS.items():
+        if fixture in wanted:
+            for name, fn, args in jobs:
+                _BACKGROUND.submit(name, fn, *args)
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    _BACKGROUND.close()
+
+
+def _background(fixture: str) -> list[Any]:
+    return [_BACKGROUND.result(name, fn, *args) for name, fn, args in BACKGROUND_JOBS[fixture]]
+
+
+@pytest.fixture(scope="session")
+def short_seed2() -> tuple[dict[str, Any], bytes]:
+    """The short network, seed 2: report and log bytes."""
+    result: tuple[dict[str, Any], bytes] = _background("short_seed2")[0]
+    return result
+
+
+@pytest.fixture(scope="session")
+def locked_short_report() -> dict[str, Any]:
+    """The locked drive (no differential) on the short network."""
+    report: dict[str, Any] = _background("locked_short_report")[0]
+    return report
+
+
+@pytest.fixture(scope="session")
+def cascade_climb_report() -> dict[str, Any]:
+    """The cascaded differential (1/2, 1/4, 1/4) on tests/data/climb.toml."""
+    report: dict[str, Any] = _background("cascade_climb_report")[0]
+    return report
+
+
+@pytest.fixture(scope="session")
+def paper_reports() -> dict[float, dict[str, Any]]:
+    """The paper's scenario at its three orientations mu = 0, 30, 60 deg."""
+    return dict(zip((0.0, 30.0, 60.0), _background("paper_reports"), strict=True))

@@ -7,10 +7,6 @@ import json
 
 import pytest
 
-from hil.runners.lockstep import run_lockstep
-from hil.scenario import Scenario
-from tests.helpers import SHORT
-
 #: The report's wall-clock figures, the only ones that differ between runs.
 WALL = {"wall_time_s", "real_time_factor"}
 
@@ -27,11 +23,10 @@ def test_same_seed_same_log_and_report(short_run, cli_short_run):
     assert _steady(cli_report) == _steady(short_run.result.report)
 
 
-def test_other_seed_differs_only_in_noise(short_run, tmp_path):
-    log = tmp_path / "seed2.log"
-    other = run_lockstep(Scenario(network=SHORT, seed=2), log_path=log).report
+def test_other_seed_differs_only_in_noise(short_run, short_seed2):
+    other, other_log = short_seed2
     first = short_run.result.report
-    assert log.read_bytes() != short_run.log.read_bytes()
+    assert other_log != short_run.log.read_bytes()
     assert first["traverse_time_s"] == pytest.approx(other["traverse_time_s"], abs=0.05)
     for s1, s2 in zip(first["sections"], other["sections"], strict=True):
         for track in "ABC":

@@ -5,23 +5,15 @@ from __future__ import annotations
 
 import pytest
 
-from hil.runners.lockstep import run_lockstep
-from hil.scenario import Scenario
 from sim_plant import PAPER_ROBOT
-from tests.helpers import DATA, SHORT
 
 pytestmark = pytest.mark.slow
 V = PAPER_ROBOT.nominal_track_speed_mm_s
 
 
-@pytest.fixture(scope="module")
-def paper_runs():
-    return {mu: run_lockstep(Scenario(orientation_deg=mu)) for mu in (0.0, 30.0, 60.0)}
-
-
 @pytest.mark.parametrize("mu", [0.0, 30.0, 60.0])
-def test_paper_figures(paper_runs, mu):
-    report = paper_runs[mu].report
+def test_paper_figures(paper_reports, mu):
+    report = paper_reports[mu]
     assert report["outcome"] == "completed"
     for row in report["sections"]:
         if not row["steady"]:
@@ -37,8 +29,8 @@ def test_paper_figures(paper_runs, mu):
     assert steady == [True, True, True, True, False]  # the final 150 mm is never filled
 
 
-def test_report_keys(paper_runs):
-    report = paper_runs[0.0].report
+def test_report_keys(paper_reports):
+    report = paper_reports[0.0]
     for key in ("scenario", "orientation_deg", "differential", "seed", "traverse_time_s",
                 "theory_traverse_time_s", "travel_mm", "sections", "bus", "wall_time_s",
                 "real_time_factor"):
@@ -52,8 +44,8 @@ def test_report_keys(paper_runs):
     assert report["bus"]["load_percent_500k"] <= 30.0
 
 
-def test_bend_compression_grows_by_about_1_5_mm(paper_runs):
-    u_bend = paper_runs[0.0].report["sections"][3]
+def test_bend_compression_grows_by_about_1_5_mm(paper_reports):
+    u_bend = paper_reports[0.0]["sections"][3]
     mean = sum(u_bend["mean_compression_mm"].values()) / 3.0
     assert mean - PAPER_ROBOT.spring_preload_mm == pytest.approx(1.5, abs=0.15)
 
@@ -63,18 +55,17 @@ def bend_slips(report):
             if r["kind"] == "bend" and r["steady"]]
 
 
-def test_locked_drive_slips_ten_times_more_in_bends(short_run):
+def test_locked_drive_slips_ten_times_more_in_bends(short_run, locked_short_report):
     """Against the three-output drive on the same network (the short one: one bend is
     enough)."""
-    locked = run_lockstep(Scenario(network=SHORT, differential="locked")).report
-    assert max(bend_slips(locked)) >= 10.0 * max(bend_slips(short_run.result.report))
+    three = max(bend_slips(short_run.result.report))
+    assert max(bend_slips(locked_short_report)) >= 10.0 * three
 
 
-def test_cascade_slips_most_on_its_half_torque_output():
+def test_cascade_slips_most_on_its_half_torque_output(cascade_climb_report):
     """On a climb (tests/data/climb.toml): the weight loads the tracks, and the output
     with half the torque slips most in the bend."""
-    cascade = run_lockstep(Scenario(network=DATA / "climb.toml", differential="cascade"))
-    rows = [r for r in cascade.report["sections"] if r["kind"] == "bend" and r["steady"]]
+    rows = [r for r in cascade_climb_report["sections"] if r["kind"] == "bend" and r["steady"]]
     assert rows
     for row in rows:
         slip = row["max_abs_slip"]
