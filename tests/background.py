@@ -1,8 +1,8 @@
 """Long deterministic runs computed in one background process while the suite goes on.
 
 The suite is one process; on a machine with a second core that core would idle. The
-session's longest runs (the paper traverses, the other differentials, the second seed)
-only return plain data (report dicts, log bytes), so
+session's longest runs (the paper traverses, the other differentials, the second seed,
+the fault campaigns) only return plain data (report dicts, rows, log bytes), so
 ``tests/conftest.py`` hands them, after collection and only when a collected test needs
 them, to a single worker process started with ``spawn`` (a fresh interpreter: nothing
 of the suite's state is inherited). A fixture that needs one waits for its result. The
@@ -14,6 +14,9 @@ The jobs are module-level functions of this module so that the worker can import
 
 from __future__ import annotations
 
+import contextlib
+import io
+import json
 import multiprocessing
 import tempfile
 from collections.abc import Callable
@@ -35,6 +38,33 @@ def report_and_log(kwargs: dict[str, Any]) -> tuple[dict[str, Any], bytes]:
     with tempfile.TemporaryDirectory() as folder:
         log = Path(folder) / "run.log"
         return traverse_report(kwargs, log), log.read_bytes()
+
+
+def campaign_rows(plans: list[str], kwargs: dict[str, Any], start_s: float
+                  ) -> list[dict[str, Any]]:
+    """The rows of ``run_campaign`` for the built-in ``plans`` on ``Scenario(**kwargs)``."""
+    from dbc import load_codec
+    from hil.faults.campaign import run_campaign
+    from hil.faults.plan import load_plan
+    from hil.scenario import Scenario
+
+    codec = load_codec()
+    return run_campaign([load_plan(name, codec) for name in plans], Scenario(**kwargs),
+                        start_s=start_s, codec=codec)
+
+
+def cli_json(argv: list[str]) -> tuple[int, str, str, Any]:
+    """``inpipe ARGV --json FILE`` in the worker: exit status, stdout, stderr and the
+    JSON it wrote (None: none)."""
+    from tests.helpers import cli
+
+    with tempfile.TemporaryDirectory() as folder:
+        out_file = Path(folder) / "out.json"
+        out, err = io.StringIO(), io.StringIO()
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            status = cli([*argv, "--json", str(out_file)])
+        data = json.loads(out_file.read_text()) if out_file.exists() else None
+    return status, out.getvalue(), err.getvalue(), data
 
 
 class Background:

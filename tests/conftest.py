@@ -18,6 +18,7 @@ from hypothesis import HealthCheck, settings
 
 import hil.buses
 from dbc import Codec, load_codec
+from firmware_model.config import FirmwareConfig
 from hil.buses import fresh_virtual_channel
 from hil.faults.injector import FaultInjector, FaultyBus
 from hil.faults.plan import FaultPlan
@@ -147,9 +148,23 @@ def cli_fault_run(tmp_path_factory: pytest.TempPathFactory) -> CliRun:
 
 
 # -- runs in the background process ----------------------------------------------------
+#: Faults begin 1 s into the drive on the short network (after the calibration hold).
+CAMPAIGN_START_S = FirmwareConfig.calibration_hold_s + 1.0
+#: tests/test_faults_campaign.py: the plans the fault issue requires (through the CLI).
+FAULTS_CAMPAIGN_PLANS = ["drop5-flip1", "host-silence", "sensor-silence", "babbling"]
+#: tests/test_faults_stale_campaign.py: the stale-data plans.
+STALE_PLANS = ["frozen-shaft-value", "frozen-track-value", "replay-encoder-old",
+               "replay-host-arm", "lost-disarm", "babbling-intermittent", "babbling-40",
+               "can-fd"]
+
 #: Fixture name -> (job name, function, arguments) of the runs it needs, in the order the
 #: worker takes them (the suite's order of first use).
 BACKGROUND_JOBS: dict[str, list[tuple[str, Callable[..., Any], tuple[Any, ...]]]] = {
+    "faults_campaign": [("faults-campaign", background.cli_json, (
+        ["faults", *FAULTS_CAMPAIGN_PLANS, "--network", str(SHORT), "--start",
+         str(CAMPAIGN_START_S), "--seed", "1", "-q"],))],
+    "stale_campaign_rows": [("stale-campaign", background.campaign_rows, (
+        STALE_PLANS, {"network": SHORT, "seed": 2}, CAMPAIGN_START_S))],
     "short_seed2": [("short-seed2", background.report_and_log, ({"network": SHORT, "seed": 2},))],
     "locked_short_report": [("locked-short", background.traverse_report,
                              ({"network": SHORT, "differential": "locked"},))],
@@ -203,3 +218,17 @@ def cascade_climb_report() -> dict[str, Any]:
 def paper_reports() -> dict[float, dict[str, Any]]:
     """The paper's scenario at its three orientations mu = 0, 30, 60 deg."""
     return dict(zip((0.0, 30.0, 60.0), _background("paper_reports"), strict=True))
+
+
+@pytest.fixture(scope="session")
+def faults_campaign() -> tuple[int, str, str, Any]:
+    """``inpipe faults PLANS --network short.toml --start 4 --seed 1 -q --json FILE``:
+    exit status, stdout, stderr and the rows."""
+    result: tuple[int, str, str, Any] = _background("faults_campaign")[0]
+    return result
+
+
+@pytest.fixture(scope="session")
+def stale_campaign_rows() -> dict[str, dict[str, Any]]:
+    """``run_campaign`` of the stale-data plans on the short network, seed 2, by plan."""
+    return {r["plan"]: r for r in _background("stale_campaign_rows")[0]}

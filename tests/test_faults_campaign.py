@@ -1,34 +1,22 @@
-"""The fault campaign on the short network: the four required plans end as they must."""
+"""The fault campaign on the short network: the four required plans end as they must
+(``inpipe faults ...``: ``faults_campaign`` in tests/conftest.py)."""
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 
 import pytest
 
-from firmware_model.config import FirmwareConfig
 from hil.faults.campaign import COLUMNS, mean_ape
-from tests.helpers import cli
 
 pytestmark = pytest.mark.slow
 
-#: Faults begin 1 s into the drive on the short network (after the calibration hold).
-START_S = FirmwareConfig.calibration_hold_s + 1.0
-
-
-@pytest.fixture(scope="module")
-def rows(short_network, tmp_path_factory):
-    out_file = tmp_path_factory.mktemp("campaign") / "rows.json"
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        status = cli(["faults", "drop5-flip1", "host-silence", "sensor-silence",
-                      "babbling", "--network", str(short_network), "--start", str(START_S),
-                      "--seed", "1", "--json", str(out_file), "-q"])
-    assert status == 0, err.getvalue()
-    assert "drop5-flip1" in out.getvalue() and "outcome" in out.getvalue()
-    return {r["plan"]: r for r in json.loads(out_file.read_text())}
+@pytest.fixture
+def rows(faults_campaign):
+    status, out, err, rows = faults_campaign
+    assert status == 0, err
+    assert "drop5-flip1" in out and "outcome" in out
+    return {r["plan"]: r for r in rows}
 
 
 def test_rows_have_the_columns(rows):

@@ -1,4 +1,5 @@
-"""The stale-data fault plans end to end on the short network (lockstep, full CAN path):
+"""The stale-data fault plans end to end on the short network (lockstep, full CAN path;
+the campaign: ``stale_campaign_rows`` in tests/conftest.py):
 each latches its fault within 0.2 s of its first injected frame, the robot never runs
 away, never reverses more than 5 mm and never drives without the operator's ARM."""
 
@@ -6,15 +7,8 @@ from __future__ import annotations
 
 import pytest
 
-from dbc import load_codec
-from firmware_model.config import FirmwareConfig
-from hil.faults.campaign import run_campaign
-from hil.faults.plan import load_plan
-from hil.scenario import Scenario
-
 pytestmark = pytest.mark.slow
 
-START_S = FirmwareConfig.calibration_hold_s + 1.0
 EXPECTED = {
     "frozen-shaft-value": ("STUCK_SENSOR",),
     "frozen-track-value": ("STUCK_SENSOR", "SENSOR_MISMATCH"),
@@ -27,13 +21,10 @@ EXPECTED = {
 }
 
 
-@pytest.fixture(scope="module")
-def rows(short_network):
-    codec = load_codec()
-    plans = [load_plan(name, codec) for name in EXPECTED]
-    out = run_campaign(plans, Scenario(network=short_network, seed=2), start_s=START_S,
-                       codec=codec)
-    return {r["plan"]: r for r in out}
+@pytest.fixture
+def rows(stale_campaign_rows):
+    assert set(stale_campaign_rows) == set(EXPECTED)
+    return stale_campaign_rows
 
 
 @pytest.mark.parametrize("plan", sorted(EXPECTED))
