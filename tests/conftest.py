@@ -160,12 +160,12 @@ STALE_PLANS = ["frozen-shaft-value", "frozen-track-value", "replay-encoder-old",
 #: Fixture name -> (job name, function, arguments) of the runs it needs, in the order the
 #: worker takes them (the suite's order of first use).
 BACKGROUND_JOBS: dict[str, list[tuple[str, Callable[..., Any], tuple[Any, ...]]]] = {
+    "short_seed2": [("short-seed2", background.report_and_log, ({"network": SHORT, "seed": 2},))],
     "faults_campaign": [("faults-campaign", background.cli_json, (
         ["faults", *FAULTS_CAMPAIGN_PLANS, "--network", str(SHORT), "--start",
          str(CAMPAIGN_START_S), "--seed", "1", "-q"],))],
     "stale_campaign_rows": [("stale-campaign", background.campaign_rows, (
         STALE_PLANS, {"network": SHORT, "seed": 2}, CAMPAIGN_START_S))],
-    "short_seed2": [("short-seed2", background.report_and_log, ({"network": SHORT, "seed": 2},))],
     "locked_short_report": [("locked-short", background.traverse_report,
                              ({"network": SHORT, "differential": "locked"},))],
     "cascade_climb_report": [("cascade-climb", background.traverse_report,
@@ -178,6 +178,8 @@ _BACKGROUND = background.Background()
 
 def pytest_collection_finish(session: pytest.Session) -> None:
     """Hand the runs the selected tests need to the background process."""
+    if session.config.option.collectonly:
+        return
     wanted = {name for item in session.items for name in getattr(item, "fixturenames", ())}
     for fixture, jobs in BACKGROUND_JOBS.items():
         if fixture in wanted:
