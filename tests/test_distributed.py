@@ -64,6 +64,7 @@ def _finish(threads: list[threading.Thread], buses: list[can.BusABC]) -> None:
         bus.shutdown()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("odometer", [True, False], ids=["odometer", "no-odometer"])
 def test_threads_match_single_process(tmp_path: Path, odometer: bool) -> None:
     """On the tiny network: the wiring is under test, not the pipe."""
