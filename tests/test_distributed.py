@@ -25,6 +25,7 @@ from hil.runners.processes import (
     serve_host,
 )
 from hil.scenario import Scenario, make_firmware, prepare_run
+from tests.helpers import TINY
 
 WALL = {"wall_time_s", "real_time_factor"}
 
@@ -63,11 +64,13 @@ def _finish(threads: list[threading.Thread], buses: list[can.BusABC]) -> None:
         bus.shutdown()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("odometer", [True, False], ids=["odometer", "no-odometer"])
-def test_threads_match_single_process(short_network: Path, tmp_path: Path,
-                                      odometer: bool) -> None:
-    scenario = Scenario(network=short_network, seed=4, odometer=odometer)
-    single = run_lockstep(scenario, log_path=tmp_path / "single.log")
+def test_threads_match_single_process(tmp_path: Path, odometer: bool) -> None:
+    """On the tiny network: the wiring is under test, not the pipe."""
+    scenario = Scenario(network=TINY, seed=4, odometer=odometer)
+    single_log = tmp_path / "single.log"
+    single_report = run_lockstep(scenario, log_path=single_log).report.to_json()
     channel = fresh_virtual_channel()
     threads, out, buses = _start_nodes(scenario, channel)
     plant_bus = open_bus("virtual", channel)
@@ -77,9 +80,9 @@ def test_threads_match_single_process(short_network: Path, tmp_path: Path,
     finally:
         plant_bus.shutdown()
         _finish(threads, buses)
-    assert (tmp_path / "multi.log").read_bytes() == (tmp_path / "single.log").read_bytes()
+    assert (tmp_path / "multi.log").read_bytes() == single_log.read_bytes()
     assert {k: v for k, v in report.items() if k not in WALL} == \
-        {k: v for k, v in single.report.to_json().items() if k not in WALL}
+        {k: v for k, v in single_report.items() if k not in WALL}
     assert out["fw_rc"] == 0 and out["host_rc"] == 0
     assert out["firmware"].fault is Fault.SYNC_TIMEOUT  # SYNC stopped while running
     assert report["estimation"]["odometer_wheel"] is odometer

@@ -1,4 +1,5 @@
-"""The fault campaign on the short network: the four required plans end as they must."""
+"""The fault campaign on the short network: the four required plans end as they must
+(``inpipe faults ...``: ``faults_campaign`` in tests/conftest.py)."""
 
 from __future__ import annotations
 
@@ -6,25 +7,16 @@ import json
 
 import pytest
 
-from firmware_model.config import FirmwareConfig
-from hil.faults.campaign import COLUMNS
-from tests.test_cli import inpipe
+from hil.faults.campaign import COLUMNS, mean_ape
 
 pytestmark = pytest.mark.slow
 
-#: Faults begin 1 s into the drive on the short network (after the calibration hold).
-START_S = FirmwareConfig.calibration_hold_s + 1.0
-
-
-@pytest.fixture(scope="module")
-def rows(short_network, tmp_path_factory):
-    out_file = tmp_path_factory.mktemp("campaign") / "rows.json"
-    out = inpipe("faults", "none", "drop5-flip1", "host-silence", "sensor-silence",
-                 "babbling", "--network", str(short_network), "--start", str(START_S),
-                 "--seed", "2", "--json", str(out_file), "-q")
-    assert out.returncode == 0, out.stderr
-    assert "drop5-flip1" in out.stdout and "outcome" in out.stdout
-    return {r["plan"]: r for r in json.loads(out_file.read_text())}
+@pytest.fixture
+def rows(faults_campaign):
+    status, out, err, rows = faults_campaign
+    assert status == 0, err
+    assert "drop5-flip1" in out and "outcome" in out
+    return {r["plan"]: r for r in rows}
 
 
 def test_rows_have_the_columns(rows):
@@ -33,13 +25,14 @@ def test_rows_have_the_columns(rows):
         assert row["outcome"] in ("completed", "safe_stop", "failed")
 
 
-def test_drop_and_flip_completes_without_corruption(rows):
-    base, row = rows["none"], rows["drop5-flip1"]
+def test_drop_and_flip_completes_without_corruption(rows, short_run):
+    """Against the same run (seed 1) on a clean bus: the session's short run."""
+    row = rows["drop5-flip1"]
     assert row["outcome"] == "completed"
     assert row["corrupted_accepted"] == 0
     assert row["injected"] > 0 and row["rejected"] > 0
     assert row["time_to_safe_state_s"] is None
-    assert row["ape_percent"] <= 2 * max(base["ape_percent"], 0.05)
+    assert row["ape_percent"] <= 2 * max(mean_ape(short_run.result.report.to_json()) or 0.0, 0.05)
 
 
 @pytest.mark.parametrize(("plan", "fault", "bound"), [
@@ -56,10 +49,8 @@ def test_silence_and_babble_stop_in_time(rows, plan, fault, bound):
         assert row["since_last_host_command_s"] <= 0.1 + 0.02 + 1e-9
 
 
-def test_run_with_faults_option(short_network, tmp_path):
-    out = inpipe("run", "-q", "--network", str(short_network), "--faults", "host-silence",
-                 "--json", str(tmp_path / "r.json"))
-    report = json.loads((tmp_path / "r.json").read_text())
-    assert out.returncode == 3  # not completed: the firmware stopped safely
+def test_run_with_faults_option(cli_fault_run):
+    report = json.loads((cli_fault_run.folder / "r.json").read_text())
+    assert cli_fault_run.status == 3  # not completed: the firmware stopped safely
     assert report["outcome"] == "safe_stop"
     assert report["faults"]["final_fault"] == "HOST_TIMEOUT"
