@@ -32,7 +32,7 @@ def test_drop_and_flip_completes_without_corruption(rows, short_run):
     assert row["corrupted_accepted"] == 0
     assert row["injected"] > 0 and row["rejected"] > 0
     assert row["time_to_safe_state_s"] is None
-    assert row["ape_percent"] <= 2 * max(mean_ape(short_run.result.report.to_json()) or 0.0, 0.05)
+    assert row["ape_percent"] <= 2 * max(mean_ape(short_run.result.report) or 0.0, 0.05)
 
 
 @pytest.mark.parametrize(("plan", "fault", "bound"), [

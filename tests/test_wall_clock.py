@@ -15,7 +15,7 @@ from hil.cli import main
 from hil.runners.drivers import Deadlines, realtime_scheduling
 from hil.runners.wallclock import CommandTiming, run_wall
 from hil.scenario import Scenario
-from tests.helpers import TINY
+from tests.helpers import SHORT, TINY
 
 #: The firmware's control period: FW_MotorCommand's cycle time in the DBC.
 PERIOD_S = load_codec().info("FW_MotorCommand").cycle_time_s or 0.0
@@ -112,10 +112,11 @@ needs_realtime = pytest.mark.skipif(not _realtime_allowed(),
 @pytest.mark.slow
 @needs_realtime
 def test_wall_run_completes_without_sync(tmp_path):
-    """On the tiny network (about 5 s of real time): a command every period, the log in
-    time order from the run's start."""
+    """On the short network (about 13 s of real time: long enough steady windows that
+    one stall of a loaded machine does not decide the section means): a command every
+    period, the log in time order from the run's start."""
     log = tmp_path / "wall.log"
-    result = run_wall(Scenario(network=TINY, clock="wall"), log_path=log)
+    result = run_wall(Scenario(network=SHORT, clock="wall"), log_path=log)
     report = result.report.to_json()
     assert report["outcome"] == "completed"
     assert "SIM_Sync" not in report["bus"]["by_message"]
