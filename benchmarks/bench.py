@@ -74,6 +74,8 @@ def _per_frame_us(frames: list[Any], body: Callable[[Any], object], repeats: int
 
 
 def measure_run(repeats: int, workdir: Path) -> tuple[dict[str, float], Path]:
+    import filterpy.kalman  # noqa: F401  (imported at the first filter: not the run's cost)
+
     walls, sims, frames = [], [], 0
     log = workdir / "paper.log"
     for _ in range(repeats):
