@@ -163,21 +163,8 @@ class Firmware:
         self.acknowledged = Request.NONE
         self.plausibility = Plausibility(config.calibration, config.plausibility,
                                          config.max_speed_mm_s, period)
-        self._odometer = Encoder(self.codec.wrap_modulus("PLANT_Odometer", "OdometerCount"))
         self._driving = False  # the motor command last sent was DRIVE
-        self._shaft = Encoder(self.codec.wrap_modulus("PLANT_MotorEncoder", "ShaftCount"))
-        modulus = self.codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
-        self._sprockets = (Encoder(modulus), Encoder(modulus), Encoder(modulus))
-        self._state_code = {v: k for k, v in self.codec.choices("FW_Heartbeat", "State").items()}
-        self._fault_code = {v: k for k, v in self.codec.choices("FW_Heartbeat", "Fault").items()}
-        self._request_of = {k: Request(v) for k, v in
-                            self.codec.choices("HOST_Command", "Request").items()}
-        self._ack_code = {v: k for k, v in self.codec.choices("FW_Heartbeat",
-                                                              "AckRequest").items()}
-        self._every = {
-            name: max(1, round((self.codec.info(name).cycle_time_s or period) / period))
-            for name in ("FW_Heartbeat", "FW_Status")
-        }
+        self._init_from_dbc(period)
         self._handlers: dict[str, Callable[[Decoded], None]] = {
             "HOST_Command": self._on_host_command,
             "PLANT_MotorEncoder": self._on_motor_encoder,
@@ -207,6 +194,24 @@ class Firmware:
         self.on_accept: Callable[[can.Message], None] | None = None
         #: ... and with every frame meant for the firmware that a check refused.
         self.on_reject: Callable[[can.Message], None] | None = None
+
+    def _init_from_dbc(self, period: float) -> None:
+        """The encoders' wraps, the value tables and the send periods, from the DBC."""
+        codec = self.codec
+        self._odometer = Encoder(codec.wrap_modulus("PLANT_Odometer", "OdometerCount"))
+        self._shaft = Encoder(codec.wrap_modulus("PLANT_MotorEncoder", "ShaftCount"))
+        modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
+        self._sprockets = (Encoder(modulus), Encoder(modulus), Encoder(modulus))
+        self._state_code = {v: k for k, v in codec.choices("FW_Heartbeat", "State").items()}
+        self._fault_code = {v: k for k, v in codec.choices("FW_Heartbeat", "Fault").items()}
+        self._request_of = {k: Request(v) for k, v in
+                            codec.choices("HOST_Command", "Request").items()}
+        self._ack_code = {v: k for k, v in codec.choices("FW_Heartbeat",
+                                                         "AckRequest").items()}
+        self._every = {
+            name: max(1, round((codec.info(name).cycle_time_s or period) / period))
+            for name in ("FW_Heartbeat", "FW_Status")
+        }
 
     @property
     def fault_latched(self) -> bool:
@@ -398,6 +403,21 @@ class Firmware:
         if self.state is State.BOOT:
             self.state = State.IDLE
         self._apply_requests()
+        self._watchdogs(now)
+        if self.state is State.ARMED and self._in.host_target_mm_s != 0.0 and \
+                not self.calibrating(now):
+            self.state = State.RUNNING
+        self._ramp_reference(dt)
+        self._control(dt)
+        self._measure_track_speed(dt)
+        if self.estimator is not None:
+            self.estimate = self.estimator.step(now)
+        self._send_outputs()
+        self.steps += 1
+
+    def _watchdogs(self, now: float) -> None:
+        """Babbling, the physics checks and the host and sensor timeouts of this period."""
+        cfg = self.config
         if self.safety.end_period():
             self.latch_fault(Fault.BABBLING)
         direction = math.copysign(1.0, self._in.host_target_mm_s) \
@@ -410,10 +430,11 @@ class Firmware:
                 self.latch_fault(Fault.HOST_TIMEOUT)
             if now - self._in.shaft_time > cfg.sensor_timeout_s + _TIME_EPS_S:
                 self.latch_fault(Fault.SENSOR_TIMEOUT)
-        if self.state is State.ARMED and self._in.host_target_mm_s != 0.0 and \
-                not self.calibrating(now):
-            self.state = State.RUNNING
-        # speed reference
+
+    def _ramp_reference(self, dt: float) -> None:
+        """The speed reference towards the host's target (RUNNING) or to a stop, within
+        the ramp limits; a stop that reaches standstill ends in IDLE (or FAULT)."""
+        cfg = self.config
         if self.state is State.RUNNING:
             target = self._in.host_target_mm_s
             step = cfg.accel_limit_mm_s2 * dt
@@ -424,12 +445,6 @@ class Firmware:
         if self.state is State.STOPPING and abs(self.speed_ref_mm_s) < cfg.stopped_speed_mm_s:
             self.speed_ref_mm_s = 0.0
             self.state = State.FAULT if self.fault_latched else State.IDLE
-        self._control(dt)
-        self._measure_track_speed(dt)
-        if self.estimator is not None:
-            self.estimate = self.estimator.step(now)
-        self._send_outputs()
-        self.steps += 1
 
     def calibrating(self, now: float) -> bool:
         """In the standstill calibration hold after an ARM (``calibration_hold_s``, only

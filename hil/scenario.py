@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
 import can
 import numpy as np
@@ -16,13 +16,14 @@ from dbc import Codec, load_codec
 from firmware_model import Firmware
 from firmware_model.firmware import Counters, Fault, State
 from firmware_model.ports import BusPort
-from hil.analysis.estimation import EstimationCollector, estimator_config_for
+from hil.analysis.estimation import EstimationCollector
 from hil.analysis.recorder import Recorder, open_log
+from hil.analysis.reports import RunReport
 from hil.analysis.series import ReportCollector
 from hil.faults.plan import FaultPlan
 from hil.nodes import PlantNode
 from hil.overrides import apply_network_overrides
-from hil.wiring import control_period_s, firmware_config_from
+from hil.wiring import control_period_s, estimator_config_for, firmware_config_from
 from inpipe.errors import ConfigError
 from sim_plant import DIFFERENTIALS, PAPER_ROBOT, Plant, RobotParams, load_network
 from sim_plant.network import Network
@@ -78,11 +79,12 @@ class Scenario:
 
 @dataclass
 class RunResult:
-    report: dict[str, Any]
+    """A run's report and what it was computed from."""
+
+    report: RunReport
     collector: ReportCollector
     network: Network
     firmware: Firmware
-    extra: dict[str, Any] = field(default_factory=dict)
     #: The firmware's estimates against the truth, cycle by cycle (the plot's panels).
     estimation: EstimationCollector | None = None
 
@@ -135,7 +137,7 @@ def prepare_run(scenario: Scenario, codec: Codec | None, log_path: Path | None) 
         "SIM_Sync" if not wall else
         "PLANT_TrackEncoders" if scenario.robot_frames_only else "SIM_TruthSlip"))
     estimation = EstimationCollector(codec, "PLANT_MotorEncoder" if wall else "SIM_Sync")
-    recorder = Recorder([collector, estimation], log)
+    recorder = Recorder([collector, estimation], log, codec)
     return RunSetup(codec, network, params, plant, period, collector, estimation, recorder,
                     run_limits(scenario, plant, period))
 

@@ -3,6 +3,7 @@ own header, what a node listens on, a normal end of a node, scripts' --help."""
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import sys
 
@@ -12,21 +13,21 @@ import pytest
 from dbc import load_codec
 from hil.analysis.report import format_table
 from hil.buses import describe_bus
-from hil.runners.lockstep import run_lockstep
 from hil.runners.processes import ServeTimeouts, serve_firmware
 from hil.scenario import Scenario, make_firmware, prepare_run
-from tests.conftest import ROOT
 from tests.fakes import ListBus
+from tests.helpers import ROOT
 
 
-@pytest.fixture(scope="module")
-def short_report(short_network):
-    return run_lockstep(Scenario(network=short_network)).report
+@pytest.fixture
+def short_report(short_run):
+    return short_run.result.report
 
 
 def test_paper_traverse_time_only_for_the_paper_network(short_report):
     assert "60.04" not in format_table(short_report)
-    assert "the paper quotes 60.04 s" in format_table({**short_report, "scenario": "paper"})
+    paper = dataclasses.replace(short_report, scenario="paper")
+    assert "the paper quotes 60.04 s" in format_table(paper)
 
 
 def test_plant_table_has_its_own_header(short_report):

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from firmware_model.map_match import MapEventKind, MapMatchConfig, MapMatcher, fit_crossing
-from hil.analysis.estimation import pipe_map_for
 from hil.cli import main
 from hil.runners.lockstep import run_lockstep
 from hil.scenario import Scenario
+from hil.wiring import pipe_map_for
 from sim_plant import PAPER_ROBOT
 from sim_plant.network import Network, load_network
 from tests.conftest import DATA
@@ -145,7 +145,7 @@ def paper_no_odometer():
 
 
 def test_paper_traverse_is_map_matched_to_2_mm(paper_no_odometer):
-    est = paper_no_odometer.report["estimation"]
+    est = paper_no_odometer.report.to_json()["estimation"]
     assert abs(est["distance_error_mm"]) <= 2.0
     assert all(abs(e["error_mm"]) <= 2.0 for e in est["distance_error_after_exit_mm"])
     assert est["segment_correct_percent"] >= 99.0

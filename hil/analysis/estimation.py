@@ -17,59 +17,24 @@ use the cycles where the firmware flagged the track's estimate valid; a crossing
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import can
 import numpy as np
 
-from dbc import Codec
-from firmware_model.estimator import ESTIMATE_FRAMES, MAP_FRAMES, EstimatorConfig
-from firmware_model.map_match import MapSegment, PipeMap
-from hil.analysis.series import startup_end_index
-from inpipe.errors import ConfigError, FrameError
-from sim_plant.drivetrain import DIFFERENTIALS
+from dbc import Codec, Decoded
+from firmware_model.encoder import Encoder
+from firmware_model.estimator import ESTIMATE_FRAMES, MAP_FRAMES
+from hil.analysis.recorder import DecodingListener
+from hil.analysis.series import startup_end_index, track_totals
 from sim_plant.network import Network
 from sim_plant.params import TRACKS, RobotParams
 
 SLIP_THRESHOLD = 0.05
 REARM_THRESHOLD = 0.04
 MATCH_WINDOW_S = 1.0
-
-
-def pipe_map_for(network: Network, params: RobotParams) -> PipeMap:
-    """The network as the firmware's map: segment lengths and curvatures, the robot's
-    launch position (its centre L_R / 2 into the first segment, as the plant starts it)
-    and its contact length (over which the turn rate ramps at a joint)."""
-    return PipeMap(
-        segments=tuple(MapSegment(seg.name, seg.s_start_mm, seg.length_mm,
-                                  0.0 if seg.radius_mm is None else 1.0 / seg.radius_mm)
-                       for seg in network.segments),
-        start_mm=params.robot_length_mm / 2.0,
-        contact_length_mm=params.contact_length_mm)
-
-
-def estimator_config_for(params: RobotParams, network: Network, differential: str,
-                         map_matching: bool = True) -> EstimatorConfig:
-    """What the firmware is told: robot calibration, pipe radius, differential law and,
-    with ``map_matching``, the pipe map."""
-    weights = DIFFERENTIALS.get(differential)
-    if differential not in DIFFERENTIALS:
-        raise ConfigError(f"unknown differential {differential!r}")
-    return EstimatorConfig(
-        pipe_inner_radius_mm=network.pipe_inner_radius_mm,
-        sprocket_diameter_mm=params.sprocket_diameter_mm,
-        sprocket_encoder_cpr=params.sprocket_encoder_cpr,
-        shaft_encoder_cpr=params.shaft_encoder_cpr,
-        differential_ratio=params.differential_ratio,
-        differential_weights=weights if weights is not None else (1 / 3, 1 / 3, 1 / 3),
-        odometer_wheel_diameter_mm=params.odometer_wheel_diameter_mm,
-        odometer_encoder_cpr=params.odometer_encoder_cpr,
-        odometer_roll_deg=params.odometer_roll_deg,
-        gyro_noise_rad_s=params.gyro_noise_rad_s,
-        initial_gyro_bias_std_rad_s=max(params.gyro_bias_rad_s, 1e-5),
-        pipe_map=pipe_map_for(network, params) if map_matching else None,
-    )
 
 
 @dataclass
@@ -100,7 +65,7 @@ class EstimationSeries:
     map_events: list[dict[str, Any]] = field(default_factory=list)
 
 
-class EstimationCollector:
+class EstimationCollector(DecodingListener):
     """Frame sink: truth, encoder totals and the firmware's estimates per cycle."""
 
     def __init__(self, codec: Codec, cycle_frame: str = "SIM_Sync") -> None:
@@ -110,8 +75,8 @@ class EstimationCollector:
         self.cycle_frame = cycle_frame
         self.series = EstimationSeries()
         self.odometer_frames = 0
-        self._modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
-        self._raw: tuple[int, int, int] | None = None
+        modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
+        self._encoders = tuple(Encoder(modulus) for _ in range(3))
         self._totals = (0, 0, 0)
         self._position = math.nan
         self._slip = (math.nan, math.nan, math.nan)
@@ -122,43 +87,51 @@ class EstimationCollector:
         self._event_names = codec.choices("FW_MapEvent", "Event")
         self.map_frames = 0
 
-    def on_message_received(self, msg: can.Message) -> None:
-        try:
-            d = self.codec.decode(msg)
-        except FrameError:
+    def on_frame(self, msg: can.Message, d: Decoded | None) -> None:
+        if d is None:
             return
         s = d.signals
         if d.name == self.cycle_frame:
             self._time = float(s["SimTime"]) if d.name == "SIM_Sync" else msg.timestamp
             self._est = {}
-        if d.name == "PLANT_TrackEncoders":
-            raw = (int(s["CountA"]), int(s["CountB"]), int(s["CountC"]))
-            if self._raw is not None:
-                half = self._modulus // 2
-                a, b, c = (t + ((r - p + half) % self._modulus - half)
-                           for t, r, p in zip(self._totals, raw, self._raw, strict=True))
-                self._totals = (a, b, c)
-            self._raw = raw
-        elif d.name == "PLANT_Odometer":
-            self.odometer_frames += 1
-        elif d.name == "SIM_TruthBody":
-            self._position = float(s["Position"])
-            self._segment = int(s["Segment"])
-        elif d.name == "SIM_TruthSlip":
-            self._slip = (float(s["SlipA"]), float(s["SlipB"]), float(s["SlipC"]))
-        elif d.name == "SIM_Sync":
-            self._time = float(s["SimTime"])
-            self._est = {}
+        take = self._take.get(d.name)
+        if take is not None:
+            take(self, d)
         elif d.name in MAP_FRAMES:
-            self._est[d.name] = {k: float(v) for k, v in s.items()}
-            self.map_frames += 1
-            if d.name == "FW_MapEvent":
-                self._on_event(self._est[d.name])
+            self._map_frame(d)
         elif d.name in ESTIMATE_FRAMES:
             self._est[d.name] = {k: float(v) for k, v in s.items()}
             if all(name in self._est for name in ESTIMATE_FRAMES):
                 self._push()
                 self._est = {}
+
+    def _track_encoders(self, d: Decoded) -> None:
+        self._totals = track_totals(self._encoders, d.signals)
+
+    def _odometer(self, d: Decoded) -> None:
+        self.odometer_frames += 1
+
+    def _truth_body(self, d: Decoded) -> None:
+        self._position = float(d.signals["Position"])
+        self._segment = int(d.signals["Segment"])
+
+    def _truth_slip(self, d: Decoded) -> None:
+        s = d.signals
+        self._slip = (float(s["SlipA"]), float(s["SlipB"]), float(s["SlipC"]))
+
+    def _sync(self, d: Decoded) -> None:
+        self._time = float(d.signals["SimTime"])
+        self._est = {}
+
+    _take: ClassVar[dict[str, Callable[[EstimationCollector, Decoded], None]]] = {
+        "PLANT_TrackEncoders": _track_encoders, "PLANT_Odometer": _odometer,
+        "SIM_TruthBody": _truth_body, "SIM_TruthSlip": _truth_slip, "SIM_Sync": _sync}
+
+    def _map_frame(self, d: Decoded) -> None:
+        self._est[d.name] = {k: float(v) for k, v in d.signals.items()}
+        self.map_frames += 1
+        if d.name == "FW_MapEvent":
+            self._on_event(self._est[d.name])
 
     def _on_event(self, event: dict[str, float]) -> None:
         seq = int(event["EventSeq"])
@@ -266,6 +239,66 @@ def map_metrics(ser: EstimationSeries, network: Network | None,
     return out
 
 
+@dataclass
+class _SlipFigures:
+    """Per track: RMSE, largest error, valid share, detection latency; and over all
+    tracks the false alarms and the mean NEES."""
+
+    rmse: dict[str, float | None] = field(default_factory=dict)
+    max_err: dict[str, float | None] = field(default_factory=dict)
+    latency: dict[str, float | None] = field(default_factory=dict)
+    valid_fraction: dict[str, float] = field(default_factory=dict)
+    false_alarms: int = 0
+    nees: float = math.nan
+
+
+def _slip_figures(tt: np.ndarray, true: np.ndarray, est: np.ndarray, std: np.ndarray,
+                  valid: np.ndarray) -> _SlipFigures:
+    out = _SlipFigures()
+    err = est - true
+    nees_terms: list[np.ndarray] = []
+    for j, name in enumerate(TRACKS):
+        ok = valid[:, j]
+        out.valid_fraction[name] = round(float(ok.mean()), 4) if ok.size else 0.0
+        e = err[ok, j]
+        out.rmse[name] = _round(float(np.sqrt(np.mean(e * e)))) if e.size else None
+        out.max_err[name] = _round(float(np.max(np.abs(e)))) if e.size else None
+        if e.size:
+            nees_terms.append((e / np.maximum(std[ok, j], 1e-5)) ** 2)
+        true_cross = _rising(tt, np.abs(true[:, j]), np.ones_like(ok))
+        est_cross = _rising(tt, np.abs(est[:, j]), ok)
+        if true_cross:
+            after = [c for c in est_cross if c >= true_cross[0] - MATCH_WINDOW_S]
+            out.latency[name] = _round(after[0] - true_cross[0], 3) if after else None
+        else:
+            out.latency[name] = None
+        out.false_alarms += sum(
+            1 for c in est_cross
+            if not any(abs(c - tc) <= MATCH_WINDOW_S for tc in true_cross))
+    if nees_terms:
+        out.nees = float(np.mean(np.concatenate(nees_terms)))
+    return out
+
+
+def _without_truth(ser: EstimationSeries, odometer: bool, counts: np.ndarray,
+                   mm_per_count: float) -> dict[str, Any]:
+    """What the estimation section gives from the robot's frames alone."""
+    n = len(ser.time_s)
+    return {
+        "samples": n,
+        "odometer_wheel": odometer,
+        "estimated_distance_mm": round(float(ser.distance_mm[-1] - ser.distance_mm[0]), 2),
+        "final_distance_std_mm": round(float(ser.distance_std_mm[-1]), 2),
+        "final_speed_mm_s": round(float(ser.speed_mm_s[-1]), 3),
+        "naive_distance_mm": round(float((counts[-1] - counts[0]).mean() * mm_per_count),
+                                   2),
+        "slip_valid_fraction": {name: round(float(np.mean([v[j] for v in ser.valid])), 4)
+                                for j, name in enumerate(TRACKS)},
+        "needs_truth": ["slip_rmse", "slip_max_abs_error", "detection_latency_s",
+                        "false_alarms", "distance_error_percent", "nees_mean"],
+    }
+
+
 def estimation_metrics(collector: EstimationCollector, params: RobotParams,
                        target_mm_s: float, network: Network | None = None) -> dict[str, Any]:
     """The report's ``estimation`` section (definitions in the module docstring)."""
@@ -276,53 +309,16 @@ def estimation_metrics(collector: EstimationCollector, params: RobotParams,
         return {"samples": n, "odometer_wheel": odometer}
     t = np.asarray(ser.time_s)
     counts = np.asarray(ser.counts, dtype=float)
-    mm_per_count = math.pi * params.sprocket_diameter_mm / params.sprocket_encoder_cpr
+    mm_per_count = params.sprocket_mm_per_count
     if np.isnan(np.asarray(ser.true_position_mm)).all():  # no truth frames on the bus
-        return {
-            "samples": n,
-            "odometer_wheel": odometer,
-            "estimated_distance_mm": round(float(ser.distance_mm[-1] - ser.distance_mm[0]), 2),
-            "final_distance_std_mm": round(float(ser.distance_std_mm[-1]), 2),
-            "final_speed_mm_s": round(float(ser.speed_mm_s[-1]), 3),
-            "naive_distance_mm": round(float((counts[-1] - counts[0]).mean() * mm_per_count),
-                                       2),
-            "slip_valid_fraction": {name: round(float(np.mean([v[j] for v in ser.valid])), 4)
-                                    for j, name in enumerate(TRACKS)},
-            "needs_truth": ["slip_rmse", "slip_max_abs_error", "detection_latency_s",
-                            "false_alarms", "distance_error_percent", "nees_mean"],
-        }
+        return _without_truth(ser, odometer, counts, mm_per_count)
     start = startup_end_index(counts, t, mm_per_count, target_mm_s)
     true = np.asarray(ser.true_slip)[start:]
     est = np.asarray(ser.slip)[start:]
     std = np.asarray(ser.slip_std)[start:]
     valid = np.asarray(ser.valid, dtype=bool)[start:]
     tt = t[start:]
-    err = est - true
-    rmse: dict[str, float | None] = {}
-    max_err: dict[str, float | None] = {}
-    latency: dict[str, float | None] = {}
-    valid_fraction: dict[str, float] = {}
-    false_alarms = 0
-    nees_terms: list[np.ndarray] = []
-    for j, name in enumerate(TRACKS):
-        ok = valid[:, j]
-        valid_fraction[name] = round(float(ok.mean()), 4) if ok.size else 0.0
-        e = err[ok, j]
-        rmse[name] = _round(float(np.sqrt(np.mean(e * e)))) if e.size else None
-        max_err[name] = _round(float(np.max(np.abs(e)))) if e.size else None
-        if e.size:
-            nees_terms.append((e / np.maximum(std[ok, j], 1e-5)) ** 2)
-        true_cross = _rising(tt, np.abs(true[:, j]), np.ones_like(ok))
-        est_cross = _rising(tt, np.abs(est[:, j]), ok)
-        if true_cross:
-            after = [c for c in est_cross if c >= true_cross[0] - MATCH_WINDOW_S]
-            latency[name] = _round(after[0] - true_cross[0], 3) if after else None
-        else:
-            latency[name] = None
-        false_alarms += sum(
-            1 for c in est_cross
-            if not any(abs(c - tc) <= MATCH_WINDOW_S for tc in true_cross))
-    nees = float(np.mean(np.concatenate(nees_terms))) if nees_terms else math.nan
+    slips = _slip_figures(tt, true, est, std, valid)
     pos = np.asarray(ser.true_position_mm)
     true_distance = float(pos[-1] - pos[0])
     naive = float((counts[-1] - counts[0]).mean() * mm_per_count)
@@ -331,13 +327,13 @@ def estimation_metrics(collector: EstimationCollector, params: RobotParams,
     return {
         "samples": n,
         "odometer_wheel": odometer,
-        "slip_rmse": rmse,
-        "slip_max_abs_error": max_err,
-        "slip_valid_fraction": valid_fraction,
+        "slip_rmse": slips.rmse,
+        "slip_max_abs_error": slips.max_err,
+        "slip_valid_fraction": slips.valid_fraction,
         "common_mode_observable_fraction": round(float(common.mean()), 4)
         if common.size else 0.0,
-        "detection_latency_s": latency,
-        "false_alarms": false_alarms,
+        "detection_latency_s": slips.latency,
+        "false_alarms": slips.false_alarms,
         "max_true_abs_slip": {name: _round(float(np.max(np.abs(true[:, j]))))
                               for j, name in enumerate(TRACKS)} if true.size else {},
         "true_distance_mm": round(true_distance, 2),
@@ -350,7 +346,7 @@ def estimation_metrics(collector: EstimationCollector, params: RobotParams,
         "naive_distance_mm": round(naive, 2),
         "naive_distance_error_percent": _round((naive - true_distance) / true_distance
                                                * 100.0, 4) if true_distance else None,
-        "nees_mean": _round(nees, 3),
+        "nees_mean": _round(slips.nees, 3),
         "nees_note": "mean over valid samples and tracks of ((est - true) / std)^2; "
                      "1 for a consistent filter",
     }
@@ -361,11 +357,11 @@ CAMPAIGN_COLUMNS = ("estimator_distance_error_percent", "slip_rmse_max", "false_
                     "nees_mean")
 
 
-def campaign_columns(report: dict[str, Any]) -> dict[str, Any]:
-    """The estimator's figures for a campaign row: its distance error (not the sprocket
-    odometry's), the worst track's slip RMSE over its valid cycles (null when no track
-    was ever valid), false alarms and mean NEES."""
-    est = report.get("estimation") or {}
+def campaign_columns(est: Mapping[str, Any]) -> dict[str, Any]:
+    """The estimator's figures for a campaign row, from a report's ``estimation``
+    section: its distance error (not the sprocket odometry's), the worst track's slip
+    RMSE over its valid cycles (null when no track was ever valid), false alarms and
+    mean NEES."""
     rmse = [v for v in (est.get("slip_rmse") or {}).values() if v is not None]
     return {
         "estimator_distance_error_percent": est.get("distance_error_percent"),
@@ -380,9 +376,8 @@ def _num(value: float | None, spec: str) -> str:
     return "-" if value is None else format(value, spec)
 
 
-def format_estimation(report: dict[str, Any]) -> str:
-    """One block of text for the run's ``estimation`` section."""
-    est = report.get("estimation") or {}
+def format_estimation(est: Mapping[str, Any]) -> str:
+    """One block of text for a run's ``estimation`` section."""
     if "needs_truth" in est:
         return (f"estimation (no truth on the bus): estimated distance "
                 f"{est['estimated_distance_mm']:.1f} mm (naive odometry "

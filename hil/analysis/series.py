@@ -6,13 +6,27 @@ motor current; and the start-up rule (when the robot first runs at its commanded
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import can
 import numpy as np
 
-from dbc import Codec, frame_bits_worst_case
-from inpipe.errors import FrameError
+from dbc import Codec, Decoded, frame_bits_worst_case
+from dbc.codec import Value
+from firmware_model.encoder import Encoder
+from hil.analysis.recorder import DecodingListener
+
+Signals = Mapping[str, Value]
+
+
+def track_totals(encoders: tuple[Encoder, ...], signals: Mapping[str, Value]
+                 ) -> tuple[int, int, int]:
+    """The sprocket encoders' running totals [counts] after a PLANT_TrackEncoders frame."""
+    a, b, c = (enc.update(int(signals[name])) for enc, name in
+               zip(encoders, ("CountA", "CountB", "CountC"), strict=True))
+    return a, b, c
 
 
 @dataclass
@@ -34,23 +48,22 @@ class Series:
 SAMPLE_FRAMES = ("SIM_Sync", "SIM_TruthSlip", "PLANT_TrackEncoders")
 
 
-class ReportCollector:
+class ReportCollector(DecodingListener):
     """A frame sink: decodes what it is given and keeps the per-cycle series."""
 
-    def __init__(self, codec: Codec, bitrate: int = 500_000,
+    def __init__(self, codec: Codec,
                  sample_on: str = "SIM_Sync") -> None:
         if sample_on not in SAMPLE_FRAMES:
             raise ValueError(f"sample_on must be one of {SAMPLE_FRAMES}")
         self.codec = codec
-        self.bitrate = bitrate
         self.sample_on = sample_on
         self.series = Series()
         self.frames = 0
         self.bits = 0
         self.undecodable = 0
         self.by_name: dict[str, int] = {}
-        self._modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
-        self._raw: tuple[int, int, int] | None = None
+        modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
+        self._encoders = tuple(Encoder(modulus) for _ in range(3))
         self._totals = (0, 0, 0)
         self._truth: tuple[float, float] | None = None
         self._slip = (0.0, 0.0, 0.0)
@@ -61,43 +74,51 @@ class ReportCollector:
         #: Mode = 1): the cycle it entered RUNNING. None: it never drove.
         self.drive_start_s: float | None = None
 
-    def on_message_received(self, msg: can.Message) -> None:
+    def on_frame(self, msg: can.Message, d: Decoded | None) -> None:
         self.frames += 1
         self.bits += frame_bits_worst_case(len(msg.data))
-        try:
-            d = self.codec.decode(msg)
-        except FrameError:
+        if d is None:
             self.undecodable += 1
             return
         self.by_name[d.name] = self.by_name.get(d.name, 0) + 1
-        s = d.signals
-        if d.name == "PLANT_TrackEncoders":
-            raw = (int(s["CountA"]), int(s["CountB"]), int(s["CountC"]))
-            if self._raw is not None:
-                half = self._modulus // 2
-                self._totals = tuple(  # type: ignore[assignment]
-                    t + ((r - p + half) % self._modulus - half)
-                    for t, r, p in zip(self._totals, raw, self._raw, strict=True))
-            else:
-                self._totals = raw
-            self._raw = raw
-        elif d.name == "SIM_TruthBody":
-            self._truth = (float(s["Position"]), float(s["Speed"]))
-        elif d.name == "SIM_TruthSlip":
-            self._slip = (float(s["SlipA"]), float(s["SlipB"]), float(s["SlipC"]))
-        elif d.name == "PLANT_Springs":
-            self._springs = (float(s["CompressionA"]), float(s["CompressionB"]),
-                             float(s["CompressionC"]))
-        elif d.name == "PLANT_MotorEncoder":
-            self._current_a = float(s["MotorCurrent"])
-        elif d.name == "FW_MotorCommand":
-            if self.drive_start_s is None and int(s["Mode"]) == 1:
-                self.drive_start_s = self._sync_time_s if self.sample_on == "SIM_Sync" \
-                    else msg.timestamp
-        elif d.name == "SIM_Sync":
-            self._sync_time_s = float(s["SimTime"])
-        if d.name != self.sample_on:
-            return
+        take = self._take.get(d.name)
+        if take is not None:
+            take(self, msg, d.signals)
+        if d.name == self.sample_on:
+            self._sample(msg, d)
+
+    def _track_encoders(self, msg: can.Message, s: Signals) -> None:
+        self._totals = track_totals(self._encoders, s)
+
+    def _truth_body(self, msg: can.Message, s: Signals) -> None:
+        self._truth = (float(s["Position"]), float(s["Speed"]))
+
+    def _truth_slip(self, msg: can.Message, s: Signals) -> None:
+        self._slip = (float(s["SlipA"]), float(s["SlipB"]), float(s["SlipC"]))
+
+    def _springs_frame(self, msg: can.Message, s: Signals) -> None:
+        self._springs = (float(s["CompressionA"]), float(s["CompressionB"]),
+                         float(s["CompressionC"]))
+
+    def _motor_encoder(self, msg: can.Message, s: Signals) -> None:
+        self._current_a = float(s["MotorCurrent"])
+
+    def _motor_command(self, msg: can.Message, s: Signals) -> None:
+        if self.drive_start_s is None and int(s["Mode"]) == 1:
+            self.drive_start_s = self._sync_time_s if self.sample_on == "SIM_Sync" \
+                else msg.timestamp
+
+    def _sync(self, msg: can.Message, s: Signals) -> None:
+        self._sync_time_s = float(s["SimTime"])
+
+    _take: ClassVar[dict[str, Callable[[ReportCollector, can.Message, Signals], None]]] = {
+        "PLANT_TrackEncoders": _track_encoders, "SIM_TruthBody": _truth_body,
+        "SIM_TruthSlip": _truth_slip, "PLANT_Springs": _springs_frame,
+        "PLANT_MotorEncoder": _motor_encoder, "FW_MotorCommand": _motor_command,
+        "SIM_Sync": _sync}
+
+    def _sample(self, msg: can.Message, d: Decoded) -> None:
+        """The cycle's closing frame: one row of the series."""
         truth = self._truth
         if truth is None:
             if self.sample_on != "PLANT_TrackEncoders":
@@ -105,7 +126,8 @@ class ReportCollector:
             # the robot's frames only: no position, speed or slip
             truth, self._slip = (math.nan, math.nan), (math.nan, math.nan, math.nan)
         ser = self.series
-        ser.time_s.append(float(s["SimTime"]) if d.name == "SIM_Sync" else msg.timestamp)
+        ser.time_s.append(float(d.signals["SimTime"]) if d.name == "SIM_Sync"
+                          else msg.timestamp)
         ser.position_mm.append(truth[0])
         ser.speed_mm_s.append(truth[1])
         ser.counts.append(self._totals)

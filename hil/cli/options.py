@@ -7,6 +7,8 @@ import argparse
 import dataclasses
 import json
 import math
+import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -111,8 +113,9 @@ def add_bus_options(parser: argparse.ArgumentParser) -> None:
                         help="python-can interface (default virtual)")
     parser.add_argument("--channel", default=None,
                         help="python-can channel (default: a fresh virtual channel)")
-    parser.add_argument("--bitrate", type=bitrate, default=500_000,
-                        help="bit rate in bit/s, for interfaces that set it (default 500000)")
+    parser.add_argument("--bitrate", type=bitrate, default=None,
+                        help="bit rate in bit/s, for interfaces that set it (default: the "
+                             "DBC's Baudrate)")
 
 
 def output_path(text: str) -> Path:
@@ -209,3 +212,9 @@ def check_outputs(args: argparse.Namespace) -> None:
         log_format(args.log)
     if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
         raise ConfigError(f"{plot}: plot suffix must be .png, .svg or .pdf")
+
+
+def say_stderr(prog: str) -> Callable[[str], None]:
+    def say(text: str) -> None:
+        print(f"{prog}: {text}", file=sys.stderr, flush=True)
+    return say

@@ -24,6 +24,7 @@ from hil.cli.options import (
     node_bus_kwargs,
     output_path,
     positive_seconds,
+    say_stderr,
     scenario_from_args,
     write_json_atomic,
 )
@@ -97,15 +98,16 @@ def _do_plant(args: argparse.Namespace) -> int:
                                timeouts=PlantTimeouts(args.firmware_timeout,
                                                       args.host_timeout),
                                realtime=args.realtime,
-                               progress=None if args.quiet else progress)
+                               progress=None if args.quiet else progress,
+                               say=say_stderr("inpipe plant"))
     finally:
         bus.shutdown()
     print(format_table(report, "inpipe plant"))
-    if report.get("realtime", {}).get("clock") == "wall":
+    if (report.realtime or {}).get("clock") == "wall":
         print(format_realtime(report))
     if args.json is not None:
-        write_json_atomic(args.json, report)
-    if "error" in report:
-        print(f"inpipe plant: error: {report['error']}", file=sys.stderr)
+        write_json_atomic(args.json, report.to_json())
+    if report.error is not None:
+        print(f"inpipe plant: error: {report.error}", file=sys.stderr)
         return 1
-    return 0 if report["outcome"] == "completed" else 3
+    return 0 if report.completed else 3

@@ -29,8 +29,8 @@ Ends and exit statuses:
 
 from __future__ import annotations
 
+import logging
 import statistics
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -43,6 +43,7 @@ from dbc import Codec
 from firmware_model import Firmware
 from firmware_model.firmware import Fault
 from hil.analysis.report import build_report
+from hil.analysis.reports import RunReport
 from hil.nodes import HostNode
 from hil.runners.drivers import LockstepDriver, MonotonicClock, SyncConfig
 from hil.runners.safestop import CycleEnd, FirmwareWatch, safety_figures
@@ -58,11 +59,7 @@ from sim_plant import DriveInput
 
 Say = Callable[[str], None]
 
-def say_stderr(prog: str) -> Say:
-    def say(text: str) -> None:
-        print(f"{prog}: {text}", file=sys.stderr, flush=True)
-    return say
-
+_log = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class PlantTimeouts:
@@ -114,9 +111,9 @@ class _Pacer:
 def run_plant(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = None,
               codec: Codec | None = None, timeouts: PlantTimeouts = PlantTimeouts(),
               realtime: bool = False, progress: Progress | None = None,
-              say: Say | None = None) -> dict[str, Any]:
+              say: Say | None = None) -> RunReport:
     """The plant node of a multi-process run on ``bus``; returns the report."""
-    say = say or say_stderr("inpipe plant")
+    say = say or _log.warning
     setup = prepare_run(scenario, codec, log_path)
     watch = FirmwareWatch(setup.codec)
     setup.recorder.sinks.append(watch)
@@ -157,13 +154,9 @@ def run_plant(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = No
     setup.recorder.close()
     wall = time.perf_counter() - wall0
     firmware: FirmwareOutcome = watch
-    report = build_report(scenario, setup, outcome, watch.first_command_s, firmware, wall)
-    report["safety"] = safety_figures(ends)
-    if error is not None:
-        report["error"] = error
-    if pacer is not None:
-        report["realtime"] = pacer.summary()
-    return report
+    return build_report(scenario, setup, outcome, watch.first_command_s, firmware, wall,
+                        safety=safety_figures(ends), error=error,
+                        realtime=None if pacer is None else pacer.summary())
 
 
 @dataclass(frozen=True)
@@ -182,7 +175,7 @@ def serve_firmware(firmware: Firmware, bus: can.BusABC, *,
                    timeouts: ServeTimeouts = ServeTimeouts(),
                    say: Say | None = None) -> int:
     """Serve the firmware on ``bus`` until SIM_Sync stops; returns the exit status."""
-    say = say or say_stderr("inpipe firmware")
+    say = say or _log.warning
     clock = MonotonicClock()
     driver = LockstepDriver(firmware, bus, sync=SyncConfig(timeout_s=timeouts.idle_s),
                             watch_clock=clock)
@@ -213,7 +206,7 @@ def serve_firmware(firmware: Firmware, bus: can.BusABC, *,
 def serve_host(host: HostNode, bus: can.BusABC, *, timeouts: ServeTimeouts = ServeTimeouts(),
                say: Say | None = None) -> int:
     """Serve the host on ``bus`` until SIM_Sync stops; returns the exit status."""
-    say = say or say_stderr("inpipe host")
+    say = say or _log.warning
     sync_id = host.codec.info("SIM_Sync").frame_id
     started = time.monotonic()
     last: float | None = None

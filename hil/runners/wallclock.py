@@ -34,6 +34,7 @@ from firmware_model import Firmware
 from firmware_model.firmware import Fault
 from firmware_model.ports import BusPort, Clock
 from hil.analysis.report import build_report
+from hil.analysis.reports import RunReport
 from hil.buses import fresh_virtual_channel, open_node_bus, own_ids
 from hil.faults.plan import FaultPlan
 from hil.nodes import HostNode, PlantNode
@@ -265,6 +266,21 @@ def realtime_report(plant: FreeRunningPlant, nodes: dict[str, dict[str, Any]],
     }
 
 
+def _run_threads(threads: list[_Node], done: threading.Event) -> None:
+    """Start the nodes (the plant last in the list); when the plant's loop ends, stop the
+    others; re-raise the first node's error."""
+    with switch_interval(SWITCH_INTERVAL_S):
+        for t in threads:
+            t.start()
+        threads[-1].join()
+        done.set()
+        for t in threads[:-1]:
+            t.join(timeout=10.0)
+    for t in threads:
+        if t.error is not None:
+            raise t.error
+
+
 def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec | None = None,
              progress: Progress | None = None, realtime: bool = True) -> RunResult:
     """Run ``scenario`` with the three nodes free-running on the wall clock, each on its
@@ -302,31 +318,25 @@ def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec |
             _Node("plant", lambda: free.run(ends, safe_stopped, max_cycles, stop=done.is_set),
                   realtime),
         ]
-        with switch_interval(SWITCH_INTERVAL_S):
-            for t in threads:
-                t.start()
-            threads[2].join()
-            done.set()
-            for t in threads[:2]:
-                t.join(timeout=10.0)
+        _run_threads(threads, done)
+    except BaseException:
+        setup.recorder.abort()
+        raise
     finally:
         done.set()
         for bus in buses:
             bus.shutdown()
-        setup.recorder.close()
-    for t in threads:
-        if t.error is not None:
-            raise t.error
+    setup.recorder.close()
     wall = time.perf_counter() - wall0
     outcome = str(threads[2].result)
-    report = build_report(scenario, setup, outcome, host.first_command_s, firmware, wall)
-    report["safety"] = safety_figures(ends)
     host_stats = threads[1].result
     loops = {"firmware_loop": driver.summary()}
     if isinstance(host_stats, PeriodStats):
         loops["host_loop"] = host_stats.summary()
-    report["realtime"] = realtime_report(free, loops, [t.scheduling for t in threads],
-                                         setup.collector.by_name.get("SIM_Sync", 0))
+    timing = realtime_report(free, loops, [t.scheduling for t in threads],
+                             setup.collector.by_name.get("SIM_Sync", 0))
+    report = build_report(scenario, setup, outcome, host.first_command_s, firmware, wall,
+                          safety=safety_figures(ends), realtime=timing)
     return RunResult(report, setup.collector, setup.network, firmware)
 
 
@@ -405,7 +415,7 @@ def serve_host_wall(host: HostNode, bus: BusPort, *, start_s: float, idle_s: flo
 
 def run_plant_wall(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = None,
                    codec: Codec | None = None, firmware_timeout_s: float = 2.0,
-                   progress: Progress | None = None, realtime: bool = True) -> dict[str, Any]:
+                   progress: Progress | None = None, realtime: bool = True) -> RunReport:
     """The free-running plant node of a multi-process run; returns the report. With no
     valid motor command for ``firmware_timeout_s`` the run ends ``failed`` (the power
     stage braked 100 ms after the last one)."""
@@ -423,14 +433,15 @@ def run_plant_wall(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None
                                 power_stage_timeout_s=setup.params.power_stage_timeout_s)
         outcome = free.run(CycleEnd(plant, travel, progress), watch.safe_stopped, max_cycles,
                            silence_s=firmware_timeout_s)
-    finally:
-        setup.recorder.close()
+    except BaseException:
+        setup.recorder.abort()
+        raise
+    setup.recorder.close()
     wall = time.perf_counter() - wall0
-    report = build_report(scenario, setup, outcome, watch.first_command_s, watch, wall)
-    if outcome == "failed":
-        report["error"] = (f"no valid FW_MotorCommand for {firmware_timeout_s:g} s (the "
-                           "power stage braked 100 ms after the last one); ended the run")
-    report["realtime"] = realtime_report(free, {}, [sched],
-                                         setup.collector.by_name.get("SIM_Sync", 0))
-    report["realtime"]["t0_monotonic_s"] = round(free.t0, 6)
-    return report
+    error = None if outcome != "failed" else (
+        f"no valid FW_MotorCommand for {firmware_timeout_s:g} s (the power stage braked "
+        "100 ms after the last one); ended the run")
+    timing = realtime_report(free, {}, [sched], setup.collector.by_name.get("SIM_Sync", 0))
+    timing["t0_monotonic_s"] = round(free.t0, 6)
+    return build_report(scenario, setup, outcome, watch.first_command_s, watch, wall,
+                        error=error, realtime=timing)
