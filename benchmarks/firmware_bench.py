@@ -35,8 +35,7 @@ import can
 from dbc import load_codec
 from firmware_model import Firmware, State
 from firmware_model.estimator import ESTIMATE_FRAMES, MAP_FRAMES
-from hil.analysis.estimation import estimator_config_for
-from hil.wiring import firmware_config_from
+from hil.wiring import estimator_config_for, firmware_config_from
 from sim_plant import PAPER_ROBOT
 from sim_plant.network import load_network
 
@@ -108,8 +107,8 @@ def replay_costs(repeats: int = 1) -> dict[str, float]:
         est = _Timer(fw.estimator.step)
         plaus = _Timer(fw.plausibility.step)
         send = _Timer(fw._send_outputs)
-        fw.estimator.step = est  # type: ignore[method-assign]
-        fw.plausibility.step = plaus  # type: ignore[method-assign]
+        fw.estimator.step = est  # type: ignore[method-assign,assignment]
+        fw.plausibility.step = plaus  # type: ignore[method-assign,assignment]
         fw._send_outputs = send  # type: ignore[method-assign]
         replayed: list[bytes] = []
         now, handled = 0.0, 0.0

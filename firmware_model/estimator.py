@@ -420,7 +420,6 @@ class SlipEstimator:
         h.fill(0.0)
         groups = self._groups
         groups.clear()
-        tracks = m.track_speed_mm_s
         moving = not m.standstill
         n = 0
         if not moving:  # ZUPT: v = 0 instead of the (all zero) encoder speeds
@@ -428,8 +427,36 @@ class SlipEstimator:
             z[n], hx[n], var[n] = 0.0, v, self._zupt_var
             groups.append(("zupt", n, 1))
             n += 1
-        # the three tracks' rows (the shaft's is their weighted sum): in place when all
-        # three measured, else in a side buffer from which the measured ones are copied
+        n = self._encoder_rows(n, m, xl)
+        if m.gyro_yz_rad_s is not None:
+            h[n, _V], h[n, _C2], h[n, _BY] = -c2, -v, 1.0
+            h[n + 1, _V], h[n + 1, _C1], h[n + 1, _BZ] = c1, v, 1.0
+            z[n], z[n + 1] = m.gyro_yz_rad_s
+            hx[n], hx[n + 1] = -v * c2 + xl[_BY], v * c1 + xl[_BZ]
+            var[n] = var[n + 1] = self._gyro_var
+            groups.append(("gyro", n, 2))
+            n += 2
+        if m.map_curvature is not None:
+            n = self._map_rows(n, m.map_curvature, c1, c2)
+        if m.odometer_speed_mm_s is not None and moving:
+            u1, u2 = self._odo_unit
+            k = 1.0 - r * (c1 * u1 + c2 * u2)
+            h[n, _V], h[n, _C1], h[n, _C2] = k, -r * u1 * v, -r * u2 * v
+            z[n], hx[n] = m.odometer_speed_mm_s, k * v
+            var[n] = self._span_noise(self._odometer_mm, m.odometer_periods)
+            groups.append(("odometer", n, 1))
+            n += 1
+        return n
+
+    def _encoder_rows(self, n: int, m: Measurements, xl: list[float]) -> int:
+        """The sprocket encoders' rows and the input shaft's (their weighted sum) from row
+        ``n`` on; the three track rows are written in place when all three were
+        measured, else into a side buffer from which the measured ones are copied."""
+        v, c1, c2 = xl[_V], xl[_C1], xl[_C2]
+        r = self.config.pipe_inner_radius_mm
+        h, z, hx, var, groups = self._hbuf, self._zbuf, self._hxbuf, self._rbuf, self._groups
+        tracks = m.track_speed_mm_s
+        moving = not m.standstill
         every = moving and tracks is not None and None not in tracks
         track_rows = h[n:n + 3] if every else self._track_rows
         pred = [0.0, 0.0, 0.0]
@@ -445,7 +472,7 @@ class SlipEstimator:
             pred[j] = k * v * g
         track_pred = self._track_pred
         track_pred[:] = pred
-        if every:
+        if every and tracks is not None:
             periods = m.track_periods
             z[n:n + 3] = tracks
             hx[n:n + 3] = pred
@@ -468,24 +495,6 @@ class SlipEstimator:
             z[n], hx[n] = m.shaft_speed_mm_s, float(self._weights @ track_pred)
             var[n] = self._span_noise(self._shaft_mm, m.shaft_periods)
             groups.append(("shaft", n, 1))
-            n += 1
-        if m.gyro_yz_rad_s is not None:
-            h[n, _V], h[n, _C2], h[n, _BY] = -c2, -v, 1.0
-            h[n + 1, _V], h[n + 1, _C1], h[n + 1, _BZ] = c1, v, 1.0
-            z[n], z[n + 1] = m.gyro_yz_rad_s
-            hx[n], hx[n + 1] = -v * c2 + xl[_BY], v * c1 + xl[_BZ]
-            var[n] = var[n + 1] = self._gyro_var
-            groups.append(("gyro", n, 2))
-            n += 2
-        if m.map_curvature is not None:
-            n = self._map_rows(n, m.map_curvature, c1, c2)
-        if m.odometer_speed_mm_s is not None and moving:
-            u1, u2 = self._odo_unit
-            k = 1.0 - r * (c1 * u1 + c2 * u2)
-            h[n, _V], h[n, _C1], h[n, _C2] = k, -r * u1 * v, -r * u2 * v
-            z[n], hx[n] = m.odometer_speed_mm_s, k * v
-            var[n] = self._span_noise(self._odometer_mm, m.odometer_periods)
-            groups.append(("odometer", n, 1))
             n += 1
         return n
 
