@@ -86,6 +86,11 @@ class Background:
         job = self._jobs.get(name)
         return fn(*args) if job is None else job.get()
 
+    def wait_all(self) -> None:
+        """Wait until every submitted job has finished (the worker then idles)."""
+        for job in self._jobs.values():
+            job.wait()
+
     def close(self) -> None:
         """End the worker (jobs not collected are dropped)."""
         if self._pool is not None:

@@ -191,6 +191,13 @@ def pytest_sessionfinish(session: pytest.Session) -> None:
     _BACKGROUND.close()
 
 
+@pytest.fixture
+def quiet_background() -> None:
+    """For the real-time tests: wait until the background runs are over, so that the
+    wall-clock nodes do not share the machine's cores with them."""
+    _BACKGROUND.wait_all()
+
+
 def _background(fixture: str) -> list[Any]:
     return [_BACKGROUND.result(name, fn, *args) for name, fn, args in BACKGROUND_JOBS[fixture]]
 

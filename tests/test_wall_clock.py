@@ -111,7 +111,7 @@ needs_realtime = pytest.mark.skipif(not _realtime_allowed(),
 
 @pytest.mark.slow
 @needs_realtime
-def test_wall_run_completes_without_sync(tmp_path):
+def test_wall_run_completes_without_sync(tmp_path, quiet_background):
     """On the short network (about 13 s of real time: long enough steady windows that
     one stall of a loaded machine does not decide the section means): a command every
     period, the log in time order from the run's start."""
@@ -138,7 +138,7 @@ def test_wall_run_completes_without_sync(tmp_path):
 
 @pytest.mark.slow
 @needs_realtime
-def test_robot_frames_only():
+def test_robot_frames_only(quiet_background):
     result = run_wall(Scenario(network=TINY, clock="wall", robot_frames_only=True))
     report = result.report.to_json()
     assert report["outcome"] == "completed"
