@@ -12,6 +12,12 @@ Things this module relies on (measured, see ``can-on-this-machine.md``):
   guest produces -- a boot marker, the command's stdout/stderr and its exit status -- is
   written to files in the ``--rwdir`` output directory and read back on the host.
 * The guest root filesystem is read-only apart from overlay folders and ``--rwdir``.
+* The 9p root is slow for Python: every file lookup is a round trip through the emulated
+  virtio device, and an interpreter start makes hundreds (``python -c pass`` took 15 s
+  in a guest on a loaded host; ``import numpy`` 18-51 s). With ``--pack`` (``.ci/socketcan``
+  packs the checkout, the virtual environment and the standard library) each folder is
+  packed on the host into an ext4 image, attached over virtio-blk and mounted read-only
+  at the same path in the guest, so lookups and reads stay in the guest's own page cache.
 
 Usage as a script (used by ``.ci/socketcan``)::
 
@@ -55,6 +61,8 @@ __all__ = [
     "find_kernel",
     "find_vng",
     "main",
+    "pack_folders",
+    "python_folders",
     "run_in_vm",
 ]
 
@@ -85,6 +93,10 @@ DEFAULT_MEMORY = "2G"
 #: seconds when the host is busy, and a node that falls behind by more than its buffer
 #: loses frames. 8 MiB holds about 11,000, a minute of this project's bus traffic.
 GUEST_RMEM_BYTES = 8 * 1024 * 1024
+#: Guest-side record of which packed folders were mounted (one line each).
+IMAGES_FILE = "guest-images.txt"
+#: Folders never copied into an image (caches the guest does not read).
+_PACK_SKIP = frozenset({".git", ".mypy_cache", ".ruff_cache", ".pytest_cache", ".hypothesis"})
 _KILL_GRACE_S = 5.0
 _POLL_S = 0.25
 
@@ -115,6 +127,9 @@ class VmResult:
     stderr_path: Path
     console_log_path: Path
     command: tuple[str, ...]
+    #: Folders packed into images for the guest, and the seconds the packing took.
+    packed: tuple[Path, ...] = ()
+    pack_time_s: float | None = None
 
     @property
     def ok(self) -> bool:
@@ -171,6 +186,78 @@ def find_vng() -> Path:
     )
 
 
+def python_folders(python: Path, cwd: Path) -> list[Path]:
+    """The folders a guest run of *python* in *cwd* reads its code from: *cwd* (the
+    checkout), the virtual environment (``sys.prefix``) and the standard library,
+    without the ones inside another."""
+    done = subprocess.run(
+        [str(python), "-c", "import sys, sysconfig; print(sys.prefix); "
+         "print(sysconfig.get_path('stdlib'))"],
+        capture_output=True, text=True, timeout=60, check=False)
+    if done.returncode != 0:
+        raise VmError(f"cannot ask {python} for its folders: {done.stderr.strip()}")
+    found = [cwd.resolve(), *(Path(line).resolve() for line in done.stdout.split())]
+    return _outermost(found)
+
+
+def _outermost(folders: Sequence[Path]) -> list[Path]:
+    kept: list[Path] = []
+    for folder in sorted(set(folders), key=lambda p: len(p.parts)):
+        if not any(folder.is_relative_to(k) for k in kept):
+            kept.append(folder)
+    return kept
+
+
+def _tree_size(folder: Path) -> tuple[int, int]:
+    """Bytes (whole 4 KiB blocks) and inodes an ext4 copy of *folder* needs."""
+    blocks = inodes = 0
+    for top, dirs, files in os.walk(folder):
+        dirs[:] = [d for d in dirs if d not in _PACK_SKIP]
+        inodes += 1 + len(files)
+        blocks += 1
+        for name in files:
+            with contextlib.suppress(OSError):
+                blocks += -(-os.lstat(os.path.join(top, name)).st_size // 4096)
+    return blocks * 4096, inodes
+
+
+def pack_folders(folders: Sequence[Path], image_dir: Path) -> list[tuple[Path, Path]]:
+    """An ext4 image of each folder in *image_dir* (``mke2fs -d``: contents, modes and
+    times, so ``.pyc`` files stay valid); returns (image, folder) pairs. The caches of
+    :data:`_PACK_SKIP` are left out through a hard-linked copy when there are any."""
+    mkfs = shutil.which("mke2fs") or shutil.which("mkfs.ext4")
+    if mkfs is None:
+        raise VmError("mke2fs not found (apt-get install e2fsprogs)")
+    images: list[tuple[Path, Path]] = []
+    for index, folder in enumerate(folders):
+        source = folder
+        if any((folder / skip).exists() for skip in _PACK_SKIP):
+            source = image_dir / f"tree{index}"
+            shutil.copytree(folder, source, symlinks=True, copy_function=_link_or_copy,
+                            ignore=shutil.ignore_patterns(*_PACK_SKIP))
+        size, inodes = _tree_size(source)
+        image = image_dir / f"tree{index}.ext4"
+        with image.open("wb") as fh:
+            fh.truncate(int(size * 1.2) + 64 * 1024 * 1024)
+        done = subprocess.run(
+            [mkfs, "-q", "-F", "-t", "ext4", "-O", "^has_journal", "-b", "4096",
+             "-N", str(int(inodes * 1.2) + 1024), "-E", "root_owner=0:0", "-d", str(source),
+             str(image)], capture_output=True, text=True, timeout=600, check=False)
+        if source != folder:
+            shutil.rmtree(source, ignore_errors=True)
+        if done.returncode != 0:
+            raise VmError(f"mke2fs -d {folder} failed: {done.stderr.strip()}")
+        images.append((image, folder))
+    return images
+
+
+def _link_or_copy(src: str, dst: str) -> None:
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copy2(src, dst)
+
+
 def _write_command_script(outdir: Path, command: Sequence[str], cwd: Path) -> Path:
     """Write the guest-side command wrapper into *outdir*.
 
@@ -188,18 +275,28 @@ def _write_command_script(outdir: Path, command: Sequence[str], cwd: Path) -> Pa
     return script
 
 
-def build_exec_string(outdir: Path) -> str:
+def build_exec_string(outdir: Path, mounts: Sequence[Path] = ()) -> str:
     """The shell line given to ``vng --exec``.
 
     It writes the boot marker first (so the host can tell "VM did not start" from
-    "vcan failed"), raises the socket receive buffers (:data:`GUEST_RMEM_BYTES`), sets up
-    vcan0, runs the command script with its output redirected
-    into *outdir* and finally writes the command's exit status there.
+    "vcan failed"), mounts the packed folders (*mounts*: the folder of each disk, in the
+    order of the disks; one that does not mount stays on the 9p root, noted in
+    :data:`IMAGES_FILE`), raises the socket receive buffers (:data:`GUEST_RMEM_BYTES`),
+    sets up vcan0, runs the command script with its output redirected into *outdir* and
+    finally writes the command's exit status there.
     """
     q = shlex.quote
     out = str(outdir)
+    images = q(out + "/" + IMAGES_FILE)
+    mount = "".join(
+        f"if mount -t ext4 -o ro /dev/vd{chr(ord('a') + i)} {q(str(folder))}; "
+        f"then echo mounted {q(str(folder))}; else echo 9p {q(str(folder))}; fi >>{images}; "
+        for i, folder in enumerate(mounts))
+    if mounts:
+        mount = "modprobe virtio_blk; modprobe ext4; " + mount
     return (
         f"echo booted >{q(out + '/' + BOOTED_MARKER)}; "
+        f"{mount}"
         f"echo {GUEST_RMEM_BYTES} >/proc/sys/net/core/rmem_max; "
         f"echo {GUEST_RMEM_BYTES} >/proc/sys/net/core/rmem_default; "
         "modprobe vcan && ip link add dev vcan0 type vcan && ip link set up vcan0 && "
@@ -218,8 +315,10 @@ def build_vng_command(
     *,
     memory: str | None = None,
     cpus: int | None = None,
+    disks: Sequence[tuple[Path, Path]] = (),
 ) -> list[str]:
-    """Full ``vng`` argument list for running the command script in *outdir*."""
+    """Full ``vng`` argument list for running the command script in *outdir*; *disks*
+    are (image, folder) pairs from :func:`pack_folders`."""
     cmd = [
         str(vng),
         "--run",
@@ -234,7 +333,9 @@ def build_vng_command(
         cmd += ["--memory", memory]
     if cpus is not None:
         cmd += ["--cpus", str(cpus)]
-    cmd += ["--exec", build_exec_string(outdir)]
+    for image, _ in disks:
+        cmd += ["--disk", str(image)]
+    cmd += ["--exec", build_exec_string(outdir, [folder for _, folder in disks])]
     return cmd
 
 
@@ -270,7 +371,8 @@ def _kill_group(proc: subprocess.Popen[bytes]) -> None:
 
 
 def _clear_guest_files(outdir: Path) -> None:
-    for name in (BOOTED_MARKER, VCAN_MARKER, RETURNCODE_FILE, STDOUT_FILE, STDERR_FILE):
+    for name in (BOOTED_MARKER, VCAN_MARKER, RETURNCODE_FILE, STDOUT_FILE, STDERR_FILE,
+                 IMAGES_FILE):
         with contextlib.suppress(FileNotFoundError):
             (outdir / name).unlink()
 
@@ -372,6 +474,7 @@ def run_in_vm(
     vng: Path | None = None,
     memory: str | None = DEFAULT_MEMORY,
     cpus: int | None = None,
+    pack: Sequence[Path] = (),
 ) -> VmResult:
     """Run *command* inside a VM with ``vcan0`` up; return once it has finished.
 
@@ -379,7 +482,9 @@ def run_in_vm(
     wait for the guest's boot marker.  A boot that gives no sign of life is retried
     *retries* times.  *outdir* (created if needed; a fresh temp dir if ``None``) must be
     a host path: the guest writes its output there.  *cwd* is the guest-side working
-    directory (default: the current one).
+    directory (default: the current one).  The folders in *pack* are packed into images
+    the guest mounts at the same paths (:func:`pack_folders`; a folder holding *outdir*
+    is left on 9p, as the guest must write there).
 
     Raises :class:`VmError` if vng or a kernel is missing or *command* is empty.
     """
@@ -403,7 +508,30 @@ def run_in_vm(
             raise VmError(f"cannot create output directory {out}: {exc}") from exc
     work_dir = Path(cwd).resolve() if cwd is not None else Path.cwd()
     _write_command_script(out, command, work_dir)
-    argv = build_vng_command(vng_path, kernel_path, out, memory=memory, cpus=cpus)
+    folders = [f for f in _outermost([Path(p).resolve() for p in pack])
+               if not out.is_relative_to(f)]
+    for skipped in sorted(set(Path(p).resolve() for p in pack) - set(folders)):
+        if out.is_relative_to(skipped):
+            log.warning("not packing %s: the output directory %s is inside it", skipped, out)
+    image_dir = Path(tempfile.mkdtemp(prefix="inpipe-vm-images-")) if folders else None
+    try:
+        return _run_packed(command, out, folders, image_dir, timeout_s, boot_timeout_s,
+                           retries, vng_path, kernel_path, memory, cpus)
+    finally:
+        if image_dir is not None:
+            shutil.rmtree(image_dir, ignore_errors=True)
+
+
+def _run_packed(command: Sequence[str], out: Path, folders: list[Path], image_dir: Path | None,
+                timeout_s: float, boot_timeout_s: float, retries: int, vng_path: Path,
+                kernel_path: Path, memory: str | None, cpus: int | None) -> VmResult:
+    pack_start = time.monotonic()
+    disks = pack_folders(folders, image_dir) if image_dir is not None else []
+    pack_time = time.monotonic() - pack_start if disks else None
+    if disks:
+        log.info("packed %s into images in %.1f s", ", ".join(map(str, folders)), pack_time)
+    argv = build_vng_command(vng_path, kernel_path, out, memory=memory, cpus=cpus,
+                             disks=disks)
 
     start = time.monotonic()
     deadline = start + timeout_s
@@ -433,6 +561,8 @@ def run_in_vm(
         stderr_path=out / STDERR_FILE,
         console_log_path=out / VNG_LOG,
         command=tuple(command),
+        packed=tuple(folders),
+        pack_time_s=pack_time,
     )
     log.info(
         "VM finished: booted=%s vcan_up=%s returncode=%s wall=%.1f s",
@@ -491,10 +621,13 @@ def exit_code(result: VmResult) -> int:
     return EXIT_NO_RESULT
 
 
-def copy_file_to(path: Path, stream: TextIO) -> None:
-    """Write the text of *path* (if it exists) to *stream*."""
+def copy_file_to(path: Path, stream: TextIO, prefix: str = "") -> None:
+    """Write the text of *path* (if it exists) to *stream*, each line after *prefix*."""
     with contextlib.suppress(FileNotFoundError):
-        stream.write(path.read_text(encoding="utf-8", errors="replace"))
+        text = path.read_text(encoding="utf-8", errors="replace")
+        if prefix:
+            text = "".join(f"{prefix}{line}\n" for line in text.splitlines())
+        stream.write(text)
         stream.flush()
 
 
@@ -534,6 +667,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--boot-timeout", type=float, default=_DEFAULT_BOOT_TIMEOUT_S, help="seconds"
     )
     add_vm_options(parser)
+    parser.add_argument("--pack", type=Path, action="append", default=[], metavar="DIR",
+                        help="pack DIR into an image the guest mounts at the same path "
+                             "(repeatable)")
+    parser.add_argument("--pack-python", action="store_true",
+                        help="pack the working directory, this Python's virtual environment "
+                             "and its standard library (what a Python run in the guest reads)")
     parser.add_argument("-q", "--quiet", action="store_true", help="do not echo guest output")
     parser.add_argument("command", nargs=argparse.REMAINDER, help="-- command ...")
     args = parser.parse_args(argv)
@@ -541,10 +680,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     if command[:1] == ["--"]:
         command = command[1:]
     logging.basicConfig(level=logging.INFO, format="vcan_vm: %(message)s", stream=sys.stderr)
+    # an outer ``timeout`` (SIGTERM) must not leave QEMU running: unwind, killing vng's group
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
     try:
+        pack: list[Path] = list(args.pack)
+        if args.pack_python:
+            pack += python_folders(Path(sys.executable), Path.cwd())
         result = run_in_vm(
             command, args.outdir, timeout_s=args.timeout, boot_timeout_s=args.boot_timeout,
-            memory=args.memory, cpus=args.cpus,
+            memory=args.memory, cpus=args.cpus, pack=pack,
         )
     except VmError as exc:
         sys.stderr.write(f"vcan_vm: error: {exc}\n")
@@ -556,11 +700,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     if reason is not None:
         sys.stderr.write(f"vcan_vm: error: {reason}\n")
     boot = f"{result.boot_time_s:.1f} s" if result.boot_time_s is not None else "-"
+    packed = f" pack={result.pack_time_s:.1f} s" if result.pack_time_s is not None else ""
     sys.stderr.write(
-        f"vcan_vm: outdir={result.outdir} boot={boot} wall={result.wall_time_s:.1f} s "
+        f"vcan_vm: outdir={result.outdir}{packed} boot={boot} wall={result.wall_time_s:.1f} s "
         f"returncode={result.returncode}\n"
     )
+    copy_file_to(result.outdir / IMAGES_FILE, sys.stderr, prefix="vcan_vm: guest ")
     return exit_code(result)
+
+
+def _exit_on_sigterm(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)
 
 
 if __name__ == "__main__":
