@@ -20,6 +20,7 @@ CAP_SYS_ADMIN), and the wall-clock test where SCHED_FIFO is not permitted.
 from __future__ import annotations
 
 import functools
+import importlib.util
 import json
 import os
 import shlex
@@ -68,9 +69,7 @@ def _in_namespace(argv: list[str], **kwargs: Any) -> subprocess.CompletedProcess
 @functools.cache
 def multicast_unavailable() -> str | None:
     """``None`` if udp_multicast works on a private namespace's loopback, else why not."""
-    try:
-        import msgpack  # noqa: F401  (python-can's udp_multicast needs it)
-    except ImportError:
+    if importlib.util.find_spec("msgpack") is None:  # python-can's udp_multicast needs it
         return "python-can's udp_multicast needs msgpack: pip install -e '.[multicast]'"
     for tool in ("unshare", "ip"):
         if shutil.which(tool) is None:

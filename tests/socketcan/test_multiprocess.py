@@ -1,8 +1,12 @@
 """The three nodes as separate processes on a real vcan0 (``inpipe plant|firmware|host``),
 with can-utils on the same bus. Run inside the VM by ``.ci/socketcan``.
 
-The guest is slow (TCG, imports take ~12 s), so every wait has a generous wall timeout
-and nothing checks speed; every subprocess is killed at the end of its test.
+The guest is slow (TCG software emulation: Python runs 8 to 40 times slower than on the
+host, with the host's load), so the traverses run on a network of 419 mm with one bend
+(tests/data/one-bend.toml), every wait has a generous wall timeout and nothing checks
+speed; every subprocess is killed at the end of its test. The wall-clock test records
+the real-HIL figures as junit properties (``.ci/socketcan`` prints them); on the emulated
+guest they say how slow it is, not how the firmware would do on hardware.
 """
 
 from __future__ import annotations
@@ -33,11 +37,14 @@ from tests.socketcan.conftest import CHANNEL, require_tool, require_vcan
 pytestmark = pytest.mark.socketcan
 
 ROOT = Path(__file__).resolve().parents[2]
-SHORT = ROOT / "tests" / "data" / "short.toml"
+SHORT = ROOT / "tests" / "data" / "one-bend.toml"
 DBC = ROOT / "dbc" / "inpipe.dbc"
 WALL = {"wall_time_s", "real_time_factor"}
 START_S = 400.0  # a node's import and bus opening in the guest, with two others starting
-RUN_S = 400.0  # a whole short traverse, three processes, in the guest
+RUN_S = 400.0  # a whole one-bend traverse, three processes, in the guest
+#: Idle timeout of the nodes that must outlast the plant's 5 s wait for a dead host
+#: (simulated time stands still then): the guest can stall a process for seconds.
+LONG_IDLE = "12"
 BUS = ["--interface", "socketcan", "--channel", CHANNEL, "--allow-transmit"]
 SERVE = [*BUS, "--start-timeout", "600", "--idle-timeout", "3"]
 #: Every frame the firmware sends, from the DBC (it answers the replay itself).
@@ -197,7 +204,9 @@ def traverse(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any
     try:
         with candump_to(candump, tmp / "candump.log"):
             # all three import at once (slow in the guest) while the reference runs here
-            nodes = _start_traverse(spawned, tmp)
+            # --realtime: the same barrier, paced on the wall clock; the result must
+            # still be the lockstep result, byte for byte
+            nodes = _start_traverse(spawned, tmp, "--realtime")
             single = run_lockstep(Scenario(network=SHORT, seed=5),
                                   log_path=tmp / "single.log")
             run = _go(*nodes)
@@ -216,7 +225,7 @@ def test_multiprocess_lockstep_equals_single_process(traverse: dict[str, Any],
     single = json.loads(json.dumps(traverse["single"].report))
     assert multi["outcome"] == "completed"
     assert (tmp / "multi.log").read_bytes() == (tmp / "single.log").read_bytes()
-    assert {k: v for k, v in multi.items() if k not in WALL} == \
+    assert {k: v for k, v in multi.items() if k not in WALL | {"realtime"}} == \
         {k: v for k, v in single.items() if k not in WALL}
     # the others end on SYNC silence with one line each, status 0
     assert traverse["fw_rc"] == 0, traverse["fw"].stderr()
@@ -253,35 +262,76 @@ def test_candump_capture_decodes_with_the_dbc(traverse: dict[str, Any]) -> None:
 # -- real-time mode: the plant paces on the wall clock ------------------------------------
 
 def test_realtime_mode_reports_jitter_and_keeps_the_lockstep_result(
-        traverse: dict[str, Any], tmp_path: Path, record_property: Any) -> None:
-    """``inpipe plant --realtime`` on vcan0: the report carries the period jitter and the
-    deadline misses, and pacing changes nothing else (the barrier still waits for every
-    motor command), so log and report equal the single-process run's."""
+        traverse: dict[str, Any], record_property: Any) -> None:
+    """The traverse above ran ``inpipe plant --realtime``: the report carries the period
+    jitter and the deadline misses, and pacing changed nothing else (the barrier still
+    waits for every motor command; equality with the single-process run is checked
+    above)."""
     import json
 
-    spawned = Nodes(tmp_path)
-    try:
-        run = _go(*_start_traverse(spawned, tmp_path, "--realtime"))
-    finally:
-        spawned.kill_all()
-    assert run["plant_rc"] == 0, run["plant"].stderr()
-    multi = json.loads((tmp_path / "multi.json").read_text())
-    single = json.loads(json.dumps(traverse["single"].report))
-    assert (tmp_path / "multi.log").read_bytes() == \
-        (traverse["tmp"] / "single.log").read_bytes()
-    assert {k: v for k, v in multi.items() if k not in WALL | {"realtime"}} == \
-        {k: v for k, v in single.items() if k not in WALL}
+    multi = json.loads((traverse["tmp"] / "multi.json").read_text())
     rt = multi["realtime"]
     jitter = rt["period_jitter_ms"]
     assert rt["period_ms"] == pytest.approx(PERIOD_S * 1000.0)
     assert rt["cycles"] == round(multi["sim_time_s"] / PERIOD_S)
     assert 0.0 <= jitter["median"] <= jitter["p99"] <= jitter["max"]
     assert 0 <= rt["deadline_misses"] <= rt["cycles"]
-    for key, value in (("median", jitter["median"]), ("p99", jitter["p99"]),
-                       ("max", jitter["max"])):
-        record_property(f"realtime_jitter_{key}_ms", value)
+    for key in ("median", "p99", "max"):
+        record_property(f"realtime_jitter_{key}_ms", jitter[key])
     record_property("realtime_deadline_misses", f"{rt['deadline_misses']}/{rt['cycles']}")
-    record_property("realtime_wall_s", round(run["wall"], 1))
+
+
+# -- real HIL: all three nodes on their own wall clocks ---------------------------------
+
+#: The real-HIL targets the wall-clock figures are compared with (README "Real time").
+TARGET_JITTER_P99_MS = 1.0
+TARGET_LATENCY_P99_MS = 5.0
+
+
+def test_wall_clock_three_processes_complete_and_report_the_timing(
+        nodes: Nodes, tmp_path: Path, record_property: Any) -> None:
+    """``inpipe firmware|host|plant --clock wall`` on vcan0: no SIM_Sync, nobody waits
+    for anybody. The traverse completes and the plant's report gives the motor command's
+    period (|period - 20 ms|) and latency (median, p99, max), the periods without a new
+    command, loop overruns and whether SCHED_FIFO was granted; each is recorded, with
+    the amount by which the guest misses the 1 ms jitter and 5 ms latency targets."""
+    import json
+
+    scenario = ["--network", str(SHORT), "--seed", "5", "--clock", "wall"]
+    fw = nodes.spawn("firmware", *scenario, *SERVE)
+    hs = nodes.spawn("host", *scenario, *SERVE)
+    plant = nodes.spawn("plant", *scenario, *BUS, "--firmware-timeout", "15",
+                        "--log", str(tmp_path / "wall.log"),
+                        "--json", str(tmp_path / "wall.json"), "-q", "--wait-stdin",
+                        stdin=True)
+    run = _go(fw, hs, plant)
+    report = json.loads((tmp_path / "wall.json").read_text())
+    assert run["plant_rc"] == 0, (report.get("error"), plant.stderr())
+    assert report["outcome"] == "completed"
+    rt = report["realtime"]
+    assert rt["clock"] == "wall" and rt["sim_sync_frames"] == 0
+    assert "010#" not in (tmp_path / "wall.log").read_text()  # no SIM_Sync on vcan0
+    assert rt["commands"] > 0
+    for key in ("command_period_jitter_ms", "command_latency_ms"):
+        figures = rt[key]
+        assert 0.0 <= figures["median"] <= figures["p99"] <= figures["max"]
+        for stat in ("median", "p99", "max"):
+            record_property(f"wall_{key.removesuffix('_ms')}_{stat}_ms", figures[stat])
+    record_property("wall_commands", rt["commands"])
+    record_property("wall_missed_commands", rt["missed_commands"])
+    record_property("wall_overruns", rt["overruns"])
+    record_property("wall_realtime_scheduling", rt["realtime_scheduling"])
+    record_property("wall_jitter_p99_over_target_ms", round(
+        max(0.0, rt["command_period_jitter_ms"]["p99"] - TARGET_JITTER_P99_MS), 3))
+    record_property("wall_latency_p99_over_target_ms", round(
+        max(0.0, rt["command_latency_ms"]["p99"] - TARGET_LATENCY_P99_MS), 3))
+    record_property("wall_traverse_s", report["traverse_time_s"])
+    record_property("wall_s", round(run["wall"], 1))
+    # firmware and host end once the plant's frames are silent, one line each
+    assert run["host_rc"] == 0, hs.stderr()
+    assert run["fw_rc"] in (0, 4), fw.stderr()  # 4: a fault latched while the plant ran
+    assert "sensor frames silent" in fw.stderr() and "sensor frames silent" in hs.stderr()
+    assert "Traceback" not in fw.stderr() + hs.stderr()
 
 
 # -- (c) cansend injects a host command --------------------------------------------------
@@ -353,9 +403,9 @@ def test_canplayer_replays_a_recorded_log_into_the_firmware(
             break
     (tmp_path / "slice.log").write_text("\n".join(lines) + "\n")
     # a long idle timeout: the guest can stall a node for seconds (seen: the listening
-    # firmware stopped after 31 replayed cycles on the 3 s default)
+    # firmware stopped after 31 replayed cycles on a 3 s idle timeout)
     fw, _ = _serving(nodes, "--network", str(SHORT), host=False,
-                     serve=(*BUS, "--start-timeout", "600", "--idle-timeout", "30"))
+                     serve=(*BUS, "--start-timeout", "600", "--idle-timeout", LONG_IDLE))
     dump_path = tmp_path / "replayed.log"
     with candump_to(require_tool("candump"), dump_path):
         time.sleep(2.0)  # candump's socket is bound before the replay starts
@@ -404,7 +454,7 @@ def _start_run(nodes: Nodes, tmp: Path, fw_timeout: str) -> tuple[Node, Node | N
     # idle timeout well above the plant's 5 s wait for a dead host, so the firmware keeps
     # answering (braked) after that wait instead of ending on the SYNC silence
     fw, hs = _serving(nodes, *scenario,
-                      serve=(*BUS, "--start-timeout", "600", "--idle-timeout", "30"))
+                      serve=(*BUS, "--start-timeout", "600", "--idle-timeout", LONG_IDLE))
     plant = nodes.spawn("plant", *scenario, *BUS, "--firmware-timeout", fw_timeout,
                         "--host-timeout", "5", "--json", str(tmp / "report.json"))
     plant.wait_for("% of travel", RUN_S)  # running: 10 % of the travel done
