@@ -252,10 +252,15 @@ def pack_folders(folders: Sequence[Path], image_dir: Path) -> list[tuple[Path, P
 
 
 def _link_or_copy(src: str, dst: str) -> None:
+    """A hard link (no copy of the data), else a copy; a file that went away meanwhile
+    (a ``.pyc`` being written beside the run) is left out."""
     try:
         os.link(src, dst)
+    except FileNotFoundError:
+        return
     except OSError:
-        shutil.copy2(src, dst)
+        with contextlib.suppress(FileNotFoundError):
+            shutil.copy2(src, dst)
 
 
 def _write_command_script(outdir: Path, command: Sequence[str], cwd: Path) -> Path:

@@ -12,6 +12,7 @@ guest they say how slow it is, not how the firmware would do on hardware.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import subprocess
@@ -29,10 +30,9 @@ import pytest
 
 from dbc import E2EState, load_codec
 from firmware_model.config import FirmwareConfig
-from hil.runners.lockstep import run_lockstep
-from hil.scenario import Scenario
 from hil.wiring import control_period_s
 from tests.socketcan.conftest import CHANNEL, require_tool, require_vcan
+from tests.socketcan.forked import ForkedCommand
 
 pytestmark = pytest.mark.socketcan
 
@@ -58,7 +58,7 @@ REPLAY_CYCLES = round(FirmwareConfig.calibration_hold_s / PERIOD_S) + 30
 @dataclass
 class Node:
     name: str
-    proc: subprocess.Popen[bytes]
+    proc: ForkedCommand
     err: Path
 
     def stderr(self) -> str:
@@ -82,7 +82,8 @@ class Node:
 
 
 class Nodes:
-    """Spawns ``python -m hil.cli <command>`` processes; kills leftovers at the end."""
+    """Spawns ``inpipe <command>`` processes (forked from this one, which has imported
+    the project: tests/socketcan/forked.py); kills leftovers at the end."""
 
     def __init__(self, tmp: Path) -> None:
         self.tmp = tmp
@@ -91,9 +92,7 @@ class Nodes:
     def spawn(self, name: str, *args: str, stdin: bool = False) -> Node:
         err = self.tmp / f"{name}.err"
         with open(self.tmp / f"{name}.out", "wb") as out, open(err, "wb") as errf:
-            proc = subprocess.Popen([sys.executable, "-u", "-m", "hil.cli", name, *args],
-                                    stdout=out, stderr=errf, cwd=ROOT,
-                                    stdin=subprocess.PIPE if stdin else subprocess.DEVNULL)
+            proc = ForkedCommand([name, *args], stdout=out, stderr=errf, stdin=stdin)
         node = Node(name, proc, err)
         self.all.append(node)
         return node
@@ -207,9 +206,13 @@ def traverse(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any
             # --realtime: the same barrier, paced on the wall clock; the result must
             # still be the lockstep result, byte for byte
             nodes = _start_traverse(spawned, tmp, "--realtime")
-            single = run_lockstep(Scenario(network=SHORT, seed=5),
-                                  log_path=tmp / "single.log")
+            # the single-process reference, `inpipe run` on the virtual bus, meanwhile
+            ref = spawned.spawn("run", "--network", str(SHORT), "--seed", "5", "--log",
+                                str(tmp / "single.log"), "--json", str(tmp / "single.json"),
+                                "-q")
             run = _go(*nodes)
+            assert ref.wait(RUN_S) == 0, ref.stderr()
+        single = json.loads((tmp / "single.json").read_text())
         yield {"tmp": tmp, "single": single, **run}
     finally:
         spawned.kill_all()
@@ -222,7 +225,7 @@ def test_multiprocess_lockstep_equals_single_process(traverse: dict[str, Any],
     tmp: Path = traverse["tmp"]
     assert traverse["plant_rc"] == 0, traverse["plant"].stderr()
     multi = json.loads((tmp / "multi.json").read_text())
-    single = json.loads(json.dumps(traverse["single"].report))
+    single = traverse["single"]
     assert multi["outcome"] == "completed"
     assert (tmp / "multi.log").read_bytes() == (tmp / "single.log").read_bytes()
     assert {k: v for k, v in multi.items() if k not in WALL | {"realtime"}} == \
