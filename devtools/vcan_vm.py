@@ -211,8 +211,7 @@ def _outermost(folders: Sequence[Path]) -> list[Path]:
 def _tree_size(folder: Path) -> tuple[int, int]:
     """Bytes (whole 4 KiB blocks) and inodes an ext4 copy of *folder* needs."""
     blocks = inodes = 0
-    for top, dirs, files in os.walk(folder):
-        dirs[:] = [d for d in dirs if d not in _PACK_SKIP]
+    for top, _, files in os.walk(folder):
         inodes += 1 + len(files)
         blocks += 1
         for name in files:
@@ -221,20 +220,24 @@ def _tree_size(folder: Path) -> tuple[int, int]:
     return blocks * 4096, inodes
 
 
-def pack_folders(folders: Sequence[Path], image_dir: Path) -> list[tuple[Path, Path]]:
+def pack_folders(folders: Sequence[Path], image_dir: Path,
+                 exclude: Sequence[str] = ()) -> list[tuple[Path, Path]]:
     """An ext4 image of each folder in *image_dir* (``mke2fs -d``: contents, modes and
     times, so ``.pyc`` files stay valid); returns (image, folder) pairs. The caches of
-    :data:`_PACK_SKIP` are left out through a hard-linked copy when there are any."""
+    :data:`_PACK_SKIP` and the names matching the glob patterns *exclude* (at any depth)
+    are left out, through a hard-linked copy; in the guest they are then missing, not
+    read from 9p."""
+    skip = (*_PACK_SKIP, *exclude)
     mkfs = shutil.which("mke2fs") or shutil.which("mkfs.ext4")
     if mkfs is None:
         raise VmError("mke2fs not found (apt-get install e2fsprogs)")
     images: list[tuple[Path, Path]] = []
     for index, folder in enumerate(folders):
         source = folder
-        if any((folder / skip).exists() for skip in _PACK_SKIP):
+        if exclude or any((folder / name).exists() for name in _PACK_SKIP):
             source = image_dir / f"tree{index}"
             shutil.copytree(folder, source, symlinks=True, copy_function=_link_or_copy,
-                            ignore=shutil.ignore_patterns(*_PACK_SKIP))
+                            ignore=shutil.ignore_patterns(*skip))
         size, inodes = _tree_size(source)
         image = image_dir / f"tree{index}.ext4"
         with image.open("wb") as fh:
@@ -480,6 +483,7 @@ def run_in_vm(
     memory: str | None = DEFAULT_MEMORY,
     cpus: int | None = None,
     pack: Sequence[Path] = (),
+    pack_exclude: Sequence[str] = (),
 ) -> VmResult:
     """Run *command* inside a VM with ``vcan0`` up; return once it has finished.
 
@@ -489,7 +493,8 @@ def run_in_vm(
     a host path: the guest writes its output there.  *cwd* is the guest-side working
     directory (default: the current one).  The folders in *pack* are packed into images
     the guest mounts at the same paths (:func:`pack_folders`; a folder holding *outdir*
-    is left on 9p, as the guest must write there).
+    is left on 9p, as the guest must write there); names matching *pack_exclude* are
+    left out of the images.
 
     Raises :class:`VmError` if vng or a kernel is missing or *command* is empty.
     """
@@ -520,18 +525,19 @@ def run_in_vm(
             log.warning("not packing %s: the output directory %s is inside it", skipped, out)
     image_dir = Path(tempfile.mkdtemp(prefix="inpipe-vm-images-")) if folders else None
     try:
-        return _run_packed(command, out, folders, image_dir, timeout_s, boot_timeout_s,
-                           retries, vng_path, kernel_path, memory, cpus)
+        return _run_packed(command, out, folders, image_dir, list(pack_exclude), timeout_s,
+                           boot_timeout_s, retries, vng_path, kernel_path, memory, cpus)
     finally:
         if image_dir is not None:
             shutil.rmtree(image_dir, ignore_errors=True)
 
 
 def _run_packed(command: Sequence[str], out: Path, folders: list[Path], image_dir: Path | None,
-                timeout_s: float, boot_timeout_s: float, retries: int, vng_path: Path,
-                kernel_path: Path, memory: str | None, cpus: int | None) -> VmResult:
+                exclude: list[str], timeout_s: float, boot_timeout_s: float, retries: int,
+                vng_path: Path, kernel_path: Path, memory: str | None,
+                cpus: int | None) -> VmResult:
     pack_start = time.monotonic()
-    disks = pack_folders(folders, image_dir) if image_dir is not None else []
+    disks = pack_folders(folders, image_dir, exclude) if image_dir is not None else []
     pack_time = time.monotonic() - pack_start if disks else None
     if disks:
         log.info("packed %s into images in %.1f s", ", ".join(map(str, folders)), pack_time)
@@ -678,6 +684,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--pack-python", action="store_true",
                         help="pack the working directory, this Python's virtual environment "
                              "and its standard library (what a Python run in the guest reads)")
+    parser.add_argument("--pack-exclude", action="append", default=[], metavar="GLOB",
+                        help="leave names matching GLOB (at any depth) out of the images: "
+                             "packages the guest never imports (repeatable)")
     parser.add_argument("-q", "--quiet", action="store_true", help="do not echo guest output")
     parser.add_argument("command", nargs=argparse.REMAINDER, help="-- command ...")
     args = parser.parse_args(argv)
@@ -693,7 +702,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             pack += python_folders(Path(sys.executable), Path.cwd())
         result = run_in_vm(
             command, args.outdir, timeout_s=args.timeout, boot_timeout_s=args.boot_timeout,
-            memory=args.memory, cpus=args.cpus, pack=pack,
+            memory=args.memory, cpus=args.cpus, pack=pack, pack_exclude=args.pack_exclude,
         )
     except VmError as exc:
         sys.stderr.write(f"vcan_vm: error: {exc}\n")
