@@ -181,8 +181,9 @@ def _start_traverse(spawned: Nodes, tmp: Path, *plant_args: str) -> tuple[Node, 
     return fw, hs, plant
 
 
-def _go(fw: Node, hs: Node, plant: Node) -> dict[str, Any]:
-    """Start the traverse once all three listen; wait for all three to end."""
+def _go(fw: Node, hs: Node, plant: Node, after_s: float = 60.0) -> dict[str, Any]:
+    """Start the traverse once all three listen; wait for all three to end (firmware and
+    host within ``after_s`` of the plant)."""
     fw.wait_for("listening on", START_S)
     hs.wait_for("listening on", START_S)
     plant.wait_for("ready", START_S)
@@ -192,7 +193,7 @@ def _go(fw: Node, hs: Node, plant: Node) -> dict[str, Any]:
     plant.proc.stdin.close()
     plant_rc = plant.wait(RUN_S)
     wall = time.monotonic() - t0
-    fw_rc, host_rc = fw.wait(60), hs.wait(60)
+    fw_rc, host_rc = fw.wait(after_s), hs.wait(after_s)
     return {"plant": plant, "plant_rc": plant_rc, "fw": fw, "fw_rc": fw_rc, "host": hs,
             "host_rc": host_rc, "wall": wall}
 
@@ -343,7 +344,9 @@ def test_wall_clock_three_processes_report_the_timing(
                         "--log", str(tmp_path / "wall.log"),
                         "--json", str(tmp_path / "wall.json"), "-q", "--wait-stdin",
                         stdin=True)
-    run = _go(fw, hs, plant)
+    # a firmware that fell behind works off the frames queued in its socket (up to a
+    # minute of traffic, devtools.vcan_vm.GUEST_RMEM_BYTES) before it sees the silence
+    run = _go(fw, hs, plant, after_s=RUN_S)
     report = json.loads((tmp_path / "wall.json").read_text())
     rt = report["realtime"]
     record_property("wall_outcome", report["outcome"])
