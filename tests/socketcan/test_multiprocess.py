@@ -296,10 +296,12 @@ TARGET_LATENCY_P99_MS = 5.0
 
 
 def _log_timing(log: Path) -> dict[str, dict[str, float | None]]:
-    """The motor command's timing from the plant's log (arrival stamps, wall time): the
+    """The motor command's timing from a candump log of vcan0 (kernel stamps): the
     period between consecutive FW_MotorCommand frames (|period - 20 ms|) and the latency
     from each period's PLANT_MotorEncoder frame (the first sensor frame) to the next
-    command. Every command counts, also those the plant refused as stale."""
+    command. Every command on the bus counts, also those the plant did not read in time
+    or refused as stale (a plant that cannot keep up with wall time catches up on its
+    ticks first and reads the bus only when it is ahead)."""
     from hil.runners.drivers import percentiles_ms
 
     command = f"{load_codec().info('FW_MotorCommand').frame_id:03X}#"
@@ -326,7 +328,7 @@ def test_wall_clock_three_processes_report_the_timing(
         nodes: Nodes, tmp_path: Path, record_property: Any) -> None:
     """``inpipe firmware|host|plant --clock wall`` on vcan0: no SIM_Sync, nobody waits
     for anybody. Every figure of the real-HIL issue is recorded: the motor command's
-    period (|period - 20 ms|) and latency (median, p99, max) from the plant's log, the
+    period (|period - 20 ms|) and latency (median, p99, max) from a candump of vcan0, the
     plant's own figures (over the commands it accepted), missed commands, overruns,
     whether SCHED_FIFO was granted, the outcome, and the amount by which the guest
     misses the 1 ms jitter and 5 ms latency targets.
@@ -346,7 +348,8 @@ def test_wall_clock_three_processes_report_the_timing(
                         stdin=True)
     # a firmware that fell behind works off the frames queued in its socket (up to a
     # minute of traffic, devtools.vcan_vm.GUEST_RMEM_BYTES) before it sees the silence
-    run = _go(fw, hs, plant, after_s=RUN_S)
+    with candump_to(require_tool("candump"), tmp_path / "wall-candump.log"):
+        run = _go(fw, hs, plant, after_s=RUN_S)
     report = json.loads((tmp_path / "wall.json").read_text())
     rt = report["realtime"]
     record_property("wall_outcome", report["outcome"])
@@ -356,7 +359,7 @@ def test_wall_clock_three_processes_report_the_timing(
     assert rt["clock"] == "wall" and rt["sim_sync_frames"] == 0
     log = (tmp_path / "wall.log").read_text()
     assert "010#" not in log  # no SIM_Sync on vcan0
-    timing = _log_timing(tmp_path / "wall.log")
+    timing = _log_timing(tmp_path / "wall-candump.log")
     assert timing["command_latency"]["median"] is not None  # the firmware answered
     for key, figures in timing.items():
         assert figures["median"] <= figures["p99"] <= figures["max"]  # type: ignore[operator]
