@@ -1,13 +1,19 @@
 """The three nodes as separate processes on a real vcan0 (``inpipe plant|firmware|host``),
 with can-utils on the same bus. Run inside the VM by ``.ci/socketcan``.
 
-The guest is slow (TCG, imports take ~12 s), so every wait has a generous wall timeout
-and nothing checks speed; every subprocess is killed at the end of its test.
+The guest is slow (TCG software emulation: Python runs 8 to 40 times slower than on the
+host, with the host's load), so the traverses run on a network of 419 mm with one bend
+(tests/data/one-bend.toml), every wait has a generous wall timeout and nothing checks
+speed; every subprocess is killed at the end of its test. The wall-clock test records
+the real-HIL figures as junit properties (``.ci/socketcan`` prints them); on the emulated
+guest they say how slow it is, not how the firmware would do on hardware.
 """
 
 from __future__ import annotations
 
 import contextlib
+import itertools
+import json
 import os
 import signal
 import subprocess
@@ -25,21 +31,25 @@ import pytest
 
 from dbc import E2EState, load_codec
 from firmware_model.config import FirmwareConfig
-from hil.runners.lockstep import run_lockstep
-from hil.scenario import Scenario
 from hil.wiring import control_period_s
 from tests.socketcan.conftest import CHANNEL, require_tool, require_vcan
+from tests.socketcan.forked import ForkedCommand
 
 pytestmark = pytest.mark.socketcan
 
 ROOT = Path(__file__).resolve().parents[2]
-SHORT = ROOT / "tests" / "data" / "short.toml"
+SHORT = ROOT / "tests" / "data" / "one-bend.toml"
 DBC = ROOT / "dbc" / "inpipe.dbc"
 WALL = {"wall_time_s", "real_time_factor"}
 START_S = 400.0  # a node's import and bus opening in the guest, with two others starting
-RUN_S = 400.0  # a whole short traverse, three processes, in the guest
+RUN_S = 400.0  # a whole one-bend traverse, three processes, in the guest
+#: Idle timeout of the nodes that must outlast the plant's 5 s wait for a dead host
+#: (simulated time stands still then): the guest can stall a process for seconds.
+LONG_IDLE = "12"
 BUS = ["--interface", "socketcan", "--channel", CHANNEL, "--allow-transmit"]
-SERVE = [*BUS, "--start-timeout", "600", "--idle-timeout", "3"]
+#: The guest can stall a process for seconds (seen: a plant starved for over 3 s while a
+#: fourth process ran, and its nodes ended on the silence): 10 s before a node ends.
+SERVE = [*BUS, "--start-timeout", "600", "--idle-timeout", "10"]
 #: Every frame the firmware sends, from the DBC (it answers the replay itself).
 FW_IDS = {m.frame_id for m in load_codec().messages if "FW" in m.senders}
 #: Cycles the canplayer test replays: past the firmware's standstill calibration hold
@@ -51,7 +61,7 @@ REPLAY_CYCLES = round(FirmwareConfig.calibration_hold_s / PERIOD_S) + 30
 @dataclass
 class Node:
     name: str
-    proc: subprocess.Popen[bytes]
+    proc: ForkedCommand
     err: Path
 
     def stderr(self) -> str:
@@ -75,7 +85,8 @@ class Node:
 
 
 class Nodes:
-    """Spawns ``python -m hil.cli <command>`` processes; kills leftovers at the end."""
+    """Spawns ``inpipe <command>`` processes (forked from this one, which has imported
+    the project: tests/socketcan/forked.py); kills leftovers at the end."""
 
     def __init__(self, tmp: Path) -> None:
         self.tmp = tmp
@@ -84,9 +95,7 @@ class Nodes:
     def spawn(self, name: str, *args: str, stdin: bool = False) -> Node:
         err = self.tmp / f"{name}.err"
         with open(self.tmp / f"{name}.out", "wb") as out, open(err, "wb") as errf:
-            proc = subprocess.Popen([sys.executable, "-u", "-m", "hil.cli", name, *args],
-                                    stdout=out, stderr=errf, cwd=ROOT,
-                                    stdin=subprocess.PIPE if stdin else subprocess.DEVNULL)
+            proc = ForkedCommand([name, *args], stdout=out, stderr=errf, stdin=stdin)
         node = Node(name, proc, err)
         self.all.append(node)
         return node
@@ -172,8 +181,9 @@ def _start_traverse(spawned: Nodes, tmp: Path, *plant_args: str) -> tuple[Node, 
     return fw, hs, plant
 
 
-def _go(fw: Node, hs: Node, plant: Node) -> dict[str, Any]:
-    """Start the traverse once all three listen; wait for all three to end."""
+def _go(fw: Node, hs: Node, plant: Node, after_s: float = 60.0) -> dict[str, Any]:
+    """Start the traverse once all three listen; wait for all three to end (firmware and
+    host within ``after_s`` of the plant)."""
     fw.wait_for("listening on", START_S)
     hs.wait_for("listening on", START_S)
     plant.wait_for("ready", START_S)
@@ -183,7 +193,7 @@ def _go(fw: Node, hs: Node, plant: Node) -> dict[str, Any]:
     plant.proc.stdin.close()
     plant_rc = plant.wait(RUN_S)
     wall = time.monotonic() - t0
-    fw_rc, host_rc = fw.wait(60), hs.wait(60)
+    fw_rc, host_rc = fw.wait(after_s), hs.wait(after_s)
     return {"plant": plant, "plant_rc": plant_rc, "fw": fw, "fw_rc": fw_rc, "host": hs,
             "host_rc": host_rc, "wall": wall}
 
@@ -197,10 +207,16 @@ def traverse(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, Any
     try:
         with candump_to(candump, tmp / "candump.log"):
             # all three import at once (slow in the guest) while the reference runs here
-            nodes = _start_traverse(spawned, tmp)
-            single = run_lockstep(Scenario(network=SHORT, seed=5),
-                                  log_path=tmp / "single.log")
+            # --realtime: the same barrier, paced on the wall clock; the result must
+            # still be the lockstep result, byte for byte
+            nodes = _start_traverse(spawned, tmp, "--realtime")
+            # the single-process reference, `inpipe run` on the virtual bus, meanwhile
+            ref = spawned.spawn("run", "--network", str(SHORT), "--seed", "5", "--log",
+                                str(tmp / "single.log"), "--json", str(tmp / "single.json"),
+                                "-q")
             run = _go(*nodes)
+            assert ref.wait(RUN_S) == 0, ref.stderr()
+        single = json.loads((tmp / "single.json").read_text())
         yield {"tmp": tmp, "single": single, **run}
     finally:
         spawned.kill_all()
@@ -213,17 +229,17 @@ def test_multiprocess_lockstep_equals_single_process(traverse: dict[str, Any],
     tmp: Path = traverse["tmp"]
     assert traverse["plant_rc"] == 0, traverse["plant"].stderr()
     multi = json.loads((tmp / "multi.json").read_text())
-    single = json.loads(json.dumps(traverse["single"].report.to_json()))
+    single = traverse["single"]
     assert multi["outcome"] == "completed"
     assert (tmp / "multi.log").read_bytes() == (tmp / "single.log").read_bytes()
-    assert {k: v for k, v in multi.items() if k not in WALL} == \
+    assert {k: v for k, v in multi.items() if k not in WALL | {"realtime"}} == \
         {k: v for k, v in single.items() if k not in WALL}
     # the others end on SYNC silence with one line each, status 0
     assert traverse["fw_rc"] == 0, traverse["fw"].stderr()
     assert traverse["host_rc"] == 0, traverse["host"].stderr()
-    assert "SIM_Sync silent for 3 s" in traverse["fw"].stderr()
+    assert "SIM_Sync silent for 10 s" in traverse["fw"].stderr()
     assert "run over" in traverse["fw"].stderr()  # a normal end, not a fault
-    assert "SIM_Sync silent for 3 s" in traverse["host"].stderr()
+    assert "SIM_Sync silent for 10 s" in traverse["host"].stderr()
     assert "Traceback" not in traverse["fw"].stderr() + traverse["host"].stderr()
     record_property("lockstep_wall_s", round(traverse["wall"], 1))
     record_property("sim_time_s", multi["sim_time_s"])
@@ -253,35 +269,122 @@ def test_candump_capture_decodes_with_the_dbc(traverse: dict[str, Any]) -> None:
 # -- real-time mode: the plant paces on the wall clock ------------------------------------
 
 def test_realtime_mode_reports_jitter_and_keeps_the_lockstep_result(
-        traverse: dict[str, Any], tmp_path: Path, record_property: Any) -> None:
-    """``inpipe plant --realtime`` on vcan0: the report carries the period jitter and the
-    deadline misses, and pacing changes nothing else (the barrier still waits for every
-    motor command), so log and report equal the single-process run's."""
+        traverse: dict[str, Any], record_property: Any) -> None:
+    """The traverse above ran ``inpipe plant --realtime``: the report carries the period
+    jitter and the deadline misses, and pacing changed nothing else (the barrier still
+    waits for every motor command; equality with the single-process run is checked
+    above)."""
     import json
 
-    spawned = Nodes(tmp_path)
-    try:
-        run = _go(*_start_traverse(spawned, tmp_path, "--realtime"))
-    finally:
-        spawned.kill_all()
-    assert run["plant_rc"] == 0, run["plant"].stderr()
-    multi = json.loads((tmp_path / "multi.json").read_text())
-    single = json.loads(json.dumps(traverse["single"].report.to_json()))
-    assert (tmp_path / "multi.log").read_bytes() == \
-        (traverse["tmp"] / "single.log").read_bytes()
-    assert {k: v for k, v in multi.items() if k not in WALL | {"realtime"}} == \
-        {k: v for k, v in single.items() if k not in WALL}
+    multi = json.loads((traverse["tmp"] / "multi.json").read_text())
     rt = multi["realtime"]
     jitter = rt["period_jitter_ms"]
     assert rt["period_ms"] == pytest.approx(PERIOD_S * 1000.0)
     assert rt["cycles"] == round(multi["sim_time_s"] / PERIOD_S)
     assert 0.0 <= jitter["median"] <= jitter["p99"] <= jitter["max"]
     assert 0 <= rt["deadline_misses"] <= rt["cycles"]
-    for key, value in (("median", jitter["median"]), ("p99", jitter["p99"]),
-                       ("max", jitter["max"])):
-        record_property(f"realtime_jitter_{key}_ms", value)
+    for key in ("median", "p99", "max"):
+        record_property(f"realtime_jitter_{key}_ms", jitter[key])
     record_property("realtime_deadline_misses", f"{rt['deadline_misses']}/{rt['cycles']}")
-    record_property("realtime_wall_s", round(run["wall"], 1))
+
+
+# -- real HIL: all three nodes on their own wall clocks ---------------------------------
+
+#: The real-HIL targets the wall-clock figures are compared with (README "Real time").
+TARGET_JITTER_P99_MS = 1.0
+TARGET_LATENCY_P99_MS = 5.0
+
+
+def _log_timing(log: Path) -> dict[str, dict[str, float | None]]:
+    """The motor command's timing from a candump log of vcan0 (kernel stamps): the
+    period between consecutive FW_MotorCommand frames (|period - 20 ms|) and the latency
+    from each period's PLANT_MotorEncoder frame (the first sensor frame) to the next
+    command. Every command on the bus counts, also those the plant did not read in time
+    or refused as stale (a plant that cannot keep up with wall time catches up on its
+    ticks first and reads the bus only when it is ahead)."""
+    from hil.runners.drivers import percentiles_ms
+
+    command = f"{load_codec().info('FW_MotorCommand').frame_id:03X}#"
+    encoder = f"{load_codec().info('PLANT_MotorEncoder').frame_id:03X}#"
+    stamps: list[float] = []
+    latencies: list[float] = []
+    sensors: float | None = None
+    for line in log.read_text().splitlines():
+        stamp, _, frame = line.split()[:3]
+        t = float(stamp.strip("()"))
+        if frame.startswith(encoder):
+            sensors = t
+        elif frame.startswith(command):
+            stamps.append(t)
+            if sensors is not None:
+                latencies.append(t - sensors)
+                sensors = None
+    periods = [abs(b - a - PERIOD_S) for a, b in itertools.pairwise(stamps)]
+    return {"command_period_jitter": percentiles_ms(periods),
+            "command_latency": percentiles_ms(latencies)}
+
+
+def test_wall_clock_three_processes_report_the_timing(
+        nodes: Nodes, tmp_path: Path, record_property: Any) -> None:
+    """``inpipe firmware|host|plant --clock wall`` on vcan0: no SIM_Sync, nobody waits
+    for anybody. Every figure of the real-HIL issue is recorded: the motor command's
+    period (|period - 20 ms|) and latency (median, p99, max) from a candump of vcan0, the
+    plant's own figures (over the commands it accepted), missed commands, overruns,
+    whether SCHED_FIFO was granted, the outcome, and the amount by which the guest
+    misses the 1 ms jitter and 5 ms latency targets.
+
+    The emulated guest cannot keep real time (each node needs several periods of
+    wall time per period of work), so the traverse is not required to complete: the
+    firmware's and the plant's checks then judge the late frames stale and brake, which
+    is their job. What must hold: the three run on their own clocks over vcan0, the
+    firmware answers the sensor frames with motor commands, the plant writes its
+    report, and all three end without a crash."""
+    scenario = ["--network", str(SHORT), "--seed", "5", "--clock", "wall"]
+    fw = nodes.spawn("firmware", *scenario, *SERVE)
+    hs = nodes.spawn("host", *scenario, *SERVE)
+    plant = nodes.spawn("plant", *scenario, *BUS, "--firmware-timeout", "15",
+                        "--log", str(tmp_path / "wall.log"),
+                        "--json", str(tmp_path / "wall.json"), "-q", "--wait-stdin",
+                        stdin=True)
+    # a firmware that fell behind works off the frames queued in its socket (up to a
+    # minute of traffic, devtools.vcan_vm.GUEST_RMEM_BYTES) before it sees the silence
+    with candump_to(require_tool("candump"), tmp_path / "wall-candump.log"):
+        run = _go(fw, hs, plant, after_s=RUN_S)
+    report = json.loads((tmp_path / "wall.json").read_text())
+    rt = report["realtime"]
+    record_property("wall_outcome", report["outcome"])
+    record_property("wall_error", report.get("error", "-"))
+    record_property("wall_firmware_end", (fw.stderr().strip().splitlines() or ["-"])[-1])
+    assert run["plant_rc"] in (0, 1, 3), plant.stderr()  # completed, failed, safe_stop
+    assert rt["clock"] == "wall" and rt["sim_sync_frames"] == 0
+    log = (tmp_path / "wall.log").read_text()
+    assert "010#" not in log  # no SIM_Sync on vcan0
+    timing = _log_timing(tmp_path / "wall-candump.log")
+    assert timing["command_latency"]["median"] is not None  # the firmware answered
+    for key, figures in timing.items():
+        assert figures["median"] <= figures["p99"] <= figures["max"]  # type: ignore[operator]
+        for stat, value in figures.items():
+            record_property(f"wall_{key}_{stat}_ms", value)
+    for key in ("command_period_jitter_ms", "command_latency_ms"):
+        record_property(f"wall_plant_{key}", "/".join(str(rt[key][k])
+                                                       for k in ("median", "p99", "max")))
+    record_property("wall_commands_accepted", rt["commands"])
+    record_property("wall_missed_commands", rt["missed_commands"])
+    record_property("wall_overruns", rt["overruns"])
+    record_property("wall_realtime_scheduling", rt["realtime_scheduling"])
+    for name, figures, target in (("jitter", timing["command_period_jitter"],
+                                   TARGET_JITTER_P99_MS),
+                                  ("latency", timing["command_latency"],
+                                   TARGET_LATENCY_P99_MS)):
+        p99 = figures["p99"]
+        assert p99 is not None
+        record_property(f"wall_{name}_p99_over_target_ms", round(max(0.0, p99 - target), 3))
+    record_property("wall_s", round(run["wall"], 1))
+    # firmware and host end once the plant's frames are silent, one line each
+    assert run["host_rc"] == 0, hs.stderr()
+    assert run["fw_rc"] in (0, 4), fw.stderr()  # 4: a fault latched while the plant ran
+    assert "sensor frames silent" in fw.stderr() and "sensor frames silent" in hs.stderr()
+    assert "Traceback" not in fw.stderr() + hs.stderr() + plant.stderr()
 
 
 # -- (c) cansend injects a host command --------------------------------------------------
@@ -353,9 +456,9 @@ def test_canplayer_replays_a_recorded_log_into_the_firmware(
             break
     (tmp_path / "slice.log").write_text("\n".join(lines) + "\n")
     # a long idle timeout: the guest can stall a node for seconds (seen: the listening
-    # firmware stopped after 31 replayed cycles on the 3 s default)
+    # firmware stopped after 31 replayed cycles on a 3 s idle timeout)
     fw, _ = _serving(nodes, "--network", str(SHORT), host=False,
-                     serve=(*BUS, "--start-timeout", "600", "--idle-timeout", "30"))
+                     serve=(*BUS, "--start-timeout", "600", "--idle-timeout", LONG_IDLE))
     dump_path = tmp_path / "replayed.log"
     with candump_to(require_tool("candump"), dump_path):
         time.sleep(2.0)  # candump's socket is bound before the replay starts
@@ -404,7 +507,7 @@ def _start_run(nodes: Nodes, tmp: Path, fw_timeout: str) -> tuple[Node, Node | N
     # idle timeout well above the plant's 5 s wait for a dead host, so the firmware keeps
     # answering (braked) after that wait instead of ending on the SYNC silence
     fw, hs = _serving(nodes, *scenario,
-                      serve=(*BUS, "--start-timeout", "600", "--idle-timeout", "30"))
+                      serve=(*BUS, "--start-timeout", "600", "--idle-timeout", LONG_IDLE))
     plant = nodes.spawn("plant", *scenario, *BUS, "--firmware-timeout", fw_timeout,
                         "--host-timeout", "5", "--json", str(tmp / "report.json"))
     plant.wait_for("% of travel", RUN_S)  # running: 10 % of the travel done
