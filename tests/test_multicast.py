@@ -153,7 +153,7 @@ def test_lockstep_on_udp_multicast_equals_the_single_process_run(
     single = run_lockstep(Scenario(network=NETWORK, seed=SEED),
                           log_path=tmp_path / "single.log")
     multi = json.loads((tmp_path / "multi.json").read_text())
-    expected = json.loads(json.dumps(single.report))
+    expected = json.loads(json.dumps(single.report.to_json()))
     assert multi["outcome"] == "completed"
     assert (tmp_path / "multi.log").read_bytes() == (tmp_path / "single.log").read_bytes()
     assert {k: v for k, v in multi.items() if k not in WALL} == \

@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import itertools
+import json
+import subprocess
+import sys
 import threading
+from pathlib import Path
+from typing import Any
 
 import can
 import pytest
@@ -13,9 +18,8 @@ from hil.analysis.logfiles import LOG_EPOCH_S
 from hil.buses import OwnFrameFilter, fresh_virtual_channel, open_bus, own_ids
 from hil.cli import main
 from hil.runners.drivers import Deadlines, realtime_scheduling
-from hil.runners.wallclock import CommandTiming, run_wall
-from hil.scenario import Scenario
-from tests.helpers import SHORT, TINY
+from hil.runners.wallclock import CommandTiming
+from tests.helpers import ROOT, SHORT, TINY
 
 #: The firmware's control period: FW_MotorCommand's cycle time in the DBC.
 PERIOD_S = load_codec().info("FW_MotorCommand").cycle_time_s or 0.0
@@ -108,6 +112,26 @@ def _realtime_allowed() -> bool:
 needs_realtime = pytest.mark.skipif(not _realtime_allowed(),
                                     reason="SCHED_FIFO not permitted here")
 
+_WALL_RUN = """
+import json, sys
+from pathlib import Path
+from hil.runners.wallclock import run_wall
+from hil.scenario import Scenario
+log = Path(sys.argv[2]) if len(sys.argv) > 2 else None
+print(json.dumps(run_wall(Scenario(**json.loads(sys.argv[1])), log_path=log).report.to_json()))
+"""
+
+
+def _wall_run(scenario: dict[str, Any], log: Path | None = None) -> dict[str, Any]:
+    """A wall-clock run in a fresh interpreter: its threads then share the interpreter
+    lock with nothing the suite left behind (the studies' Dask client threads); the
+    report as JSON."""
+    argv = [sys.executable, "-c", _WALL_RUN, json.dumps(scenario)]
+    out = subprocess.run(argv + ([str(log)] if log is not None else []), capture_output=True,
+                         text=True, cwd=ROOT, timeout=300, check=True)
+    report: dict[str, Any] = json.loads(out.stdout)
+    return report
+
 
 @pytest.mark.slow
 @needs_realtime
@@ -116,8 +140,7 @@ def test_wall_run_completes_without_sync(tmp_path, quiet_background):
     one stall of a loaded machine does not decide the section means): a command every
     period, the log in time order from the run's start."""
     log = tmp_path / "wall.log"
-    result = run_wall(Scenario(network=SHORT, clock="wall"), log_path=log)
-    report = result.report.to_json()
+    report = _wall_run({"network": str(SHORT), "clock": "wall"}, log)
     assert report["outcome"] == "completed"
     assert "SIM_Sync" not in report["bus"]["by_message"]
     rt = report["realtime"]
@@ -139,8 +162,7 @@ def test_wall_run_completes_without_sync(tmp_path, quiet_background):
 @pytest.mark.slow
 @needs_realtime
 def test_robot_frames_only(quiet_background):
-    result = run_wall(Scenario(network=TINY, clock="wall", robot_frames_only=True))
-    report = result.report.to_json()
+    report = _wall_run({"network": str(TINY), "clock": "wall", "robot_frames_only": True})
     assert report["outcome"] == "completed"
     assert not any(name.startswith("SIM_") for name in report["bus"]["by_message"])
     periods = report["sim_time_s"] / PERIOD_S
