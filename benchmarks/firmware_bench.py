@@ -35,6 +35,7 @@ import can
 from dbc import load_codec
 from firmware_model import Firmware, State
 from firmware_model.estimator import ESTIMATE_FRAMES, MAP_FRAMES
+from hil.analysis.replay import CaptureBus
 from hil.wiring import estimator_config_for, firmware_config_from
 from sim_plant import PAPER_ROBOT
 from sim_plant.network import load_network
@@ -54,19 +55,6 @@ def _estimator_bench() -> ModuleType:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
-
-
-class _CaptureBus:
-    """Keeps what the firmware sends; receives nothing."""
-
-    def __init__(self) -> None:
-        self.sent: list[can.Message] = []
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        self.sent.append(msg)
-
-    def recv(self, timeout: float | None = None) -> can.Message | None:
-        return None
 
 
 class _Timer:
@@ -101,7 +89,7 @@ def replay_costs(repeats: int = 1) -> dict[str, float]:
         config = firmware_config_from(
             PAPER_ROBOT, codec, "three_output", True,
             estimator=estimator_config_for(PAPER_ROBOT, network, "three_output"))
-        bus = _CaptureBus()
+        bus = CaptureBus()
         fw = Firmware(bus, config, codec)
         assert fw.estimator is not None
         est = _Timer(fw.estimator.step)

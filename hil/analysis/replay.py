@@ -18,7 +18,7 @@ from hil.runners.drivers import LockstepDriver
 from inpipe.errors import ConfigError
 
 
-class _CaptureBus:
+class CaptureBus:
     """A bus port that keeps what the firmware sends and never receives anything."""
 
     def __init__(self) -> None:
@@ -65,7 +65,7 @@ def replay_frames(frames: Iterable[can.Message], firmware_config: Any,
     every frame not sent by the firmware, in log order (the firmware steps on SIM_Sync).
     """
     codec = codec or load_codec()
-    bus = _CaptureBus()
+    bus = CaptureBus()
     firmware = Firmware(bus, firmware_config, codec)
     driver = LockstepDriver(firmware, bus)
     if firmware.estimator is None:
