@@ -53,14 +53,16 @@ def traction(slip: float, scale: float) -> tuple[float, float]:
 
     ``F / (mu N) = sign(s) [1 - (1 - exp(-x)) / x]`` with ``x = |s| / scale``.
     """
-    x = abs(slip) / scale
-    if x < _SERIES_BELOW:
-        value, slope = x / 2.0 - x * x / 6.0, 0.5 - x / 3.0
-    else:
-        e = math.exp(-x)
-        value = 1.0 - (1.0 - e) / x
-        slope = (1.0 - e - x * e) / (x * x)
+    value, slope = _curve(abs(slip) / scale)
     return (math.copysign(value, slip), slope / scale)
+
+
+def _curve(x: float) -> tuple[float, float]:
+    """The curve and its slope at ``x = |s| / scale >= 0`` (its series near 0)."""
+    if x < _SERIES_BELOW:
+        return x / 2.0 - x * x / 6.0, 0.5 - x / 3.0
+    e = math.exp(-x)
+    return 1.0 - (1.0 - e) / x, (1.0 - e - x * e) / (x * x)
 
 
 @dataclass
@@ -286,8 +288,7 @@ class Drivetrain:
         fine = self._length_constants(h / refine) if refine > 1 else coarse
         check = refine > 1
         lim = slip_change * scale  # the slip change's limit, times the track's |v_t|-scale
-        series = _SERIES_BELOW
-        exp, sqrt, tanh = math.exp, math.sqrt, math.tanh
+        sqrt, tanh = math.sqrt, math.tanh
         a1, a2, a3 = self._a
         i = state.current_a
         q1, q2, q3 = state.q
@@ -320,11 +321,7 @@ class Drivetrain:
                 dn1 = sqrt(dd)
                 x = dv / dn1 * inv_scale
                 ax = x if x >= 0.0 else -x
-                if ax < series:
-                    val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
-                else:
-                    e = exp(-ax)
-                    val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+                val, slope = _curve(ax)
                 grip = (b[3] + m[3] * d) * n1
                 f1 = grip * val if x >= 0.0 else -grip * val
                 sl1 = grip * slope * inv_scale / dn1
@@ -335,11 +332,7 @@ class Drivetrain:
                 dn2 = sqrt(dd)
                 x = dv / dn2 * inv_scale
                 ax = x if x >= 0.0 else -x
-                if ax < series:
-                    val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
-                else:
-                    e = exp(-ax)
-                    val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+                val, slope = _curve(ax)
                 grip = (b[4] + m[4] * d) * n2
                 f2 = grip * val if x >= 0.0 else -grip * val
                 sl2 = grip * slope * inv_scale / dn2
@@ -350,11 +343,7 @@ class Drivetrain:
                 dn3 = sqrt(dd)
                 x = dv / dn3 * inv_scale
                 ax = x if x >= 0.0 else -x
-                if ax < series:
-                    val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
-                else:
-                    e = exp(-ax)
-                    val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+                val, slope = _curve(ax)
                 grip = (b[5] + m[5] * d) * n3
                 f3 = grip * val if x >= 0.0 else -grip * val
                 sl3 = grip * slope * inv_scale / dn3
@@ -444,8 +433,7 @@ class Drivetrain:
         fine = self._length_constants(h / refine) if refine > 1 else coarse
         check = refine > 1
         lim = slip_change * scale  # the slip change's limit, times the track's |v_t|-scale
-        series = _SERIES_BELOW
-        exp, sqrt, tanh = math.exp, math.sqrt, math.tanh
+        sqrt, tanh = math.sqrt, math.tanh
         i = state.current_a
         q = state.q[0]
         v = state.body_speed_m_s
@@ -477,11 +465,7 @@ class Drivetrain:
                 dv = vt - k1 * v
                 x = dv / dn * inv_scale
                 ax = x if x >= 0.0 else -x
-                if ax < series:
-                    val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
-                else:
-                    e = exp(-ax)
-                    val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+                val, slope = _curve(ax)
                 grip = (b[3] + m[3] * d) * n1
                 f1 = grip * val if x >= 0.0 else -grip * val
                 sl1 = grip * slope * inv_scale / dn
@@ -489,11 +473,7 @@ class Drivetrain:
                 dv = vt - k2 * v
                 x = dv / dn * inv_scale
                 ax = x if x >= 0.0 else -x
-                if ax < series:
-                    val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
-                else:
-                    e = exp(-ax)
-                    val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+                val, slope = _curve(ax)
                 grip = (b[4] + m[4] * d) * n2
                 f2 = grip * val if x >= 0.0 else -grip * val
                 sl2 = grip * slope * inv_scale / dn
@@ -501,11 +481,7 @@ class Drivetrain:
                 dv = vt - k3 * v
                 x = dv / dn * inv_scale
                 ax = x if x >= 0.0 else -x
-                if ax < series:
-                    val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
-                else:
-                    e = exp(-ax)
-                    val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+                val, slope = _curve(ax)
                 grip = (b[5] + m[5] * d) * n3
                 f3 = grip * val if x >= 0.0 else -grip * val
                 sl3 = grip * slope * inv_scale / dn
