@@ -142,6 +142,16 @@ def _run_three(tmp: Path, node_args: list[str], plant_args: list[str]) -> dict[s
     return {"rc": status, "stderr": stderr}
 
 
+def _command_stamps(log: Path) -> list[float]:
+    """The stamps of the motor commands (FW_MotorCommand, 0x100) in a candump log."""
+    stamps = []
+    for line in log.read_text().splitlines():
+        stamp, _, frame = line.split(" ", 2)
+        if frame.startswith("100#"):
+            stamps.append(float(stamp.strip("()")))
+    return stamps
+
+
 def test_lockstep_on_udp_multicast_equals_the_single_process_run(
         multicast: None, tmp_path: Path) -> None:
     scenario = ["--network", str(NETWORK), "--seed", str(SEED)]
@@ -178,10 +188,13 @@ def test_wall_clock_on_udp_multicast_completes_and_reports_the_timing(
     assert rt["clock"] == "wall"
     assert rt["sim_sync_frames"] == 0
     assert "010#" not in (tmp_path / "wall.log").read_text()  # no SIM_Sync on the bus
-    # one command per period while the firmware ran: the traverse's periods, give or
-    # take the ones before arming and the stalls the missed count tells of
-    periods = report["sim_time_s"] / 0.02
-    assert 0.5 * periods < rt["commands"] <= periods + 5
+    # one command per firmware period: at most one per 20 ms over the span the logged
+    # commands cover (wall stamps: the plant's integrated time lags the wall clock when
+    # the machine is loaded), and most of the traverse's periods
+    stamps = _command_stamps(tmp_path / "wall.log")
+    assert rt["commands"] <= len(stamps)  # the valid ones among those logged
+    assert len(stamps) <= (stamps[-1] - stamps[0]) / 0.02 + 3
+    assert rt["commands"] > 0.5 * report["sim_time_s"] / 0.02
     for key in ("command_period_jitter_ms", "command_latency_ms"):
         figures = rt[key]
         assert set(figures) == {"median", "p99", "max"}
