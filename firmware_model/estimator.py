@@ -67,6 +67,7 @@ step: several times the cost on a motor-driver MCU for no accuracy the sensors c
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -670,6 +671,10 @@ class SlipEstimator:
         )
 
 
+#: Samples over which a message's in-time lag is the smallest (see :class:`_SampleClock`).
+LAG_WINDOW = 8
+
+
 @dataclass
 class _Sample:
     """One accepted sample of a counting sensor: unwrapped totals and the control period
@@ -686,12 +691,22 @@ class _SampleClock:
     accepted frame (mod 15) give how many periods lie between the two samples, the
     firmware's step count at arrival resolves whole wraps of the counter (15 periods
     or more of loss). A late frame (delayed into a later period) keeps the period it
-    was sent in."""
+    was sent in.
+
+    A sample is this step's when its lag (the step it arrived in minus its period) is
+    the smallest of the last :data:`LAG_WINDOW` samples': 0 in lockstep; on two
+    free-running clocks the offset between the sender's periods and the firmware's
+    steps, which moves when the firmware skips a deadline or the clocks drift apart."""
 
     def __init__(self) -> None:
         self.counter: int | None = None
         self.period = 0
         self.arrival = 0
+        self._lags: deque[int] = deque(maxlen=LAG_WINDOW)
+
+    def in_time(self, period: int, step: int) -> bool:
+        """A sample of ``period`` taken at ``step`` is that step's, not a late one."""
+        return bool(self._lags) and step - period == min(self._lags)
 
     def period_of(self, counter: int | None, step: int) -> int | None:
         """The sample's period; None for a repeat of the last counter."""
@@ -704,6 +719,7 @@ class _SampleClock:
             wraps = max(0, round((step - self.arrival - delta) / COUNTER_MODULO))
             period = self.period + delta + COUNTER_MODULO * wraps
         self.counter, self.period, self.arrival = counter, period, step
+        self._lags.append(step - period)
         return period
 
 
@@ -738,7 +754,7 @@ class _CountInput:
         if used is None:
             return None
         n = latest.period - used.period
-        if n <= 0 or n > max_periods or latest.period != step:
+        if n <= 0 or n > max_periods or not self.clock.in_time(latest.period, step):
             return None
         moved = tuple(a - b for a, b in zip(latest.totals, used.totals, strict=True))
         for j, delta in enumerate(moved):
@@ -809,6 +825,7 @@ class EstimatorFrontEnd:
         self._gyro_clock = _SampleClock()
         self._gyro: tuple[tuple[float, float], int] | None = None
         self._period_s = period_s
+        self._sample_period_s = codec.info("PLANT_TrackEncoders").cycle_time_s or period_s
         self._timeout = max(1, round(config.input_timeout_s / period_s))
         self._last_time: float | None = None
         self.health = InputHealth()
@@ -846,7 +863,7 @@ class EstimatorFrontEnd:
             self._odometer.on_frame((int(s["OdometerCount"]),), d.counter, self.steps)
 
     def _measurements(self) -> Measurements:
-        dt = self._period_s
+        dt = self._sample_period_s  # a span of n samples is n sensor cycles long
         step, span = self.steps, self.config.max_span_periods
         tracks = shaft = odometer = None
         track_periods = 1
@@ -866,7 +883,7 @@ class EstimatorFrontEnd:
             moved, odometer_periods = got
             odometer = moved[0] * self._odometer_mm / (odometer_periods * dt)
         gyro = None
-        if self._gyro is not None and self._gyro[1] == step:
+        if self._gyro is not None and self._gyro_clock.in_time(self._gyro[1], step):
             gyro = self._gyro[0]
         self._gyro = None
         standstill = (tracks is not None and all(t == 0.0 for t in tracks)

@@ -63,7 +63,8 @@ class _Robot:
     def frame(self, name: str, signals: dict[str, float | int]) -> None:
         self.front.on_frame(self.codec.decode(self.codec.message(name, signals, self.e2e)))
 
-    def cycle(self, drop: tuple[str, ...] = (), late: tuple[str, ...] = ()) -> None:
+    def cycle(self, drop: tuple[str, ...] = (), late: tuple[str, ...] = (),
+              step: bool = True) -> None:
         track, shaft, odo, _ = self.counts(self.k)
         a = track if self.frozen_a is None else self.frozen_a
         frames: list[tuple[str, dict[str, float | int]]] = [
@@ -81,7 +82,8 @@ class _Robot:
                 held.append(self.codec.message(name, signals, self.e2e))
             else:
                 self.frame(name, signals)
-        self.front.step(self.k * DT)
+        if step:  # else the firmware missed this period's deadline (its own clock)
+            self.front.step(self.k * DT)
         for msg in held:  # arrives in the next period, before that period's frames
             self.front.on_frame(self.codec.decode(msg))
         self.k += 1
@@ -110,6 +112,26 @@ def test_lost_and_late_frames_do_not_change_the_speed(codec: Codec):
         assert max(abs(s) for s in est.slip) < 0.01
     assert max(abs(v - SPEED) for v in speeds) < 0.5
     assert robot.front.health.rejected["A"] == 0
+
+
+def test_skipped_firmware_steps_keep_the_samples_in_time(codec: Codec):
+    """On its own clock the firmware may miss deadlines (the steps fall behind the
+    sender's periods) or the clocks may drift: the samples stay this step's and the
+    speeds their size."""
+    robot = _Robot(codec, _front(codec))
+    for _ in range(300):
+        robot.cycle()
+    for k in range(300):
+        robot.cycle(step=k % 10 != 5)  # a missed deadline every 10 periods
+        est = robot.front.last
+        assert est is not None
+        if k % 10 != 5:
+            assert all(est.slip_valid) and est.distance_valid
+            assert est.speed_mm_s == pytest.approx(SPEED, abs=0.5)
+    assert robot.front.health.since_accepted["A"] == 0
+    est = robot.front.last
+    assert est is not None
+    assert est.distance_mm == pytest.approx(robot.position(robot.k - 1), abs=2.0)
 
 
 def test_frozen_track_encoder_goes_invalid_within_0_2_s(codec: Codec):

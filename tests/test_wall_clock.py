@@ -17,8 +17,9 @@ from dbc import E2EState, load_codec
 from hil.analysis.logfiles import LOG_EPOCH_S
 from hil.buses import OwnFrameFilter, fresh_virtual_channel, open_bus, own_ids
 from hil.cli import main
-from hil.runners.drivers import Deadlines, realtime_scheduling
+from hil.runners.drivers import Deadlines, WallClockDriver, realtime_scheduling
 from hil.runners.wallclock import CommandTiming
+from tests.fakes import Driver
 from tests.helpers import ROOT, SHORT, TINY
 
 #: The firmware's control period: FW_MotorCommand's cycle time in the DBC.
@@ -157,6 +158,11 @@ def test_wall_run_completes_without_sync(tmp_path, quiet_background):
     for row in report["sections"]:
         if row["steady"]:
             assert row["ape_percent"] < 1.0
+    # the estimator on the firmware's own clock: as in lockstep, valid and close
+    est = report["estimation"]
+    assert min(est["slip_valid_fraction"].values()) > 0.9
+    assert abs(est["distance_error_percent"]) < 0.5
+    assert est["segment_correct_percent"] > 95.0
 
 
 @pytest.mark.slow
@@ -172,3 +178,30 @@ def test_robot_frames_only(quiet_background):
     speeds = report["encoder_track_speeds"]["mean_track_speed_mm_s"]
     assert all(40.0 < v < 60.0 for v in speeds.values())
     assert "needs_truth" in report["estimation"]
+
+
+def test_phase_lock_follows_jitter_slowly_and_a_new_phase_at_once(codec):
+    """The control step locks 2 ms after the motor encoder's arrival: a frame's jitter
+    moves it by at most the slew; a sender that starts over on another phase (three
+    frames in a row off by more than the relock limit) is followed at once."""
+    clock = FakeClock()
+    driver = WallClockDriver(Driver(codec).fw, SleepingBus(clock), clock=clock)
+    cfg = driver.config
+    lock = driver._lock_phase  # the arrival of a PLANT_MotorEncoder frame
+
+    def phase() -> float:
+        return (driver.deadlines.deadline - cfg.phase_offset_s) % PERIOD_S
+
+    lock(10.0053)
+    assert phase() == pytest.approx(0.0053)
+    lock(10.0253 + 0.0005)  # 0.5 ms of jitter: a tenth of it, within the slew
+    assert phase() == pytest.approx(0.0053 + 0.00005)
+    lock(10.0453 + 0.0015)  # 1.5 ms: limited to the slew
+    assert phase() == pytest.approx(0.0053 + 0.00005 + cfg.phase_slew_s)
+    lock(10.0653)  # back on phase
+    assert phase() == pytest.approx(0.00545 - 0.000015)
+    for k in range(3):  # the sender starts over 7 ms later
+        assert driver.relocks == 0
+        lock(10.0853 + 0.007 + k * PERIOD_S)
+    assert phase() == pytest.approx(0.0123, abs=1e-4)
+    assert driver.relocks == 1

@@ -205,6 +205,11 @@ class Deadlines:
     def deadline(self) -> float:
         return self.t0 + self.k * self.period_s
 
+    def restart(self) -> None:
+        """The grid from now: deadline 0 is the present."""
+        self.t0 = self.clock.now()
+        self.k = 0
+
     def shift(self, seconds: float) -> None:
         """Move the whole grid (phase locking)."""
         self.t0 += seconds
@@ -274,6 +279,11 @@ class WallClockConfig:
     #: most ``phase_slew_s`` (so the lock itself adds no jitter to speak of).
     phase_gain: float = 0.1
     phase_slew_s: float = 0.0001
+    #: A phase error above ``phase_relock_s`` in ``phase_relock_frames`` frames in a row
+    #: is a new phase (the sender started over or locked onto a burst), not jitter:
+    #: the grid moves to it at once.
+    phase_relock_s: float = 0.001
+    phase_relock_frames: int = 3
 
 
 class WallClockDriver:
@@ -291,6 +301,8 @@ class WallClockDriver:
         name = self.config.phase_frame
         self._phase_id = None if name is None else firmware.codec.info(name).frame_id
         self.locked = False
+        self._off_phase = 0  # frames in a row with a phase error above the relock limit
+        self.relocks = 0
         self._robot_ids = frozenset(m.frame_id for m in firmware.codec.messages
                                     if "PLANT" in m.senders)
         #: Monotonic time of the last frame received (None: none yet).
@@ -321,12 +333,16 @@ class WallClockDriver:
         error = (sample_s + self.config.phase_offset_s - dl.deadline) % self.period_s
         if error > self.period_s / 2.0:
             error -= self.period_s
-        if not self.locked:
+        cfg = self.config
+        self._off_phase = self._off_phase + 1 if abs(error) > cfg.phase_relock_s else 0
+        if not self.locked or self._off_phase >= cfg.phase_relock_frames:
+            self.relocks += self.locked
             self.locked = True
+            self._off_phase = 0
             dl.shift(error)
             return
-        slew = self.config.phase_slew_s
-        dl.shift(max(-slew, min(slew, error * self.config.phase_gain)))
+        slew = cfg.phase_slew_s
+        dl.shift(max(-slew, min(slew, error * cfg.phase_gain)))
 
     def run_once(self, stop: Callable[[], bool] | None = None) -> None:
         """Serve the bus until the next deadline, then run one control step. The step's
@@ -348,7 +364,8 @@ class WallClockDriver:
             self.run_once(stop)
 
     def summary(self) -> dict[str, Any]:
-        return {**self.stats.summary(), "phase_locked": self.locked}
+        return {**self.stats.summary(), "phase_locked": self.locked,
+                "phase_relocks": self.relocks}
 
 
 # -- real-time scheduling ---------------------------------------------------------------

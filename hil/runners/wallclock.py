@@ -123,6 +123,8 @@ class FreeRunningPlant:
         self.power_stage_timeout_s = power_stage_timeout_s
         self.deadlines = Deadlines(self.tick_s, clock, spin_s=spin_s, catch_up=True)
         self.t0 = self.deadlines.t0
+        #: Set once :meth:`run` has started the grid (``t0`` is final from then on).
+        self.started = threading.Event()
         self.rx_time = ReceiveTime()
         self.timing = CommandTiming(node.period_s)
         #: Stamp of the last valid motor command (None: none yet).
@@ -168,6 +170,11 @@ class FreeRunningPlant:
         node, plant = self.node, self.node.plant
         pending: list[DriveInput] = []  # ticks to integrate, each with its drive
         tick = 0
+        # the grid from the loop's start, not from set-up (a thread's start and its
+        # real-time set-up take tens of milliseconds: no burst of catch-up periods)
+        self.deadlines.restart()
+        self.t0 = self.deadlines.t0
+        self.started.set()
         while True:
             start = self.deadlines.serve(node.bus, self._on_frame, stop)
             if stop is not None and stop():
@@ -215,6 +222,15 @@ def run_host(host: HostNode, bus: BusPort, clock: Clock, t0: float,
             break
         host.on_time(start - t0)
     return deadlines.stats
+
+
+def _host_after_plant(host: HostNode, bus: BusPort, clock: Clock, plant: FreeRunningPlant,
+                      stop: Callable[[], bool]) -> PeriodStats:
+    """:func:`run_host` on the plant's time grid, once the plant's loop has started."""
+    while not plant.started.wait(0.05):
+        if stop():
+            return PeriodStats(host.period_s)
+    return run_host(host, bus, clock, plant.t0, stop)
 
 
 @contextmanager
@@ -313,7 +329,7 @@ def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec |
 
         threads = [
             _Node("firmware", lambda: driver.run(done.is_set), realtime),
-            _Node("host", lambda: run_host(host, host_bus, clock, free.t0, done.is_set),
+            _Node("host", lambda: _host_after_plant(host, host_bus, clock, free, done.is_set),
                   realtime),
             _Node("plant", lambda: free.run(ends, safe_stopped, max_cycles, stop=done.is_set),
                   realtime),
