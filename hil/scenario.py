@@ -19,7 +19,7 @@ from firmware_model.ports import BusPort
 from hil.analysis.estimation import EstimationCollector
 from hil.analysis.recorder import Recorder, open_log
 from hil.analysis.reports import RunReport
-from hil.analysis.series import ReportCollector
+from hil.analysis.series import ReportCollector, SeriesSetup
 from hil.faults.plan import FaultPlan
 from hil.nodes import PlantNode
 from hil.overrides import apply_network_overrides
@@ -121,8 +121,10 @@ class FirmwareOutcome(Protocol):
     def counters(self) -> Counters: ...
 
 
-def prepare_run(scenario: Scenario, codec: Codec | None, log_path: Path | None) -> RunSetup:
-    """The seeded plant, the recorder (log writer and report collectors) of a run."""
+def prepare_run(scenario: Scenario, codec: Codec | None, log_path: Path | None, *,
+                keep_series: bool = False) -> RunSetup:
+    """The seeded plant, the recorder (log writer and report collectors) of a run;
+    ``keep_series``: the collectors keep every cycle too (for a plot)."""
     scenario.validate()
     codec = codec or load_codec()
     network = load_network(scenario.network)
@@ -133,10 +135,14 @@ def prepare_run(scenario: Scenario, codec: Codec | None, log_path: Path | None) 
     period = control_period_s(codec)
     log = open_log(log_path) if log_path is not None else None
     wall = scenario.clock == "wall"
+    figures = SeriesSetup.for_run(network, params, scenario.target)
     collector = ReportCollector(codec, sample_on=(
         "SIM_Sync" if not wall else
-        "PLANT_TrackEncoders" if scenario.robot_frames_only else "SIM_TruthSlip"))
-    estimation = EstimationCollector(codec, "PLANT_MotorEncoder" if wall else "SIM_Sync")
+        "PLANT_TrackEncoders" if scenario.robot_frames_only else "SIM_TruthSlip"),
+        setup=figures, keep_series=keep_series)
+    estimation = EstimationCollector(codec, figures,
+                                     "PLANT_MotorEncoder" if wall else "SIM_Sync",
+                                     keep_series=keep_series)
     recorder = Recorder([collector, estimation], log, codec)
     return RunSetup(codec, network, params, plant, period, collector, estimation, recorder,
                     run_limits(scenario, plant, period))

@@ -55,8 +55,8 @@ def _frozen_count_a(start_s: float) -> Iterator[None]:
 
 
 def _series(scenario: Scenario) -> EstimationSeries:
-    estimation = run_lockstep(scenario).estimation
-    assert estimation is not None
+    estimation = run_lockstep(scenario, keep_series=True).estimation
+    assert estimation is not None and estimation.series is not None
     return estimation.series
 
 

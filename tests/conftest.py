@@ -92,7 +92,8 @@ def short_run(tmp_path_factory: pytest.TempPathFactory) -> RunAndLog:
     """The short network in lockstep, seed 1 (the golden log's run), with its candump
     log."""
     log = tmp_path_factory.mktemp("short-seed1") / "run.log"
-    return RunAndLog(run_lockstep(Scenario(network=SHORT, seed=1), log_path=log), log)
+    return RunAndLog(run_lockstep(Scenario(network=SHORT, seed=1), log_path=log,
+                                  keep_series=True), log)
 
 
 class CliRun(NamedTuple):

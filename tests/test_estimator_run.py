@@ -12,6 +12,7 @@ import pytest
 from dbc import load_codec
 from hil.analysis.estimation import estimation_metrics
 from hil.analysis.replay import read_log, replay_frames
+from hil.analysis.series import SeriesSetup
 from hil.runners.lockstep import run_lockstep
 from hil.scenario import RunResult, Scenario
 from hil.wiring import estimator_config_for, firmware_config_from
@@ -77,8 +78,10 @@ def _replay(log, differential="three_output"):
     codec = load_codec()
     network = load_network(DATA / "short.toml")
     estimator = estimator_config_for(PAPER_ROBOT, network, differential)
-    return replay_frames(read_log(log), firmware_config_from(PAPER_ROBOT, codec,
-                                                             estimator=estimator), codec)
+    return replay_frames(read_log(log),
+                         firmware_config_from(PAPER_ROBOT, codec, estimator=estimator),
+                         SeriesSetup.for_run(network, PAPER_ROBOT,
+                                             PAPER_ROBOT.nominal_track_speed_mm_s), codec)
 
 
 def test_replay_gives_the_same_estimates(short_run):
@@ -87,9 +90,7 @@ def test_replay_gives_the_same_estimates(short_run):
     # the four estimate frames and, with the pipe map, FW_MapEstimate and FW_MapEvent
     assert len(replay.live) == 6 * result.report.to_json()["bus"]["by_message"]["SIM_Sync"]
     assert replay.identical
-    metrics = estimation_metrics(replay.collector, PAPER_ROBOT,
-                                 PAPER_ROBOT.nominal_track_speed_mm_s,
-                                 load_network(DATA / "short.toml"))
+    metrics = estimation_metrics(replay.collector)
     assert metrics == result.report.to_json()["estimation"]
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import can
 import numpy as np
@@ -28,9 +28,10 @@ from dbc import Codec, Decoded
 from firmware_model.encoder import Encoder
 from firmware_model.estimator import ESTIMATE_FRAMES, MAP_FRAMES
 from hil.analysis.recorder import DecodingListener
-from hil.analysis.series import startup_end_index, track_totals
+from hil.analysis.series import SeriesSetup, track_totals
+from hil.analysis.streaming import StartGate, Triple
 from sim_plant.network import Network
-from sim_plant.params import TRACKS, RobotParams
+from sim_plant.params import TRACKS
 
 SLIP_THRESHOLD = 0.05
 REARM_THRESHOLD = 0.04
@@ -39,7 +40,8 @@ MATCH_WINDOW_S = 1.0
 
 @dataclass
 class EstimationSeries:
-    """One row per firmware estimate (paired with that cycle's truth)."""
+    """One row per firmware estimate (paired with that cycle's truth); kept only with
+    ``keep_series`` (the plot, scripts that look at every cycle)."""
 
     time_s: list[float] = field(default_factory=list)
     true_position_mm: list[float] = field(default_factory=list)
@@ -48,32 +50,217 @@ class EstimationSeries:
     slip: list[tuple[float, float, float]] = field(default_factory=list)
     slip_std: list[tuple[float, float, float]] = field(default_factory=list)
     valid: list[tuple[bool, bool, bool]] = field(default_factory=list)
-    common_mode: list[bool] = field(default_factory=list)
     distance_mm: list[float] = field(default_factory=list)
     distance_std_mm: list[float] = field(default_factory=list)
-    speed_mm_s: list[float] = field(default_factory=list)
-    curvature_per_m: list[float] = field(default_factory=list)
-    orientation_deg: list[float] = field(default_factory=list)
-    bend_valid: list[bool] = field(default_factory=list)
-    true_segment: list[int] = field(default_factory=list)
-    #: From FW_MapEstimate (NaN / -1 where that frame did not come this cycle).
-    network_distance_mm: list[float] = field(default_factory=list)
-    segment: list[int] = field(default_factory=list)
-    map_matched: list[bool] = field(default_factory=list)
-    map_mismatch: list[bool] = field(default_factory=list)
-    #: Map-matching events as FW_MapEvent announced them (one per new EventSeq).
-    map_events: list[dict[str, Any]] = field(default_factory=list)
+
+    def add(self, row: EstimateRow) -> None:
+        self.time_s.append(row.time_s)
+        self.true_position_mm.append(row.true_position_mm)
+        self.true_slip.append(row.true_slip)
+        self.counts.append(row.counts)
+        self.slip.append(row.slip)
+        self.slip_std.append(row.slip_std)
+        self.valid.append(row.valid)
+        self.distance_mm.append(row.distance_mm)
+        self.distance_std_mm.append(row.distance_std_mm)
+
+
+class EstimateRow(NamedTuple):
+    """One firmware estimate with that cycle's truth and sprocket encoder totals; the
+    FW_MapEstimate fields are NaN / -1 / False where that frame did not come."""
+
+    time_s: float
+    true_position_mm: float
+    true_segment: int
+    true_slip: Triple
+    counts: tuple[int, int, int]
+    slip: Triple
+    slip_std: Triple
+    valid: tuple[bool, bool, bool]
+    common_mode: bool
+    distance_mm: float
+    distance_std_mm: float
+    speed_mm_s: float
+    segment: int
+    map_matched: bool
+    map_mismatch: bool
+
+
+class _Crossings:
+    """Times at which a magnitude rises through SLIP_THRESHOLD (where usable); the
+    detector re-arms only once it has fallen below REARM_THRESHOLD (hysteresis)."""
+
+    def __init__(self) -> None:
+        self.times: list[float] = []
+        self.armed = True
+
+    def add(self, t: float, magnitude: float) -> None:
+        if self.armed and magnitude >= SLIP_THRESHOLD:
+            self.times.append(t)
+            self.armed = False
+        elif not self.armed and magnitude < REARM_THRESHOLD:
+            self.armed = True
+
+
+def _top(a: float, b: float) -> float:
+    """The larger of two, NaN if either is (numpy's max)."""
+    if a != a or b != b:
+        return math.nan
+    return a if a >= b else b
+
+
+class _SlipFigures:
+    """Running slip figures over the estimates after start-up: per track the valid
+    share, RMSE, largest error, the true and estimated crossings; over all tracks the
+    NEES terms, the common mode's observable share, the largest true slips."""
+
+    def __init__(self) -> None:
+        self.rows = 0
+        self.valid = [0, 0, 0]
+        self.squared = [0.0, 0.0, 0.0]
+        self.max_err = [-math.inf, -math.inf, -math.inf]
+        self.max_true = [-math.inf, -math.inf, -math.inf]
+        self.nees_sum = 0.0
+        self.nees_terms = 0
+        self.common = 0
+        self.true_cross = [_Crossings() for _ in TRACKS]
+        self.est_cross = [_Crossings() for _ in TRACKS]
+
+    def add(self, row: EstimateRow) -> None:
+        self.rows += 1
+        self.common += row.common_mode
+        t = row.time_s
+        for j in range(3):
+            true, est = row.true_slip[j], row.slip[j]
+            self.max_true[j] = _top(self.max_true[j], abs(true))
+            self.true_cross[j].add(t, abs(true))
+            if not row.valid[j]:
+                continue
+            e = est - true
+            self.valid[j] += 1
+            self.squared[j] += e * e
+            self.max_err[j] = _top(self.max_err[j], abs(e))
+            self.nees_sum += (e / max(row.slip_std[j], 1e-5)) ** 2
+            self.nees_terms += 1
+            self.est_cross[j].add(t, abs(est))
+
+    def latency(self, j: int) -> float | None:
+        true_cross, est_cross = self.true_cross[j].times, self.est_cross[j].times
+        if not true_cross:
+            return None
+        after = [c for c in est_cross if c >= true_cross[0] - MATCH_WINDOW_S]
+        return _round(after[0] - true_cross[0], 3) if after else None
+
+    @property
+    def false_alarms(self) -> int:
+        return sum(1 for j in range(3) for c in self.est_cross[j].times
+                   if not any(abs(c - tc) <= MATCH_WINDOW_S
+                              for tc in self.true_cross[j].times))
+
+    def section(self) -> dict[str, Any]:
+        per = list(enumerate(TRACKS))
+        return {
+            "slip_rmse": {name: _round(math.sqrt(self.squared[j] / self.valid[j]))
+                          if self.valid[j] else None for j, name in per},
+            "slip_max_abs_error": {name: _round(self.max_err[j]) if self.valid[j] else None
+                                   for j, name in per},
+            "slip_valid_fraction": {name: round(self.valid[j] / self.rows, 4)
+                                    if self.rows else 0.0 for j, name in per},
+            "common_mode_observable_fraction": round(self.common / self.rows, 4)
+            if self.rows else 0.0,
+            "detection_latency_s": {name: self.latency(j) for j, name in per},
+            "false_alarms": self.false_alarms,
+            "max_true_abs_slip": {name: _round(self.max_true[j]) for j, name in per}
+            if self.rows else {},
+        }
+
+
+class _MapFigures:
+    """Running map-matching figures over every estimate: the distance error at each
+    bend's exit, the segment's correct share from the first bend's end on, the matched
+    and mismatched shares (see :func:`estimation_metrics`)."""
+
+    def __init__(self, network: Network, contact_length_mm: float) -> None:
+        bends = [seg for seg in network.segments if seg.radius_mm is not None]
+        self.bends = bends
+        self.exit_error: list[float | None] = [None] * len(bends)
+        # bend indices by the true position at which their exit error is taken
+        self._order = sorted(range(len(bends)), key=lambda k: bends[k].s_end_mm)
+        self._thresholds = [bends[k].s_end_mm + contact_length_mm / 2.0 for k in self._order]
+        self._next = 0
+        self.first: EstimateRow | None = None
+        self.last_error = math.nan
+        self.rows = 0
+        self.have_segment = False
+        self.from_first = 0
+        self.hits = 0
+        self.matched = 0
+        self.mismatch = 0
+
+    def add(self, row: EstimateRow) -> None:
+        if self.first is None:
+            self.first = row
+        first = self.first
+        pos = row.true_position_mm
+        err = (row.distance_mm - first.distance_mm) - (pos - first.true_position_mm)
+        self.last_error = err
+        self.rows += 1
+        while self._next < len(self._thresholds) and pos >= self._thresholds[self._next]:
+            self.exit_error[self._order[self._next]] = err
+            self._next += 1
+        have = row.segment >= 0
+        self.have_segment |= have
+        if have and self.bends and pos >= self.bends[0].s_end_mm:
+            self.from_first += 1
+            self.hits += row.segment == row.true_segment
+        self.matched += row.map_matched
+        self.mismatch += row.map_mismatch
+
+    def section(self, last_position_mm: float, events: list[dict[str, Any]]
+                ) -> dict[str, Any]:
+        exits = []
+        for k, seg in enumerate(self.bends):
+            err = self.exit_error[k]
+            if err is None and self.rows and last_position_mm > seg.s_end_mm:
+                err = self.last_error  # the run ended before: its last cycle
+            exits.append({"segment": seg.name,
+                          "error_mm": None if err is None else round(float(err), 3)})
+        out: dict[str, Any] = {"distance_error_after_exit_mm": exits}
+        if self.bends and self.have_segment:
+            out["segment_correct_percent"] = round(self.hits / self.from_first * 100.0, 3) \
+                if self.from_first else None
+        else:
+            out["segment_correct_percent"] = None
+        if self.have_segment:
+            out["map_matched_fraction"] = round(self.matched / self.rows, 4)
+            out["map_mismatch_fraction"] = round(self.mismatch / self.rows, 4)
+            out["map_events"] = list(events)
+        return out
 
 
 class EstimationCollector(DecodingListener):
-    """Frame sink: truth, encoder totals and the firmware's estimates per cycle."""
+    """Frame sink: truth, encoder totals and the firmware's estimates per cycle, kept as
+    running figures (:func:`estimation_metrics`), and as a series with ``keep_series``."""
 
-    def __init__(self, codec: Codec, cycle_frame: str = "SIM_Sync") -> None:
+    def __init__(self, codec: Codec, setup: SeriesSetup, cycle_frame: str = "SIM_Sync", *,
+                 keep_series: bool = False) -> None:
         self.codec = codec
+        self.setup = setup
         #: The frame that starts a cycle: SIM_Sync (its SimTime) in lockstep, on the wall
         #: clock the period's first sensor frame (its stamp).
         self.cycle_frame = cycle_frame
-        self.series = EstimationSeries()
+        self.series = EstimationSeries() if keep_series else None
+        self.samples = 0
+        self.first: EstimateRow | None = None
+        self.last: EstimateRow | None = None
+        #: The first estimate with the truth beside it (on the wall clock the first
+        #: estimates may come before the first truth frame): the distances' reference.
+        self.first_truth: EstimateRow | None = None
+        self.valid_all = [0, 0, 0]
+        self.map_events: list[dict[str, Any]] = []
+        self.slips = _SlipFigures()
+        self._after_startup = StartGate[EstimateRow](setup.startup(), self.slips.add)
+        self.map = _MapFigures(setup.network, setup.contact_length_mm)
         self.odometer_frames = 0
         modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
         self._encoders = tuple(Encoder(modulus) for _ in range(3))
@@ -86,6 +273,7 @@ class EstimationCollector(DecodingListener):
         self._event_seq = 0
         self._event_names = codec.choices("FW_MapEvent", "Event")
         self.map_frames = 0
+        self._finished = False
 
     def on_frame(self, msg: can.Message, d: Decoded | None) -> None:
         if d is None:
@@ -138,7 +326,7 @@ class EstimationCollector(DecodingListener):
         if seq == self._event_seq:
             return
         self._event_seq = seq
-        self.series.map_events.append({
+        self.map_events.append({
             "time_s": round(self._time, 3),
             "event": self._event_names.get(int(event["Event"]), str(int(event["Event"]))),
             "segment": int(event["Segment"]),
@@ -148,47 +336,42 @@ class EstimationCollector(DecodingListener):
         })
 
     def _push(self) -> None:
-        ser = self.series
         pos = self._est.get("FW_MapEstimate")
-        ser.true_segment.append(self._segment)
-        ser.network_distance_mm.append(math.nan if pos is None else pos["NetworkDistance"])
-        ser.segment.append(-1 if pos is None else int(pos["Segment"]))
-        ser.map_matched.append(pos is not None and pos["MapMatched"] == 1)
-        ser.map_mismatch.append(pos is not None and pos["MapMismatch"] == 1)
         slip = self._est["FW_SlipEstimate"]
         std = self._est["FW_SlipStd"]
         odo = self._est["FW_OdometryEstimate"]
-        bend = self._est["FW_BendEstimate"]
-        ser.time_s.append(self._time)
-        ser.true_position_mm.append(self._position)
-        ser.true_slip.append(self._slip)
-        ser.counts.append(self._totals)
-        ser.slip.append((slip["SlipA"], slip["SlipB"], slip["SlipC"]))
-        ser.slip_std.append((std["SlipStdA"], std["SlipStdB"], std["SlipStdC"]))
-        ser.valid.append((slip["ValidA"] == 1, slip["ValidB"] == 1, slip["ValidC"] == 1))
-        ser.common_mode.append(slip["CommonModeObservable"] == 1)
-        ser.distance_mm.append(odo["Distance"])
-        ser.speed_mm_s.append(odo["Speed"])
-        ser.distance_std_mm.append(bend["DistanceStd"])
-        ser.curvature_per_m.append(bend["Curvature"])
-        ser.orientation_deg.append(bend["BendOrientation"])
-        ser.bend_valid.append(bend["BendValid"] == 1)
+        row = EstimateRow(
+            time_s=self._time, true_position_mm=self._position, true_segment=self._segment,
+            true_slip=self._slip, counts=self._totals,
+            slip=(slip["SlipA"], slip["SlipB"], slip["SlipC"]),
+            slip_std=(std["SlipStdA"], std["SlipStdB"], std["SlipStdC"]),
+            valid=(slip["ValidA"] == 1, slip["ValidB"] == 1, slip["ValidC"] == 1),
+            common_mode=slip["CommonModeObservable"] == 1,
+            distance_mm=odo["Distance"], speed_mm_s=odo["Speed"],
+            distance_std_mm=self._est["FW_BendEstimate"]["DistanceStd"],
+            segment=-1 if pos is None else int(pos["Segment"]),
+            map_matched=pos is not None and pos["MapMatched"] == 1,
+            map_mismatch=pos is not None and pos["MapMismatch"] == 1)
+        self.samples += 1
+        if self.first is None:
+            self.first = row
+        self.last = row
+        if self.first_truth is None and row.true_position_mm == row.true_position_mm:
+            self.first_truth = row
+        for j in range(3):
+            self.valid_all[j] += row.valid[j]
+        if self.first_truth is not None:
+            self.map.add(row)
+        self._after_startup.add(row.time_s, row.counts, row)
+        if self.series is not None:
+            self.series.add(row)
 
-
-def _rising(times: np.ndarray, magnitude: np.ndarray, usable: np.ndarray) -> list[float]:
-    """Times at which ``magnitude`` rises through SLIP_THRESHOLD (where ``usable``); the
-    detector re-arms only once it has fallen below REARM_THRESHOLD (hysteresis)."""
-    out: list[float] = []
-    armed = True
-    for t, m, ok in zip(times, magnitude, usable, strict=True):
-        if not ok:
-            continue
-        if armed and m >= SLIP_THRESHOLD:
-            out.append(float(t))
-            armed = False
-        elif not armed and m < REARM_THRESHOLD:
-            armed = True
-    return out
+    def finish(self) -> None:
+        """At the end of the run (idempotent): start-up's held rows where it never
+        ended."""
+        if not self._finished:
+            self._finished = True
+            self._after_startup.finish()
 
 
 def _round(value: float | None, digits: int = 5) -> float | None:
@@ -197,156 +380,64 @@ def _round(value: float | None, digits: int = 5) -> float | None:
     return round(value, digits)
 
 
-def map_metrics(ser: EstimationSeries, network: Network | None,
-                params: RobotParams) -> dict[str, Any]:
-    """Distance errors after each bend exit, segment correctness and the map events.
-
-    ``distance_error_after_exit_mm``: estimated minus true distance travelled at the
-    first cycle the true centre is half a contact length past each bend's end (the
-    whole track contact out of the bend, the turn rate's exit ramp over), or at the
-    last cycle when the run ends before that. ``segment_correct_percent``: share of
-    the cycles from the first bend's end on whose FW_MapEstimate segment is the true
-    one (null without the map)."""
-    pos = np.asarray(ser.true_position_mm)
-    est = np.asarray(ser.distance_mm)
-    err = (est - est[0]) - (pos - pos[0])
-    out: dict[str, Any] = {}
-    if network is not None:
-        exits = []
-        for seg in network.segments:
-            if seg.radius_mm is None:
-                continue
-            after = np.nonzero(pos >= seg.s_end_mm + params.contact_length_mm / 2.0)[0]
-            if after.size == 0 and pos.size and pos[-1] > seg.s_end_mm:
-                after = np.array([pos.size - 1])  # the run ended before: its last cycle
-            exits.append({"segment": seg.name, "error_mm": None if after.size == 0
-                          else round(float(err[after[0]]), 3)})
-        out["distance_error_after_exit_mm"] = exits
-        bends = [seg for seg in network.segments if seg.radius_mm is not None]
-        seg_est = np.asarray(ser.segment)
-        have = seg_est >= 0
-        if bends and have.any():
-            from_first = (pos >= bends[0].s_end_mm) & have
-            hits = seg_est[from_first] == np.asarray(ser.true_segment)[from_first]
-            out["segment_correct_percent"] = round(float(hits.mean()) * 100.0, 3) \
-                if hits.size else None
-        else:
-            out["segment_correct_percent"] = None
-    if any(s >= 0 for s in ser.segment):
-        out["map_matched_fraction"] = round(float(np.mean(ser.map_matched)), 4)
-        out["map_mismatch_fraction"] = round(float(np.mean(ser.map_mismatch)), 4)
-        out["map_events"] = list(ser.map_events)
-    return out
-
-
-@dataclass
-class _SlipFigures:
-    """Per track: RMSE, largest error, valid share, detection latency; and over all
-    tracks the false alarms and the mean NEES."""
-
-    rmse: dict[str, float | None] = field(default_factory=dict)
-    max_err: dict[str, float | None] = field(default_factory=dict)
-    latency: dict[str, float | None] = field(default_factory=dict)
-    valid_fraction: dict[str, float] = field(default_factory=dict)
-    false_alarms: int = 0
-    nees: float = math.nan
-
-
-def _slip_figures(tt: np.ndarray, true: np.ndarray, est: np.ndarray, std: np.ndarray,
-                  valid: np.ndarray) -> _SlipFigures:
-    out = _SlipFigures()
-    err = est - true
-    nees_terms: list[np.ndarray] = []
-    for j, name in enumerate(TRACKS):
-        ok = valid[:, j]
-        out.valid_fraction[name] = round(float(ok.mean()), 4) if ok.size else 0.0
-        e = err[ok, j]
-        out.rmse[name] = _round(float(np.sqrt(np.mean(e * e)))) if e.size else None
-        out.max_err[name] = _round(float(np.max(np.abs(e)))) if e.size else None
-        if e.size:
-            nees_terms.append((e / np.maximum(std[ok, j], 1e-5)) ** 2)
-        true_cross = _rising(tt, np.abs(true[:, j]), np.ones_like(ok))
-        est_cross = _rising(tt, np.abs(est[:, j]), ok)
-        if true_cross:
-            after = [c for c in est_cross if c >= true_cross[0] - MATCH_WINDOW_S]
-            out.latency[name] = _round(after[0] - true_cross[0], 3) if after else None
-        else:
-            out.latency[name] = None
-        out.false_alarms += sum(
-            1 for c in est_cross
-            if not any(abs(c - tc) <= MATCH_WINDOW_S for tc in true_cross))
-    if nees_terms:
-        out.nees = float(np.mean(np.concatenate(nees_terms)))
-    return out
-
-
-def _without_truth(ser: EstimationSeries, odometer: bool, counts: np.ndarray,
-                   mm_per_count: float) -> dict[str, Any]:
+def _without_truth(c: EstimationCollector, first: EstimateRow, last: EstimateRow,
+                   naive: float) -> dict[str, Any]:
     """What the estimation section gives from the robot's frames alone."""
-    n = len(ser.time_s)
     return {
-        "samples": n,
-        "odometer_wheel": odometer,
-        "estimated_distance_mm": round(float(ser.distance_mm[-1] - ser.distance_mm[0]), 2),
-        "final_distance_std_mm": round(float(ser.distance_std_mm[-1]), 2),
-        "final_speed_mm_s": round(float(ser.speed_mm_s[-1]), 3),
-        "naive_distance_mm": round(float((counts[-1] - counts[0]).mean() * mm_per_count),
-                                   2),
-        "slip_valid_fraction": {name: round(float(np.mean([v[j] for v in ser.valid])), 4)
+        "samples": c.samples,
+        "odometer_wheel": c.odometer_frames > 0,
+        "estimated_distance_mm": round(float(last.distance_mm - first.distance_mm), 2),
+        "final_distance_std_mm": round(float(last.distance_std_mm), 2),
+        "final_speed_mm_s": round(float(last.speed_mm_s), 3),
+        "naive_distance_mm": round(naive, 2),
+        "slip_valid_fraction": {name: round(c.valid_all[j] / c.samples, 4)
                                 for j, name in enumerate(TRACKS)},
         "needs_truth": ["slip_rmse", "slip_max_abs_error", "detection_latency_s",
                         "false_alarms", "distance_error_percent", "nees_mean"],
     }
 
 
-def estimation_metrics(collector: EstimationCollector, params: RobotParams,
-                       target_mm_s: float, network: Network | None = None) -> dict[str, Any]:
-    """The report's ``estimation`` section (definitions in the module docstring)."""
-    ser = collector.series
-    n = len(ser.time_s)
+def estimation_metrics(collector: EstimationCollector) -> dict[str, Any]:
+    """The report's ``estimation`` section (definitions in the module docstring;
+    ``distance_error_after_exit_mm``: estimated minus true distance travelled at the
+    first cycle the true centre is half a contact length past each bend's end (the
+    whole track contact out of the bend, the turn rate's exit ramp over), or at the
+    last cycle when the run ends before that; ``segment_correct_percent``: share of
+    the cycles from the first bend's end on whose FW_MapEstimate segment is the true
+    one, null without the map)."""
+    collector.finish()
+    n, first, last = collector.samples, collector.first, collector.last
     odometer = collector.odometer_frames > 0
-    if n < 2:
+    if n < 2 or first is None or last is None:
         return {"samples": n, "odometer_wheel": odometer}
-    t = np.asarray(ser.time_s)
-    counts = np.asarray(ser.counts, dtype=float)
-    mm_per_count = params.sprocket_mm_per_count
-    if np.isnan(np.asarray(ser.true_position_mm)).all():  # no truth frames on the bus
-        return _without_truth(ser, odometer, counts, mm_per_count)
-    start = startup_end_index(counts, t, mm_per_count, target_mm_s)
-    true = np.asarray(ser.true_slip)[start:]
-    est = np.asarray(ser.slip)[start:]
-    std = np.asarray(ser.slip_std)[start:]
-    valid = np.asarray(ser.valid, dtype=bool)[start:]
-    tt = t[start:]
-    slips = _slip_figures(tt, true, est, std, valid)
-    pos = np.asarray(ser.true_position_mm)
-    true_distance = float(pos[-1] - pos[0])
-    naive = float((counts[-1] - counts[0]).mean() * mm_per_count)
-    distance = float(ser.distance_mm[-1] - ser.distance_mm[0])
-    common = np.asarray(ser.common_mode, dtype=bool)[start:]
+    ref = collector.first_truth
+    moved = np.asarray(last.counts, dtype=float) - \
+        np.asarray((first if ref is None else ref).counts, dtype=float)
+    naive = float(moved.mean() * collector.setup.mm_per_count)
+    if ref is None:  # no truth frames on the bus
+        return _without_truth(collector, first, last, naive)
+    slips = collector.slips
+    true_distance = float(last.true_position_mm - ref.true_position_mm)
+    distance = float(last.distance_mm - ref.distance_mm)
+    figures = slips.section()
     return {
         "samples": n,
         "odometer_wheel": odometer,
-        "slip_rmse": slips.rmse,
-        "slip_max_abs_error": slips.max_err,
-        "slip_valid_fraction": slips.valid_fraction,
-        "common_mode_observable_fraction": round(float(common.mean()), 4)
-        if common.size else 0.0,
-        "detection_latency_s": slips.latency,
-        "false_alarms": slips.false_alarms,
-        "max_true_abs_slip": {name: _round(float(np.max(np.abs(true[:, j]))))
-                              for j, name in enumerate(TRACKS)} if true.size else {},
+        **{k: figures[k] for k in ("slip_rmse", "slip_max_abs_error", "slip_valid_fraction",
+                                   "common_mode_observable_fraction", "detection_latency_s",
+                                   "false_alarms", "max_true_abs_slip")},
         "true_distance_mm": round(true_distance, 2),
         "estimated_distance_mm": round(distance, 2),
-        "final_distance_std_mm": round(float(ser.distance_std_mm[-1]), 2),
+        "final_distance_std_mm": round(float(last.distance_std_mm), 2),
         "distance_error_percent": _round((distance - true_distance) / true_distance * 100.0,
                                          4) if true_distance else None,
         "distance_error_mm": round(distance - true_distance, 3),
-        **map_metrics(ser, network, params),
+        **collector.map.section(last.true_position_mm, collector.map_events),
         "naive_distance_mm": round(naive, 2),
         "naive_distance_error_percent": _round((naive - true_distance) / true_distance
                                                * 100.0, 4) if true_distance else None,
-        "nees_mean": _round(slips.nees, 3),
+        "nees_mean": _round(slips.nees_sum / slips.nees_terms, 3)
+        if slips.nees_terms else None,
         "nees_note": "mean over valid samples and tracks of ((est - true) / std)^2; "
                      "1 for a consistent filter",
     }

@@ -74,6 +74,8 @@ def run_figure(result: RunResult) -> Any:
 
     report = result.report
     ser = result.collector.series
+    if ser is None:
+        raise ValueError("run_figure: the run kept no series (run it with keep_series)")
     t = np.asarray(ser.time_s)
     counts = np.asarray(ser.counts, dtype=float)
     slip = np.asarray(ser.slip)

@@ -14,6 +14,7 @@ from dbc import Codec, load_codec
 from firmware_model import Firmware
 from firmware_model.estimator import ESTIMATE_FRAMES, MAP_FRAMES
 from hil.analysis.estimation import EstimationCollector
+from hil.analysis.series import SeriesSetup
 from hil.runners.drivers import LockstepDriver
 from inpipe.errors import ConfigError
 
@@ -59,10 +60,11 @@ def read_log(path: Path) -> Iterator[can.Message]:
     yield from read_frames(path)
 
 
-def replay_frames(frames: Iterable[can.Message], firmware_config: Any,
+def replay_frames(frames: Iterable[can.Message], firmware_config: Any, setup: SeriesSetup,
                   codec: Codec | None = None) -> ReplayResult:
     """Feed a run's frames through a fresh firmware model, as the live firmware got them:
-    every frame not sent by the firmware, in log order (the firmware steps on SIM_Sync).
+    every frame not sent by the firmware, in log order (the firmware steps on SIM_Sync);
+    ``setup``: the network, calibration and speed the estimation figures are taken with.
     """
     codec = codec or load_codec()
     bus = CaptureBus()
@@ -72,7 +74,7 @@ def replay_frames(frames: Iterable[can.Message], firmware_config: Any,
         raise ConfigError("replay: the firmware configuration has no estimator")
     estimate_ids = {codec.info(name).frame_id for name in MAP_FRAMES + ESTIMATE_FRAMES}
     fw_ids = {i.frame_id for i in codec.messages if "FW" in i.senders}
-    collector = EstimationCollector(codec)
+    collector = EstimationCollector(codec, setup)
     live: list[can.Message] = []
     replayed: list[can.Message] = []
     for msg in frames:

@@ -23,7 +23,7 @@ from hil.analysis.reports import (
     RunReport,
     SectionRow,
 )
-from hil.analysis.series import ReportCollector, startup_end_index
+from hil.analysis.series import ReportCollector
 from sim_plant.geometry import kim_track_speeds
 from sim_plant.network import Network
 from sim_plant.params import TRACKS, RobotParams
@@ -42,54 +42,42 @@ def _per_track(values: Any) -> dict[str, float]:
 
 def section_rows(collector: ReportCollector, network: Network, params: RobotParams,
                  orientation_deg: float, target_mm_s: float) -> list[SectionRow]:
-    ser = collector.series
-    t = np.asarray(ser.time_s)
-    pos = np.asarray(ser.position_mm)
-    counts = np.asarray(ser.counts, dtype=float)
-    slip = np.asarray(ser.slip)
-    comp = np.asarray(ser.compression_mm)
-    current = np.asarray(ser.current_a)
     mm_per_count = params.sprocket_mm_per_count
-    half = params.robot_length_mm / 2.0
-    started = np.arange(len(t)) >= startup_end_index(counts, t, mm_per_count, target_mm_s)
     rows = []
-    for seg in network.segments:
-        inside = np.nonzero((pos >= seg.s_start_mm) & (pos < seg.s_end_mm))[0]
-        if inside.size == 0:
-            continue
-        lo, hi = seg.s_start_mm + half, seg.s_end_mm - half
-        steady_idx = (np.nonzero((pos >= lo) & (pos <= hi) & started)[0] if hi > lo
-                      else inside[:0])
-        steady = steady_idx.size >= 2
-        idx = steady_idx if steady else inside
-        i0, i1 = int(idx[0]), int(idx[-1])
-        if i1 > i0:
-            speeds = (counts[i1] - counts[i0]) * mm_per_count / (t[i1] - t[i0])
+    for sec in collector.sections():
+        seg = network.segments[sec.index]
+        inside = sec.inside
+        steady = sec.steady.count >= 2 and sec.steady_figures is not None
+        span, figures = (sec.steady, sec.steady_figures) if steady else \
+            (inside, sec.inside_figures)
+        assert figures is not None and span.first is not None and span.last is not None
+        assert inside.first is not None and inside.last is not None
+        first, last = span.first, span.last
+        if span.last_i > span.first_i:
+            speeds = (np.asarray(last.counts, dtype=float) -
+                      np.asarray(first.counts, dtype=float)) * mm_per_count / \
+                (last.time_s - first.time_s)
         else:
             speeds = np.full(3, math.nan)
         mu = orientation_deg - seg.plane_deg
         theory = np.asarray(kim_track_speeds(target_mm_s, network.pipe_inner_radius_mm,
                                              seg.radius_mm, mu))
         ape = np.abs(speeds - theory) / theory * 100.0
-        window = comp[idx[0]:idx[-1] + 1]
-        window = window[~np.isnan(window).any(axis=1)]
         rows.append(SectionRow(
             name=seg.name,
             kind=seg.kind,
-            t_start_s=round(float(t[inside[0]]), 3),
-            t_end_s=round(float(t[inside[-1]]), 3),
+            t_start_s=round(float(inside.first.time_s), 3),
+            t_end_s=round(float(inside.last.time_s), 3),
             length_mm=round(seg.length_mm, 2),
             mean_track_speed_mm_s=_per_track(speeds),
             theory_track_speed_mm_s=_per_track(theory),
             steady=steady,
-            window_s=(round(float(t[i0]), 3), round(float(t[i1]), 3)),
+            window_s=(round(float(first.time_s), 3), round(float(last.time_s), 3)),
             ape_percent=round(float(np.mean(ape)), 4),
             ape_max_percent=round(float(np.max(ape)), 4),
-            max_abs_slip=_per_track(np.max(np.abs(slip[i0:i1 + 1]), axis=0)),
-            mean_compression_mm=_per_track(
-                window.mean(axis=0) if window.size else np.full(3, math.nan)),
-            max_abs_current_a=round(float(np.nanmax(np.abs(current[i0:i1 + 1]),
-                                                    initial=0.0)), 4),
+            max_abs_slip=_per_track(figures.max_abs_slip),
+            mean_compression_mm=_per_track(figures.mean_compression_mm),
+            max_abs_current_a=round(float(figures.max_abs_current_a), 4),
         ))
     return rows
 
@@ -138,15 +126,15 @@ def robot_frames_report(collector: ReportCollector, params: RobotParams,
     """What a run on the robot's frames alone gives without truth: the mean track speeds
     from the sprocket encoders over the driving after start-up (the sections need the
     true position), and which figures need the simulation's truth frames."""
-    ser = collector.series
-    t = np.asarray(ser.time_s)
-    counts = np.asarray(ser.counts, dtype=float)
+    first, last = collector.startup_sample, collector.last
     mm_per_count = params.sprocket_mm_per_count
-    i0 = startup_end_index(counts, t, mm_per_count, target_mm_s)
     encoders: dict[str, Any] = {"window_s": None, "mean_track_speed_mm_s": None}
-    if len(t) - i0 >= 2 and t[-1] > t[i0]:
-        speeds = (counts[-1] - counts[i0]) * mm_per_count / (t[-1] - t[i0])
-        encoders = {"window_s": [round(float(t[i0]), 3), round(float(t[-1]), 3)],
+    if first is not None and last is not None and last is not first and \
+            last.time_s > first.time_s:
+        speeds = (np.asarray(last.counts, dtype=float) -
+                  np.asarray(first.counts, dtype=float)) * mm_per_count / \
+            (last.time_s - first.time_s)
+        encoders = {"window_s": [round(float(first.time_s), 3), round(float(last.time_s), 3)],
                     "mean_track_speed_mm_s": _per_track(speeds)}
     return RobotFramesFigures(
         robot_frames_only=True,
@@ -216,7 +204,7 @@ def build_report(scenario: Scenario, setup: RunSetup, outcome: str,
                                  fault=firmware.fault.value,
                                  rejected_frames=firmware.counters.rejected),
         provenance=report_provenance(params, setup.codec.path),
-        estimation=estimation_metrics(estimation, params, scenario.target, network),
+        estimation=estimation_metrics(estimation),
         robot_frames=robot_frames_report(collector, params, scenario.target)
         if scenario.robot_frames_only else None,
         sim_time_s=round(sim_time, 3),

@@ -1,6 +1,10 @@
 """The per-cycle series a run's report is computed from: a frame sink that keeps, at each
 cycle's closing frame, the truth, the sprocket encoder totals, spring compressions and
 motor current; and the start-up rule (when the robot first runs at its commanded speed).
+
+The collector keeps running figures (:mod:`hil.analysis.streaming`), not the series:
+memory stays flat in the network's length. ``keep_series=True`` keeps the series too
+(the plot, the scripts that look at every cycle).
 """
 
 from __future__ import annotations
@@ -11,12 +15,20 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 import can
-import numpy as np
 
 from dbc import Codec, Decoded, frame_bits_worst_case
 from dbc.codec import Value
 from firmware_model.encoder import Encoder
 from hil.analysis.recorder import DecodingListener
+from hil.analysis.streaming import (
+    CycleSample,
+    SectionWatch,
+    Span,
+    Startup,
+    WindowFigures,
+)
+from sim_plant.network import Network
+from sim_plant.params import RobotParams
 
 Signals = Mapping[str, Value]
 
@@ -48,16 +60,61 @@ class Series:
 SAMPLE_FRAMES = ("SIM_Sync", "SIM_TruthSlip", "PLANT_TrackEncoders")
 
 
-class ReportCollector(DecodingListener):
-    """A frame sink: decodes what it is given and keeps the per-cycle series."""
+@dataclass(frozen=True)
+class SectionSamples:
+    """One pipe section's samples: inside it, in its steady part after start-up, and
+    the figures between the first and last of each."""
 
-    def __init__(self, codec: Codec,
-                 sample_on: str = "SIM_Sync") -> None:
+    index: int
+    inside: Span
+    inside_figures: WindowFigures
+    steady: Span
+    steady_figures: WindowFigures | None
+
+
+@dataclass(frozen=True)
+class SeriesSetup:
+    """What the running figures need: the network, the sprocket encoders' calibration,
+    the robot's half length and the commanded speed (the start-up rule)."""
+
+    network: Network
+    mm_per_count: float
+    half_length_mm: float
+    contact_length_mm: float
+    target_mm_s: float
+
+    @classmethod
+    def for_run(cls, network: Network, params: RobotParams, target_mm_s: float
+                ) -> SeriesSetup:
+        return cls(network, params.sprocket_mm_per_count, params.robot_length_mm / 2.0,
+                   params.contact_length_mm, target_mm_s)
+
+    def startup(self) -> Startup:
+        return Startup(self.mm_per_count, self.target_mm_s, STARTUP_WINDOW_CYCLES,
+                       STARTUP_FRACTION)
+
+
+class ReportCollector(DecodingListener):
+    """A frame sink: decodes what it is given and keeps the running figures of the
+    per-cycle samples (with ``setup``), and the series itself with ``keep_series``."""
+
+    def __init__(self, codec: Codec, sample_on: str = "SIM_Sync", *,
+                 setup: SeriesSetup | None = None, keep_series: bool = False) -> None:
         if sample_on not in SAMPLE_FRAMES:
             raise ValueError(f"sample_on must be one of {SAMPLE_FRAMES}")
         self.codec = codec
         self.sample_on = sample_on
-        self.series = Series()
+        self.series = Series() if keep_series else None
+        self.setup = setup
+        self.samples = 0
+        #: The first and last samples, and the one at which start-up ended.
+        self.first: CycleSample | None = None
+        self.last: CycleSample | None = None
+        self.start: CycleSample | None = None
+        self._startup = setup.startup() if setup is not None else None
+        self._watch = SectionWatch(setup.network, setup.half_length_mm) \
+            if setup is not None else None
+        self._held: list[CycleSample] = []  # before the end of start-up
         self.frames = 0
         self.bits = 0
         self.undecodable = 0
@@ -125,30 +182,57 @@ class ReportCollector(DecodingListener):
                 return
             # the robot's frames only: no position, speed or slip
             truth, self._slip = (math.nan, math.nan), (math.nan, math.nan, math.nan)
+        t = float(d.signals["SimTime"]) if d.name == "SIM_Sync" else msg.timestamp
+        sample = CycleSample(t, truth[0], self._totals, self._slip, self._springs,
+                             self._current_a)
+        self.samples += 1
+        if self.first is None:
+            self.first = sample
+        self.last = sample
+        if self._startup is not None and self._watch is not None:
+            started = self._startup.add(t, self._totals)
+            if started and self.start is None:
+                self.start = sample
+                self._held.clear()
+            elif not started:
+                self._held.append(sample)
+            self._watch.add(sample, started)
         ser = self.series
-        ser.time_s.append(float(d.signals["SimTime"]) if d.name == "SIM_Sync"
-                          else msg.timestamp)
-        ser.position_mm.append(truth[0])
-        ser.speed_mm_s.append(truth[1])
-        ser.counts.append(self._totals)
-        ser.slip.append(self._slip)
-        ser.compression_mm.append(self._springs)
-        ser.current_a.append(self._current_a)
+        if ser is not None:
+            ser.time_s.append(t)
+            ser.position_mm.append(truth[0])
+            ser.speed_mm_s.append(truth[1])
+            ser.counts.append(self._totals)
+            ser.slip.append(self._slip)
+            ser.compression_mm.append(self._springs)
+            ser.current_a.append(self._current_a)
+
+    @property
+    def startup_sample(self) -> CycleSample | None:
+        """The sample at which start-up ended; the first when it never did."""
+        return self.start if self.start is not None else self.first
+
+    def sections(self) -> list[SectionSamples]:
+        """Per section the robot reached, its samples (the steady ones from the end of
+        start-up on, or from the first sample when start-up never ended)."""
+        live = self._watch
+        if live is None or self.setup is None:
+            return []
+        steady_watch = live
+        if self.start is None:  # every sample counts: the steady spans from the start
+            steady_watch = SectionWatch(self.setup.network, self.setup.half_length_mm)
+            for sample in self._held:
+                steady_watch.add(sample, True)
+        out = []
+        for k, inside, _ in live.sections():
+            steady = steady_watch.steady[k]
+            out.append(SectionSamples(
+                k, inside, live.window(inside), steady,
+                steady_watch.window(steady) if steady.first is not None else None))
+        return out
 
 
 #: Start-up ends once the mean track speed over this many cycles reaches
 #: STARTUP_FRACTION of the target (the firmware's ramp and the speed loop settling).
 STARTUP_WINDOW_CYCLES = 10
 STARTUP_FRACTION = 0.995
-
-
-def startup_end_index(counts: np.ndarray, t: np.ndarray, mm_per_count: float,
-                      target_mm_s: float) -> int:
-    """First cycle at which the robot runs at its commanded speed (see README)."""
-    n = STARTUP_WINDOW_CYCLES
-    if len(t) <= n:
-        return 0
-    mean_counts = counts.mean(axis=1)
-    speed = (mean_counts[n:] - mean_counts[:-n]) * mm_per_count / (t[n:] - t[:-n])
-    reached = np.nonzero(np.abs(speed) >= STARTUP_FRACTION * abs(target_mm_s))[0]
-    return int(reached[0]) + n if reached.size else 0

@@ -20,6 +20,7 @@ from dbc import load_codec
 from hil.analysis.estimation import estimation_metrics, format_estimation
 from hil.analysis.logfiles import log_format, read_frames
 from hil.analysis.replay import replay_frames
+from hil.analysis.series import SeriesSetup
 from hil.cli.options import add_map_option, add_scenario_options, output_path, write_json_atomic
 from hil.outputs import check_writable
 from hil.overrides import apply_network_overrides
@@ -56,15 +57,15 @@ def _do_replay(args: argparse.Namespace) -> int:
                                      map_matching=not args.no_map)
     frames = _Counted(read_frames(args.log))
     result = replay_frames(frames, firmware_config_from(params, codec, estimator=estimator),
-                           codec)
+                           SeriesSetup.for_run(network, params,
+                                               params.nominal_track_speed_mm_s), codec)
     if frames.count == 0:
         raise ConfigError(f"{args.log}: no frames (empty log)")
     if not result.live and not result.replayed:
         raise ConfigError(f"{args.log}: no estimate frames in the log and none recomputed "
                           f"from its {frames.count} frame(s): not a log of an inpipe run "
                           f"with {codec.path.name}")
-    metrics = estimation_metrics(result.collector, params, params.nominal_track_speed_mm_s,
-                                 network)
+    metrics = estimation_metrics(result.collector)
     print(format_estimation(metrics))
     same = result.identical
     print(f"replay: {len(result.replayed)} estimate frames recomputed, "

@@ -66,11 +66,13 @@ def _do_run(args: argparse.Namespace) -> int:
         from hil.runners.wallclock import run_wall
 
         result = run_wall(scenario, log_path=args.log,
-                          progress=None if args.quiet else progress)
+                          progress=None if args.quiet else progress,
+                          keep_series=args.plot is not None)
     else:
         result = run_lockstep(scenario, interface=args.interface, channel=args.channel,
                               log_path=args.log, bitrate=args.bitrate,
-                              progress=None if args.quiet else progress)
+                              progress=None if args.quiet else progress,
+                              keep_series=args.plot is not None)
     print(format_table(result.report))
     print(format_estimation(result.report.estimation))
     if result.report.realtime is not None:

@@ -45,14 +45,13 @@ def mean_ape(report: RunReport) -> float | None:
 
 def odometry_distance_error_percent(result: RunResult, scenario: Scenario) -> float | None:
     """|sprocket-encoder odometry (mean of the three tracks) - true distance| in %."""
-    ser = result.collector.series
-    if len(ser.counts) < 2 or len(ser.position_mm) < 2:
+    first, last = result.collector.first, result.collector.last
+    if first is None or last is None or result.collector.samples < 2:
         return None
-    p = scenario.params
-    mm_per_count = p.sprocket_mm_per_count
-    counts = np.asarray(ser.counts, dtype=float)
-    odometry = float((counts[-1] - counts[0]).mean() * mm_per_count)
-    truth = ser.position_mm[-1] - ser.position_mm[0]
+    mm_per_count = scenario.params.sprocket_mm_per_count
+    moved = np.asarray(last.counts, dtype=float) - np.asarray(first.counts, dtype=float)
+    odometry = float(moved.mean() * mm_per_count)
+    truth = last.position_mm - first.position_mm
     if abs(truth) < 1.0:
         return None
     return round(abs(odometry - truth) / abs(truth) * 100.0, 4)

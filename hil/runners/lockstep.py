@@ -48,11 +48,13 @@ def run_lockstep(
     codec: Codec | None = None,
     progress: Progress | None = None,
     bitrate: int | None = None,
+    keep_series: bool = False,
 ) -> RunResult:
     """Run ``scenario`` to its end in lockstep and return the report (``bitrate`` goes
-    to the interfaces that set one). The log replaces ``log_path`` only when the run
-    ends; a run that raises leaves an existing file there as it was."""
-    setup = prepare_run(scenario, codec, log_path)
+    to the interfaces that set one; ``keep_series``: the collectors keep every cycle,
+    for a plot). The log replaces ``log_path`` only when the run ends; a run that
+    raises leaves an existing file there as it was."""
+    setup = prepare_run(scenario, codec, log_path, keep_series=keep_series)
     try:
         return _run_lockstep(scenario, setup, interface, channel, progress, bitrate)
     except BaseException:

@@ -298,10 +298,11 @@ def _run_threads(threads: list[_Node], done: threading.Event) -> None:
 
 
 def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec | None = None,
-             progress: Progress | None = None, realtime: bool = True) -> RunResult:
+             progress: Progress | None = None, realtime: bool = True,
+             keep_series: bool = False) -> RunResult:
     """Run ``scenario`` with the three nodes free-running on the wall clock, each on its
     own thread, on a fresh virtual bus; returns the report (with ``realtime``)."""
-    setup = prepare_run(scenario, codec, log_path)
+    setup = prepare_run(scenario, codec, log_path, keep_series=keep_series)
     codec, plant = setup.codec, setup.plant
     channel = fresh_virtual_channel()
     # the virtual bus stamps each frame when it is sent: the receivers' arrival times
