@@ -137,7 +137,9 @@ def three_processes(net: str, tmp: Path, kill: str | None = None) -> dict[str, A
     report = json.loads(out.read_text()) if out.is_file() else {}
     fw_err = (tmp / "fw.err").read_text()
     result: dict[str, Any] = {"rc": rc, "report": report, "killed_at": killed_at,
-                              "firmware_stderr": fw_err.strip().splitlines()[-2:]}
+                              "firmware_stderr": fw_err.strip().splitlines()[-2:],
+                              "plant_stderr": (tmp / "plant.err").read_text()
+                              .strip().splitlines()[-3:]}
     m = re.search(r"HOST_TIMEOUT latched ([0-9.]+) s after the last host command "
                   r"\(monotonic ([0-9.]+)\)", fw_err)
     if m:
@@ -201,6 +203,10 @@ def main() -> None:
           f"{kh.get('host_timeout_after_kill_s')} s after the kill "
           f"({kh.get('host_timeout_after_last_command_s')} s after the last host command); "
           f"plant outcome {kh['report'].get('outcome')}, firmware exit {kh['rc']['firmware']}")
+    for name, run in (("firmware", kf), ("host", kh)):
+        if not run["report"]:
+            print(f"{name} killed: the plant wrote no report; it said: "
+                  + " | ".join(run["plant_stderr"]))
 
 
 if __name__ == "__main__":
