@@ -22,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from dbc import load_codec  # noqa: E402
+from hil.analysis.reports import as_json  # noqa: E402
 from hil.cli.faults import seed_range  # noqa: E402
 from hil.faults.campaign import (  # noqa: E402
     cell,
@@ -49,7 +50,8 @@ def plan_case(plan: str, seed: int) -> dict[str, Any]:
     codec = load_codec()
     fault_plan = load_plan(plan, codec)
     scenario = Scenario(seed=seed, faults=fault_plan)
-    return row_for(fault_plan, run_lockstep(scenario, codec=codec), scenario)
+    row = row_for(fault_plan, run_lockstep(scenario, codec=codec), scenario)
+    return dict(as_json(row))
 
 
 def clean_case(differential: str, mu: float, seed: int) -> dict[str, Any]:

@@ -22,7 +22,10 @@ import tempfile
 from collections.abc import Callable
 from multiprocessing.pool import AsyncResult, Pool
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from hil.analysis.reports import CampaignRow
 
 
 def traverse_report(kwargs: dict[str, Any], log: Path | None = None) -> dict[str, Any]:
@@ -41,7 +44,7 @@ def report_and_log(kwargs: dict[str, Any]) -> tuple[dict[str, Any], bytes]:
 
 
 def campaign_rows(plans: list[str], kwargs: dict[str, Any], start_s: float
-                  ) -> list[dict[str, Any]]:
+                  ) -> list[CampaignRow]:
     """The rows of ``run_campaign`` for the built-in ``plans`` on ``Scenario(**kwargs)``."""
     from dbc import load_codec
     from hil.faults.campaign import run_campaign

@@ -19,6 +19,7 @@ from hypothesis import HealthCheck, settings
 import hil.buses
 from dbc import Codec, load_codec
 from firmware_model.config import FirmwareConfig
+from hil.analysis.reports import CampaignRow
 from hil.buses import fresh_virtual_channel
 from hil.faults.injector import FaultInjector, FaultyBus
 from hil.faults.plan import FaultPlan
@@ -238,6 +239,6 @@ def faults_campaign() -> tuple[int, str, str, Any]:
 
 
 @pytest.fixture(scope="session")
-def stale_campaign_rows() -> dict[str, dict[str, Any]]:
+def stale_campaign_rows() -> dict[str, CampaignRow]:
     """``run_campaign`` of the stale-data plans on the short network, seed 2, by plan."""
-    return {r["plan"]: r for r in _background("stale_campaign_rows")[0]}
+    return {r.plan: r for r in _background("stale_campaign_rows")[0]}

@@ -174,11 +174,13 @@ def test_sliding_robot_is_never_reported_valid():
 
 def test_campaign_columns_are_the_estimators(drop_run):
     from hil.analysis.estimation import CAMPAIGN_COLUMNS, campaign_columns
+    from hil.analysis.reports import EstimationFigures, NoEstimates, as_json
 
-    cols = campaign_columns(drop_run.report.estimation)
-    est = drop_run.report.to_json()["estimation"]
-    assert tuple(cols) == CAMPAIGN_COLUMNS
-    assert cols["estimator_distance_error_percent"] == est["distance_error_percent"]
-    assert cols["slip_rmse_max"] == max(est["slip_rmse"].values())
-    assert cols["false_alarms"] == 0 and cols["nees_mean"] == est["nees_mean"]
-    assert campaign_columns({"samples": 1})["slip_rmse_max"] is None
+    est = drop_run.report.estimation
+    assert isinstance(est, EstimationFigures)
+    cols = campaign_columns(est)
+    assert tuple(as_json(cols)) == CAMPAIGN_COLUMNS
+    assert cols.estimator_distance_error_percent == est.distance_error_percent
+    assert cols.slip_rmse_max == max(v for v in est.slip_rmse.values() if v is not None)
+    assert cols.false_alarms == 0 and cols.nees_mean == est.nees_mean
+    assert campaign_columns(NoEstimates(1, True)).slip_rmse_max is None

@@ -90,7 +90,7 @@ def test_replay_gives_the_same_estimates(short_run):
     metrics = estimation_metrics(replay.collector, PAPER_ROBOT,
                                  PAPER_ROBOT.nominal_track_speed_mm_s,
                                  load_network(DATA / "short.toml"))
-    assert metrics == result.report.to_json()["estimation"]
+    assert metrics == result.report.estimation
 
 
 def test_replay_with_another_calibration_differs(short_run):

@@ -30,11 +30,11 @@ def rows(stale_campaign_rows):
 @pytest.mark.parametrize("plan", sorted(EXPECTED))
 def test_plan_stops_safely_and_in_time(rows, plan):
     row = rows[plan]
-    assert row["outcome"] == "safe_stop", row
-    assert row["fault"] in EXPECTED[plan]
-    if row["fault"] != "NONE":
-        assert row["time_to_fault_s"] is not None and row["time_to_fault_s"] <= 0.2
-    assert row["max_true_speed_mm_s"] <= 100.0 * 1.05
-    assert row["max_reverse_mm"] <= 5.0
-    assert row["drove_without_arm"] is False
-    assert row["corrupted_accepted"] == 0
+    assert row.outcome == "safe_stop", row
+    assert row.fault in EXPECTED[plan]
+    if row.fault != "NONE":
+        assert row.time_to_fault_s is not None and row.time_to_fault_s <= 0.2
+    assert row.max_true_speed_mm_s <= 100.0 * 1.05
+    assert row.max_reverse_mm <= 5.0
+    assert row.drove_without_arm is False
+    assert row.corrupted_accepted == 0

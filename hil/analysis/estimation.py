@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar
 
 import can
@@ -28,6 +28,18 @@ from dbc import Codec, Decoded
 from firmware_model.encoder import Encoder
 from firmware_model.estimator import ESTIMATE_FRAMES, MAP_FRAMES
 from hil.analysis.recorder import DecodingListener
+from hil.analysis.reports import (
+    BendExitError,
+    EstimatesWithoutTruth,
+    EstimationFigures,
+    EstimationSection,
+    EstimatorColumns,
+    MapEvent,
+    MapFigures,
+    MapMatchFigures,
+    NetworkMapFigures,
+    NoEstimates,
+)
 from hil.analysis.series import startup_end_index, track_totals
 from sim_plant.network import Network
 from sim_plant.params import TRACKS, RobotParams
@@ -198,7 +210,7 @@ def _round(value: float | None, digits: int = 5) -> float | None:
 
 
 def map_metrics(ser: EstimationSeries, network: Network | None,
-                params: RobotParams) -> dict[str, Any]:
+                params: RobotParams) -> MapFigures:
     """Distance errors after each bend exit, segment correctness and the map events.
 
     ``distance_error_after_exit_mm``: estimated minus true distance travelled at the
@@ -210,7 +222,7 @@ def map_metrics(ser: EstimationSeries, network: Network | None,
     pos = np.asarray(ser.true_position_mm)
     est = np.asarray(ser.distance_mm)
     err = (est - est[0]) - (pos - pos[0])
-    out: dict[str, Any] = {}
+    on_network = matching = None
     if network is not None:
         exits = []
         for seg in network.segments:
@@ -219,24 +231,23 @@ def map_metrics(ser: EstimationSeries, network: Network | None,
             after = np.nonzero(pos >= seg.s_end_mm + params.contact_length_mm / 2.0)[0]
             if after.size == 0 and pos.size and pos[-1] > seg.s_end_mm:
                 after = np.array([pos.size - 1])  # the run ended before: its last cycle
-            exits.append({"segment": seg.name, "error_mm": None if after.size == 0
-                          else round(float(err[after[0]]), 3)})
-        out["distance_error_after_exit_mm"] = exits
+            exits.append(BendExitError(seg.name, None if after.size == 0
+                                       else round(float(err[after[0]]), 3)))
         bends = [seg for seg in network.segments if seg.radius_mm is not None]
         seg_est = np.asarray(ser.segment)
         have = seg_est >= 0
+        correct = None
         if bends and have.any():
             from_first = (pos >= bends[0].s_end_mm) & have
             hits = seg_est[from_first] == np.asarray(ser.true_segment)[from_first]
-            out["segment_correct_percent"] = round(float(hits.mean()) * 100.0, 3) \
-                if hits.size else None
-        else:
-            out["segment_correct_percent"] = None
+            correct = round(float(hits.mean()) * 100.0, 3) if hits.size else None
+        on_network = NetworkMapFigures(tuple(exits), correct)
     if any(s >= 0 for s in ser.segment):
-        out["map_matched_fraction"] = round(float(np.mean(ser.map_matched)), 4)
-        out["map_mismatch_fraction"] = round(float(np.mean(ser.map_mismatch)), 4)
-        out["map_events"] = list(ser.map_events)
-    return out
+        matching = MapMatchFigures(
+            map_matched_fraction=round(float(np.mean(ser.map_matched)), 4),
+            map_mismatch_fraction=round(float(np.mean(ser.map_mismatch)), 4),
+            map_events=tuple(MapEvent(**event) for event in ser.map_events))
+    return MapFigures(on_network, matching)
 
 
 @dataclass
@@ -281,32 +292,32 @@ def _slip_figures(tt: np.ndarray, true: np.ndarray, est: np.ndarray, std: np.nda
 
 
 def _without_truth(ser: EstimationSeries, odometer: bool, counts: np.ndarray,
-                   mm_per_count: float) -> dict[str, Any]:
+                   mm_per_count: float) -> EstimatesWithoutTruth:
     """What the estimation section gives from the robot's frames alone."""
     n = len(ser.time_s)
-    return {
-        "samples": n,
-        "odometer_wheel": odometer,
-        "estimated_distance_mm": round(float(ser.distance_mm[-1] - ser.distance_mm[0]), 2),
-        "final_distance_std_mm": round(float(ser.distance_std_mm[-1]), 2),
-        "final_speed_mm_s": round(float(ser.speed_mm_s[-1]), 3),
-        "naive_distance_mm": round(float((counts[-1] - counts[0]).mean() * mm_per_count),
-                                   2),
-        "slip_valid_fraction": {name: round(float(np.mean([v[j] for v in ser.valid])), 4)
-                                for j, name in enumerate(TRACKS)},
-        "needs_truth": ["slip_rmse", "slip_max_abs_error", "detection_latency_s",
-                        "false_alarms", "distance_error_percent", "nees_mean"],
-    }
+    return EstimatesWithoutTruth(
+        samples=n,
+        odometer_wheel=odometer,
+        estimated_distance_mm=round(float(ser.distance_mm[-1] - ser.distance_mm[0]), 2),
+        final_distance_std_mm=round(float(ser.distance_std_mm[-1]), 2),
+        final_speed_mm_s=round(float(ser.speed_mm_s[-1]), 3),
+        naive_distance_mm=round(float((counts[-1] - counts[0]).mean() * mm_per_count), 2),
+        slip_valid_fraction={name: round(float(np.mean([v[j] for v in ser.valid])), 4)
+                             for j, name in enumerate(TRACKS)},
+        needs_truth=("slip_rmse", "slip_max_abs_error", "detection_latency_s",
+                     "false_alarms", "distance_error_percent", "nees_mean"),
+    )
 
 
 def estimation_metrics(collector: EstimationCollector, params: RobotParams,
-                       target_mm_s: float, network: Network | None = None) -> dict[str, Any]:
+                       target_mm_s: float, network: Network | None = None
+                       ) -> EstimationSection:
     """The report's ``estimation`` section (definitions in the module docstring)."""
     ser = collector.series
     n = len(ser.time_s)
     odometer = collector.odometer_frames > 0
     if n < 2:
-        return {"samples": n, "odometer_wheel": odometer}
+        return NoEstimates(n, odometer)
     t = np.asarray(ser.time_s)
     counts = np.asarray(ser.counts, dtype=float)
     mm_per_count = params.sprocket_mm_per_count
@@ -324,91 +335,91 @@ def estimation_metrics(collector: EstimationCollector, params: RobotParams,
     naive = float((counts[-1] - counts[0]).mean() * mm_per_count)
     distance = float(ser.distance_mm[-1] - ser.distance_mm[0])
     common = np.asarray(ser.common_mode, dtype=bool)[start:]
-    return {
-        "samples": n,
-        "odometer_wheel": odometer,
-        "slip_rmse": slips.rmse,
-        "slip_max_abs_error": slips.max_err,
-        "slip_valid_fraction": slips.valid_fraction,
-        "common_mode_observable_fraction": round(float(common.mean()), 4)
+    return EstimationFigures(
+        samples=n,
+        odometer_wheel=odometer,
+        slip_rmse=slips.rmse,
+        slip_max_abs_error=slips.max_err,
+        slip_valid_fraction=slips.valid_fraction,
+        common_mode_observable_fraction=round(float(common.mean()), 4)
         if common.size else 0.0,
-        "detection_latency_s": slips.latency,
-        "false_alarms": slips.false_alarms,
-        "max_true_abs_slip": {name: _round(float(np.max(np.abs(true[:, j]))))
-                              for j, name in enumerate(TRACKS)} if true.size else {},
-        "true_distance_mm": round(true_distance, 2),
-        "estimated_distance_mm": round(distance, 2),
-        "final_distance_std_mm": round(float(ser.distance_std_mm[-1]), 2),
-        "distance_error_percent": _round((distance - true_distance) / true_distance * 100.0,
-                                         4) if true_distance else None,
-        "distance_error_mm": round(distance - true_distance, 3),
-        **map_metrics(ser, network, params),
-        "naive_distance_mm": round(naive, 2),
-        "naive_distance_error_percent": _round((naive - true_distance) / true_distance
-                                               * 100.0, 4) if true_distance else None,
-        "nees_mean": _round(slips.nees, 3),
-        "nees_note": "mean over valid samples and tracks of ((est - true) / std)^2; "
-                     "1 for a consistent filter",
-    }
+        detection_latency_s=slips.latency,
+        false_alarms=slips.false_alarms,
+        max_true_abs_slip={name: _round(float(np.max(np.abs(true[:, j]))))
+                           for j, name in enumerate(TRACKS)} if true.size else {},
+        true_distance_mm=round(true_distance, 2),
+        estimated_distance_mm=round(distance, 2),
+        final_distance_std_mm=round(float(ser.distance_std_mm[-1]), 2),
+        distance_error_percent=_round((distance - true_distance) / true_distance * 100.0,
+                                      4) if true_distance else None,
+        distance_error_mm=round(distance - true_distance, 3),
+        map=map_metrics(ser, network, params),
+        naive_distance_mm=round(naive, 2),
+        naive_distance_error_percent=_round((naive - true_distance) / true_distance
+                                            * 100.0, 4) if true_distance else None,
+        nees_mean=_round(slips.nees, 3),
+    )
 
 
 #: Estimator columns of a campaign row (``inpipe faults``), from the run report.
-CAMPAIGN_COLUMNS = ("estimator_distance_error_percent", "slip_rmse_max", "false_alarms",
-                    "nees_mean")
+CAMPAIGN_COLUMNS = tuple(f.name for f in fields(EstimatorColumns))
 
 
-def campaign_columns(est: Mapping[str, Any]) -> dict[str, Any]:
+def campaign_columns(est: EstimationSection) -> EstimatorColumns:
     """The estimator's figures for a campaign row, from a report's ``estimation``
-    section: its distance error (not the sprocket odometry's), the worst track's slip
-    RMSE over its valid cycles (null when no track was ever valid), false alarms and
-    mean NEES."""
-    rmse = [v for v in (est.get("slip_rmse") or {}).values() if v is not None]
-    return {
-        "estimator_distance_error_percent": est.get("distance_error_percent"),
-        "slip_rmse_max": max(rmse) if rmse else None,
-        "false_alarms": est.get("false_alarms"),
-        "nees_mean": est.get("nees_mean"),
-    }
-
+    section (all None without the truth to compare with)."""
+    if not isinstance(est, EstimationFigures):
+        return EstimatorColumns(None, None, None, None)
+    rmse = [v for v in est.slip_rmse.values() if v is not None]
+    return EstimatorColumns(
+        estimator_distance_error_percent=est.distance_error_percent,
+        slip_rmse_max=max(rmse) if rmse else None,
+        false_alarms=est.false_alarms,
+        nees_mean=est.nees_mean,
+    )
 
 
 def _num(value: float | None, spec: str) -> str:
     return "-" if value is None else format(value, spec)
 
 
-def format_estimation(est: Mapping[str, Any]) -> str:
+def format_estimation(est: EstimationSection) -> str:
     """One block of text for a run's ``estimation`` section."""
-    if "needs_truth" in est:
+    if isinstance(est, EstimatesWithoutTruth):
         return (f"estimation (no truth on the bus): estimated distance "
-                f"{est['estimated_distance_mm']:.1f} mm (naive odometry "
-                f"{est['naive_distance_mm']:.1f} mm), final one-sigma "
-                f"{est['final_distance_std_mm']:.1f} mm; errors need the truth frames")
-    if "slip_rmse" not in est:
+                f"{est.estimated_distance_mm:.1f} mm (naive odometry "
+                f"{est.naive_distance_mm:.1f} mm), final one-sigma "
+                f"{est.final_distance_std_mm:.1f} mm; errors need the truth frames")
+    if isinstance(est, NoEstimates):
         return "estimation: no estimates"
 
-    def tracks(values: dict[str, Any], scale: float = 1.0, digits: int = 2) -> str:
+    def tracks(values: Mapping[str, float | None], scale: float = 1.0,
+               digits: int = 2) -> str:
         return " ".join(f"{k} {'-' if v is None else format(v * scale, f'.{digits}f')}"
                         for k, v in values.items())
 
-    wheel = "with odometer wheel" if est["odometer_wheel"] else "WITHOUT odometer wheel"
+    wheel = "with odometer wheel" if est.odometer_wheel else "WITHOUT odometer wheel"
     lines = [
-        f"estimation ({wheel}): slip RMSE [points] {tracks(est['slip_rmse'], 100.0)}; "
-        f"valid {tracks(est['slip_valid_fraction'], 100.0, 0)} %; common mode observable "
-        f"{est['common_mode_observable_fraction'] * 100.0:.0f} %",
-        f"  detection latency [s] {tracks(est['detection_latency_s'], 1.0, 3)}; false alarms "
-        f"{est['false_alarms']}; mean NEES {est['nees_mean']}",
-        f"  distance error {_num(est['distance_error_percent'], '+.3f')} % "
-        f"({_num(est['distance_error_mm'], '+.2f')} mm; naive odometry "
-        f"{_num(est['naive_distance_error_percent'], '+.3f')} %), final one-sigma "
-        f"{_num(est['final_distance_std_mm'], '.1f')} mm",
+        f"estimation ({wheel}): slip RMSE [points] {tracks(est.slip_rmse, 100.0)}; "
+        f"valid {tracks(est.slip_valid_fraction, 100.0, 0)} %; common mode observable "
+        f"{est.common_mode_observable_fraction * 100.0:.0f} %",
+        f"  detection latency [s] {tracks(est.detection_latency_s, 1.0, 3)}; false alarms "
+        f"{est.false_alarms}; mean NEES {est.nees_mean}",
+        f"  distance error {_num(est.distance_error_percent, '+.3f')} % "
+        f"({_num(est.distance_error_mm, '+.2f')} mm; naive odometry "
+        f"{_num(est.naive_distance_error_percent, '+.3f')} %), final one-sigma "
+        f"{_num(est.final_distance_std_mm, '.1f')} mm",
     ]
-    if "map_events" in est:
-        exits = ", ".join(f"{e['segment']} {'-' if e['error_mm'] is None else e['error_mm']}"
-                          for e in est.get("distance_error_after_exit_mm", []))
+    matching = est.map.matching
+    if matching is not None:
+        on_network = est.map.network
+        exits = ", ".join(f"{e.segment} {'-' if e.error_mm is None else e.error_mm}"
+                          for e in (on_network.distance_error_after_exit_mm
+                                    if on_network is not None else ()))
         kinds: dict[str, int] = {}
-        for event in est["map_events"]:
-            kinds[event["event"]] = kinds.get(event["event"], 0) + 1
-        seg = est.get("segment_correct_percent")
+        for event in matching.map_events:
+            kinds[event.event] = kinds.get(event.event, 0) + 1
+        seg = None if on_network is None else on_network.segment_correct_percent
         lines.append(
             f"  map: error after bend exits [mm] {exits or '-'}; segment correct "
             f"{'-' if seg is None else f'{seg:.2f}'} %; map events "

@@ -19,9 +19,11 @@ from hil.analysis.provenance import report_provenance
 from hil.analysis.reports import (
     BusFigures,
     FirmwareFigures,
+    Percentiles,
     RobotFramesFigures,
     RunReport,
     SectionRow,
+    WallClockFigures,
 )
 from hil.analysis.series import ReportCollector, startup_end_index
 from sim_plant.geometry import kim_track_speeds
@@ -160,19 +162,20 @@ def robot_frames_report(collector: ReportCollector, params: RobotParams,
     )
 
 
-def format_realtime(report: RunReport) -> str:
-    """The ``realtime`` section (wall clock) as two lines."""
-    rt = report.realtime or {}
+def format_realtime(rt: WallClockFigures) -> str:
+    """The ``realtime`` section of a run on the wall clock as two lines."""
 
-    def three(values: dict[str, Any]) -> str:
-        return " / ".join("-" if values[k] is None else f"{values[k]:.3f}"
-                          for k in ("median", "p99", "max"))
+    def three(values: Percentiles) -> str:
+        return " / ".join("-" if v is None else f"{v:.3f}"
+                          for v in (values.median, values.p99, values.max))
 
-    return (f"wall clock: motor command period jitter {three(rt['command_period_jitter_ms'])} "
-            f"ms, latency {three(rt['command_latency_ms'])} ms (median / p99 / max)\n"
-            f"  {rt['missed_commands']} periods without a new command, {rt['overruns']} "
+    commands = rt.commands
+    return (f"wall clock: motor command period jitter "
+            f"{three(commands.command_period_jitter_ms)} "
+            f"ms, latency {three(commands.command_latency_ms)} ms (median / p99 / max)\n"
+            f"  {commands.missed_commands} periods without a new command, {rt.overruns} "
             f"loop overruns, real-time scheduling "
-            f"{'yes' if rt['realtime_scheduling'] else 'no'}, {rt['sim_sync_frames']} SIM_Sync")
+            f"{'yes' if rt.realtime_scheduling else 'no'}, {rt.sim_sync_frames} SIM_Sync")
 
 
 def build_report(scenario: Scenario, setup: RunSetup, outcome: str,

@@ -1,19 +1,32 @@
 """The run report as typed, frozen dataclasses: the contract between the runners, the
 command line, the campaign, the studies and the scripts. :meth:`RunReport.to_json` gives
-the JSON report (``inpipe run --json``), key for key and in the same order.
+the JSON report (``inpipe run --json``), key for key and in the same order; :func:`as_json`
+does the same for any section (and for a campaign row).
 
-The ``estimation`` and ``realtime`` sections stay JSON mappings: their keys depend on
-what was on the bus (truth frames, the map, the wheel) and are documented where they
-are computed (:mod:`hil.analysis.estimation`, :mod:`hil.runners.wallclock`).
+A section whose keys depend on what was on the bus is a union of dataclasses: the
+``estimation`` section (truth frames, the map, the wheel: :data:`EstimationSection`,
+computed in :mod:`hil.analysis.estimation`) and the ``realtime`` one (the wall clock or
+the paced lockstep: :data:`RealtimeSection`, :mod:`hil.runners.wallclock`). A field marked
+:data:`FLAT` has its keys written into its parent's; one marked :data:`OMITTED` is left
+out of the JSON while it is None.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 PerTrack = dict[str, float]
+#: Per track, None where there was nothing to compute it from.
+PerTrackOrNone = dict[str, float | None]
+
+_JSON = "json"
+#: ``field(metadata=FLAT)``: a section whose keys go into its parent's JSON object
+#: (nothing while it is None).
+FLAT = {_JSON: "flat"}
+#: ``field(default=None, metadata=OMITTED)``: a field left out of the JSON while None.
+OMITTED = {_JSON: "omitted"}
 
 
 @dataclass(frozen=True)
@@ -113,10 +126,207 @@ class Provenance:
     dbc_sha256: str
 
 
-#: Sections written into the report's top level rather than under their own key.
-_FLAT = ("provenance", "robot_frames")
-#: Sections left out of the JSON when a run has none.
-_OPTIONAL = ("robot_frames", "safety", "faults", "error", "realtime")
+# -- the estimation section ---------------------------------------------------------------
+@dataclass(frozen=True)
+class NoEstimates:
+    """Fewer than two firmware estimates: nothing to compare."""
+
+    samples: int
+    odometer_wheel: bool
+
+
+@dataclass(frozen=True)
+class EstimatesWithoutTruth:
+    """What the estimation section gives from the robot's frames alone (no SIM_Truth*
+    frame on the bus): the firmware's own figures, and the names of those that need the
+    truth."""
+
+    samples: int
+    odometer_wheel: bool
+    estimated_distance_mm: float
+    final_distance_std_mm: float
+    final_speed_mm_s: float
+    #: Mean of the three sprocket encoders' distances.
+    naive_distance_mm: float
+    #: Share (0..1) of the estimates flagged valid, per track.
+    slip_valid_fraction: PerTrack
+    needs_truth: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class BendExitError:
+    """Estimated minus true distance travelled at one bend's exit (None: never
+    reached)."""
+
+    segment: str
+    error_mm: float | None
+
+
+@dataclass(frozen=True)
+class MapEvent:
+    """One map-matching event as FW_MapEvent announced it."""
+
+    time_s: float
+    event: str
+    segment: int
+    correction_mm: float
+    fix_std_mm: float
+    true_position_mm: float
+
+
+@dataclass(frozen=True)
+class NetworkMapFigures:
+    """Errors at the bend exits and the segment's correctness (a run with a network)."""
+
+    distance_error_after_exit_mm: tuple[BendExitError, ...]
+    #: Share in percent of the cycles from the first bend's end on whose FW_MapEstimate
+    #: segment is the true one (None: no map estimate, or no bend).
+    segment_correct_percent: float | None
+
+
+@dataclass(frozen=True)
+class MapMatchFigures:
+    """The firmware's map matching (a run whose firmware sent FW_MapEstimate)."""
+
+    #: Shares (0..1) of the estimates flagged map-matched / mismatched.
+    map_matched_fraction: float
+    map_mismatch_fraction: float
+    map_events: tuple[MapEvent, ...]
+
+
+@dataclass(frozen=True)
+class MapFigures:
+    """The map part of the estimation section; each part only when it applies."""
+
+    network: NetworkMapFigures | None = field(metadata=FLAT)
+    matching: MapMatchFigures | None = field(metadata=FLAT)
+
+
+#: What ``nees_mean`` is.
+NEES_NOTE = ("mean over valid samples and tracks of ((est - true) / std)^2; "
+             "1 for a consistent filter")
+
+
+@dataclass(frozen=True)
+class EstimationFigures:
+    """The estimator against the truth frames (definitions in
+    :mod:`hil.analysis.estimation`). Slips are fractions; distances from the first
+    estimate to the last."""
+
+    samples: int
+    odometer_wheel: bool
+    slip_rmse: PerTrackOrNone
+    slip_max_abs_error: PerTrackOrNone
+    #: Share (0..1) of the estimates after start-up flagged valid, per track.
+    slip_valid_fraction: PerTrack
+    common_mode_observable_fraction: float
+    detection_latency_s: PerTrackOrNone
+    false_alarms: int
+    max_true_abs_slip: PerTrackOrNone
+    true_distance_mm: float
+    estimated_distance_mm: float
+    final_distance_std_mm: float
+    distance_error_percent: float | None
+    distance_error_mm: float
+    map: MapFigures = field(metadata=FLAT)
+    #: Mean of the three sprocket encoders' distances, and its error.
+    naive_distance_mm: float
+    naive_distance_error_percent: float | None
+    nees_mean: float | None
+    nees_note: str = NEES_NOTE
+
+
+#: The report's ``estimation`` section: by what was on the bus.
+EstimationSection = NoEstimates | EstimatesWithoutTruth | EstimationFigures
+
+
+# -- the realtime section -----------------------------------------------------------------
+@dataclass(frozen=True)
+class Percentiles:
+    """Median, 99th percentile and largest value, in milliseconds (None: no values)."""
+
+    median: float | None
+    p99: float | None
+    max: float | None
+
+
+@dataclass(frozen=True)
+class LoopFigures:
+    """A periodic loop on the wall clock: its periods, jitter (|actual period -
+    nominal|) and overruns."""
+
+    periods: int
+    period_ms: float
+    period_jitter_ms: Percentiles
+    #: Periods whose work began after the loop's next deadline had already passed.
+    overruns: int
+    #: Deadlines skipped because the loop was more than a period late.
+    skipped: int
+
+
+@dataclass(frozen=True)
+class FirmwareLoopFigures(LoopFigures):
+    """The firmware's loop, and whether its phase locked to the sensor frames."""
+
+    phase_locked: bool
+
+
+@dataclass(frozen=True)
+class PowerStageBrake:
+    """A power-stage timeout: the last valid command and the brake, in seconds from the
+    run's start."""
+
+    last_command_s: float
+    braked_s: float
+    after_ms: float
+
+
+@dataclass(frozen=True)
+class CommandTimingFigures:
+    """The motor commands as the plant saw them."""
+
+    command_period_jitter_ms: Percentiles
+    #: From the period's first sensor frame to the command that follows it.
+    command_latency_ms: Percentiles
+    #: Sensor periods (after the first command) in which no new command arrived.
+    missed_commands: int
+    commands: int
+    power_stage_brakes: tuple[PowerStageBrake, ...]
+
+
+@dataclass(frozen=True)
+class WallClockFigures:
+    """The ``realtime`` section of a run on the wall clock (``--clock wall``)."""
+
+    clock: str = field(default="wall", init=False)
+    commands: CommandTimingFigures = field(metadata=FLAT)
+    #: Overruns of all the loops together.
+    overruns: int
+    #: True when every node was granted SCHED_FIFO.
+    realtime_scheduling: bool
+    scheduling: tuple[str, ...]
+    sim_sync_frames: int
+    plant_loop: LoopFigures
+    firmware_loop: FirmwareLoopFigures | None = field(default=None, metadata=OMITTED)
+    host_loop: LoopFigures | None = field(default=None, metadata=OMITTED)
+    #: The plant's start on the monotonic clock (a plant in its own process).
+    t0_monotonic_s: float | None = field(default=None, metadata=OMITTED)
+
+
+@dataclass(frozen=True)
+class PacedLockstepFigures:
+    """The ``realtime`` section of a lockstep plant paced on the wall clock
+    (``inpipe plant --realtime``)."""
+
+    period_ms: float
+    cycles: int
+    period_jitter_ms: Percentiles
+    #: Cycles that ended after their period's end.
+    deadline_misses: int
+
+
+#: The report's ``realtime`` section.
+RealtimeSection = WallClockFigures | PacedLockstepFigures
 
 
 @dataclass(frozen=True)
@@ -140,30 +350,22 @@ class RunReport:
     sections: tuple[SectionRow, ...]
     bus: BusFigures
     firmware: FirmwareFigures
-    provenance: Provenance
-    estimation: dict[str, Any]
-    robot_frames: RobotFramesFigures | None
+    provenance: Provenance = field(metadata=FLAT)
+    estimation: EstimationSection
+    robot_frames: RobotFramesFigures | None = field(metadata=FLAT)
     sim_time_s: float
     wall_time_s: float
     real_time_factor: float | None
-    safety: SafetyFigures | None = None
-    faults: FaultFigures | None = None
+    safety: SafetyFigures | None = field(default=None, metadata=OMITTED)
+    faults: FaultFigures | None = field(default=None, metadata=OMITTED)
     #: Why a run ended early (a multi-process plant whose firmware went silent).
-    error: str | None = None
-    realtime: dict[str, Any] | None = None
+    error: str | None = field(default=None, metadata=OMITTED)
+    realtime: RealtimeSection | None = field(default=None, metadata=OMITTED)
 
     def to_json(self) -> dict[str, Any]:
         """The JSON report: every section, in field order, flat ones inlined, absent
         optional ones left out."""
-        out: dict[str, Any] = {}
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if value is None and f.name in _OPTIONAL:
-                continue
-            if f.name in _FLAT:
-                out.update(_plain(value))
-            else:
-                out[f.name] = _plain(value)
+        out: dict[str, Any] = as_json(self)
         return out
 
     @property
@@ -171,12 +373,77 @@ class RunReport:
         return self.outcome == "completed"
 
 
-def _plain(value: Any) -> Any:
-    """Dataclasses as dicts, tuples as lists (what ``json`` writes either way)."""
+def as_json(value: Any) -> Any:
+    """Dataclasses as dicts in field order (:data:`FLAT` fields inlined, :data:`OMITTED`
+    ones left out while None), tuples as lists (what ``json`` writes either way)."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(value):
+            item = getattr(value, f.name)
+            how = f.metadata.get(_JSON)
+            if item is None and how is not None:
+                continue
+            if how == "flat":
+                out.update(as_json(item))
+            else:
+                out[f.name] = as_json(item)
+        return out
     if isinstance(value, tuple | list):
-        return [_plain(v) for v in value]
+        return [as_json(v) for v in value]
     if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
+        return {k: as_json(v) for k, v in value.items()}
     return value
+
+
+# -- the fault campaign -------------------------------------------------------------------
+@dataclass(frozen=True)
+class EstimatorColumns:
+    """The estimator's figures in a campaign row (None: the run had no estimate, or no
+    truth to compare it with)."""
+
+    #: The estimator's distance error (not the sprocket odometry's), in percent.
+    estimator_distance_error_percent: float | None
+    #: The worst track's slip RMSE over its valid cycles (None: no track ever valid).
+    slip_rmse_max: float | None
+    false_alarms: int | None
+    nees_mean: float | None
+
+
+@dataclass(frozen=True)
+class CampaignRow:
+    """One run of the fault campaign (``inpipe faults``); times are simulated seconds
+    (definitions in :mod:`hil.faults.campaign`)."""
+
+    plan: str
+    seed: int
+    #: Faults applied, frames the injector made, and what the receivers' checks did
+    #: with them.
+    injected: int
+    injected_frames: int
+    injected_accepted: int
+    injected_accepted_driving: int
+    injected_rejected: int
+    #: Genuine frames refused.
+    collateral_rejected: int
+    #: Frames refused by the firmware and by the plant.
+    rejected: int
+    corrupted_accepted: int
+    #: completed, safe_stop, or failed (the run broke a rule of its plan).
+    outcome: str
+    time_to_fault_s: float | None
+    #: From the plan's fault start to the firmware leaving RUNNING (None when the plan is
+    #: not meant to stop the robot).
+    time_to_safe_state_s: float | None
+    max_true_speed_mm_s: float
+    max_reverse_mm: float
+    drove_without_arm: bool
+    odometry_distance_error_percent: float | None
+    estimator: EstimatorColumns = field(metadata=FLAT)
+    #: Mean APE over the steady sections.
+    ape_percent: float | None
+    fault: str
+    fault_at_stop: str
+    stop_due: bool
+    since_last_host_command_s: float | None
+    injected_by_kind: dict[str, int]
+    sim_time_s: float

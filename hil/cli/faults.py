@@ -7,6 +7,7 @@ import sys
 from typing import Any
 
 from dbc import load_codec
+from hil.analysis.reports import as_json
 from hil.cli.options import output_path, write_json_atomic
 from hil.faults.campaign import format_campaign, run_campaign
 from hil.faults.plan import BUILTIN_PLANS, load_plan
@@ -67,5 +68,5 @@ def _do_faults(args: argparse.Namespace) -> int:
                              progress=None if args.quiet else progress)
     print(format_campaign(rows))
     if args.json is not None:
-        write_json_atomic(args.json, rows)
-    return 0 if all(r["outcome"] != "failed" for r in rows) else 3
+        write_json_atomic(args.json, as_json(rows))
+    return 0 if all(r.outcome != "failed" for r in rows) else 3

@@ -13,6 +13,7 @@ from typing import Any
 from dbc import load_codec
 from hil.analysis.logfiles import supported_suffixes
 from hil.analysis.report import format_realtime, format_table
+from hil.analysis.reports import WallClockFigures
 from hil.buses import open_node_bus
 from hil.cli.options import (
     add_clock_option,
@@ -103,8 +104,8 @@ def _do_plant(args: argparse.Namespace) -> int:
     finally:
         bus.shutdown()
     print(format_table(report, "inpipe plant"))
-    if (report.realtime or {}).get("clock") == "wall":
-        print(format_realtime(report))
+    if isinstance(report.realtime, WallClockFigures):
+        print(format_realtime(report.realtime))
     if args.json is not None:
         write_json_atomic(args.json, report.to_json())
     if report.error is not None:

@@ -10,6 +10,7 @@ from hil.analysis.estimation import format_estimation
 from hil.analysis.logfiles import supported_suffixes
 from hil.analysis.plot import require_matplotlib
 from hil.analysis.report import format_realtime, format_table
+from hil.analysis.reports import WallClockFigures
 from hil.cli.options import (
     add_bus_options,
     add_clock_option,
@@ -73,8 +74,8 @@ def _do_run(args: argparse.Namespace) -> int:
                               progress=None if args.quiet else progress)
     print(format_table(result.report))
     print(format_estimation(result.report.estimation))
-    if result.report.realtime is not None:
-        print(format_realtime(result.report))
+    if isinstance(result.report.realtime, WallClockFigures):
+        print(format_realtime(result.report.realtime))
     if args.json is not None:
         write_json_atomic(args.json, result.report.to_json())
     if args.plot is not None:

@@ -1,4 +1,5 @@
-"""The fault campaign: one traverse per fault plan, a row of figures per run.
+"""The fault campaign: one traverse per fault plan, a row of figures per run
+(:class:`hil.analysis.reports.CampaignRow`; ``inpipe faults --json`` writes the rows).
 
 All times are simulated. ``time_to_safe_state_s`` runs from the plan's fault start to
 the firmware leaving RUNNING (null when the plan is not meant to stop the robot);
@@ -20,7 +21,7 @@ import numpy as np
 
 from dbc import Codec, load_codec
 from hil.analysis.estimation import CAMPAIGN_COLUMNS, campaign_columns
-from hil.analysis.reports import RunReport
+from hil.analysis.reports import CampaignRow, RunReport
 from hil.faults.plan import FaultPlan, with_start
 from hil.runners.lockstep import run_lockstep
 from hil.scenario import RunResult, Scenario
@@ -58,7 +59,7 @@ def odometry_distance_error_percent(result: RunResult, scenario: Scenario) -> fl
     return round(abs(odometry - truth) / abs(truth) * 100.0, 4)
 
 
-def row_for(plan: FaultPlan, result: RunResult, scenario: Scenario) -> dict[str, Any]:
+def row_for(plan: FaultPlan, result: RunResult, scenario: Scenario) -> CampaignRow:
     report = result.report
     f = report.faults
     if f is None:
@@ -69,38 +70,38 @@ def row_for(plan: FaultPlan, result: RunResult, scenario: Scenario) -> dict[str,
         outcome = "failed"
     else:
         outcome = "safe_stop" if stopped else "completed"
-    return {
-        "plan": plan.name,
-        "seed": scenario.seed,
-        "injected": f.injected,
-        "injected_frames": f.injected_frames,
-        "injected_accepted": f.injected_accepted,
-        "injected_accepted_driving": f.injected_accepted_driving,
-        "injected_rejected": f.injected_rejected,
-        "collateral_rejected": f.collateral_rejected,
-        "rejected": f.rejected_firmware + f.rejected_plant,
-        "corrupted_accepted": f.corrupted_accepted,
-        "outcome": outcome,
-        "time_to_fault_s": f.time_to_fault_s,
-        "time_to_safe_state_s": f.time_to_safe_state_s if plan.stop_due else None,
-        "max_true_speed_mm_s": f.max_true_speed_mm_s,
-        "max_reverse_mm": f.max_reverse_mm,
-        "drove_without_arm": f.drove_without_arm,
-        "odometry_distance_error_percent": odometry_distance_error_percent(result, scenario),
-        **campaign_columns(report.estimation),
-        "ape_percent": mean_ape(report),
-        "fault": f.final_fault,
-        "fault_at_stop": f.fault_at_stop,
-        "stop_due": plan.stop_due,
-        "since_last_host_command_s": f.since_last_host_command_s,
-        "injected_by_kind": f.injected_by_kind,
-        "sim_time_s": report.sim_time_s,
-    }
+    return CampaignRow(
+        plan=plan.name,
+        seed=scenario.seed,
+        injected=f.injected,
+        injected_frames=f.injected_frames,
+        injected_accepted=f.injected_accepted,
+        injected_accepted_driving=f.injected_accepted_driving,
+        injected_rejected=f.injected_rejected,
+        collateral_rejected=f.collateral_rejected,
+        rejected=f.rejected_firmware + f.rejected_plant,
+        corrupted_accepted=f.corrupted_accepted,
+        outcome=outcome,
+        time_to_fault_s=f.time_to_fault_s,
+        time_to_safe_state_s=f.time_to_safe_state_s if plan.stop_due else None,
+        max_true_speed_mm_s=f.max_true_speed_mm_s,
+        max_reverse_mm=f.max_reverse_mm,
+        drove_without_arm=f.drove_without_arm,
+        odometry_distance_error_percent=odometry_distance_error_percent(result, scenario),
+        estimator=campaign_columns(report.estimation),
+        ape_percent=mean_ape(report),
+        fault=f.final_fault,
+        fault_at_stop=f.fault_at_stop,
+        stop_due=plan.stop_due,
+        since_last_host_command_s=f.since_last_host_command_s,
+        injected_by_kind=f.injected_by_kind,
+        sim_time_s=report.sim_time_s,
+    )
 
 
 def run_campaign(plans: Sequence[FaultPlan], base: Scenario, start_s: float | None = None,
                  codec: Codec | None = None,
-                 progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+                 progress: Callable[[str], None] | None = None) -> list[CampaignRow]:
     codec = codec or load_codec()
     rows = []
     for plan in plans:
@@ -113,6 +114,11 @@ def run_campaign(plans: Sequence[FaultPlan], base: Scenario, start_s: float | No
     return rows
 
 
+def column(row: CampaignRow, name: str) -> Any:
+    """The value of one of the table's ``COLUMNS`` in ``row``."""
+    return getattr(row.estimator if name in CAMPAIGN_COLUMNS else row, name)
+
+
 def cell(value: Any) -> str:
     """A table cell: '-' for None, floats to 3 decimals."""
     if value is None:
@@ -122,9 +128,9 @@ def cell(value: Any) -> str:
     return str(value)
 
 
-def format_campaign(rows: Sequence[dict[str, Any]]) -> str:
+def format_campaign(rows: Sequence[CampaignRow]) -> str:
     header = HEADER
-    table = [header] + [tuple(cell(r[c]) for c in COLUMNS) for r in rows]
+    table = [header] + [tuple(cell(column(r, c)) for c in COLUMNS) for r in rows]
     widths = [max(len(line[k]) for line in table) for k in range(len(header))]
     out = ["  ".join(cell.ljust(w) for cell, w in zip(line, widths, strict=True)).rstrip()
            for line in table]

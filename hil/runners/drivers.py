@@ -28,7 +28,6 @@ import statistics
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
 
 import can
 
@@ -36,6 +35,7 @@ from dbc import Codec
 from firmware_model import Firmware
 from firmware_model.firmware import Fault
 from firmware_model.ports import BusPort, Clock
+from hil.analysis.reports import FirmwareLoopFigures, LoopFigures, Percentiles
 from inpipe.errors import FrameError
 
 
@@ -149,14 +149,14 @@ class LockstepDriver:
 
 
 # -- wall clock -------------------------------------------------------------------------
-def percentiles_ms(values_s: list[float]) -> dict[str, float | None]:
+def percentiles_ms(values_s: list[float]) -> Percentiles:
     """Median, p99 and max of ``values_s`` in milliseconds (None: no values)."""
     if not values_s:
-        return {"median": None, "p99": None, "max": None}
+        return Percentiles(None, None, None)
     ms = sorted(v * 1000.0 for v in values_s)
     p99 = ms[min(len(ms) - 1, math.ceil(0.99 * len(ms)) - 1)]
-    return {"median": round(statistics.median(ms), 3), "p99": round(p99, 3),
-            "max": round(ms[-1], 3)}
+    return Percentiles(median=round(statistics.median(ms), 3), p99=round(p99, 3),
+                       max=round(ms[-1], 3))
 
 
 @dataclass
@@ -174,10 +174,10 @@ class PeriodStats:
         return [abs(b - a - self.period_s) for a, b in zip(self.starts, self.starts[1:],
                                                             strict=False)]
 
-    def summary(self) -> dict[str, Any]:
-        return {"periods": len(self.starts), "period_ms": round(self.period_s * 1000.0, 3),
-                "period_jitter_ms": percentiles_ms(self.jitter_s()),
-                "overruns": self.overruns, "skipped": self.skipped}
+    def summary(self) -> LoopFigures:
+        return LoopFigures(periods=len(self.starts), period_ms=round(self.period_s * 1000.0, 3),
+                           period_jitter_ms=percentiles_ms(self.jitter_s()),
+                           overruns=self.overruns, skipped=self.skipped)
 
 
 class Deadlines:
@@ -347,8 +347,9 @@ class WallClockDriver:
         while not stop():
             self.run_once(stop)
 
-    def summary(self) -> dict[str, Any]:
-        return {**self.stats.summary(), "phase_locked": self.locked}
+    def summary(self) -> FirmwareLoopFigures:
+        loop = self.stats.summary()
+        return FirmwareLoopFigures(**vars(loop), phase_locked=self.locked)
 
 
 # -- real-time scheduling ---------------------------------------------------------------

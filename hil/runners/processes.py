@@ -35,7 +35,6 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import can
 
@@ -43,7 +42,7 @@ from dbc import Codec
 from firmware_model import Firmware
 from firmware_model.firmware import Fault
 from hil.analysis.report import build_report
-from hil.analysis.reports import RunReport
+from hil.analysis.reports import PacedLockstepFigures, Percentiles, RunReport
 from hil.nodes import HostNode
 from hil.runners.drivers import LockstepDriver, MonotonicClock, SyncConfig
 from hil.runners.safestop import CycleEnd, FirmwareWatch, safety_figures
@@ -92,20 +91,19 @@ class _Pacer:
         if time.monotonic() > self.t0 + (cycle + 1) * self.period_s:
             self.misses += 1
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> PacedLockstepFigures:
         jitter = sorted(abs(b - a - self.period_s) * 1000.0
                         for a, b in zip(self.starts, self.starts[1:], strict=False))
         p99 = jitter[min(len(jitter) - 1, int(0.99 * len(jitter)))] if jitter else 0.0
-        return {
-            "period_ms": round(self.period_s * 1000.0, 3),
-            "cycles": len(self.starts),
-            "period_jitter_ms": {
-                "median": round(statistics.median(jitter), 3) if jitter else 0.0,
-                "p99": round(p99, 3),
-                "max": round(jitter[-1], 3) if jitter else 0.0,
-            },
-            "deadline_misses": self.misses,
-        }
+        return PacedLockstepFigures(
+            period_ms=round(self.period_s * 1000.0, 3),
+            cycles=len(self.starts),
+            period_jitter_ms=Percentiles(
+                median=round(statistics.median(jitter), 3) if jitter else 0.0,
+                p99=round(p99, 3),
+                max=round(jitter[-1], 3) if jitter else 0.0),
+            deadline_misses=self.misses,
+        )
 
 
 def run_plant(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = None,

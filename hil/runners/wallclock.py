@@ -25,7 +25,6 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import can
 
@@ -34,7 +33,14 @@ from firmware_model import Firmware
 from firmware_model.firmware import Fault
 from firmware_model.ports import BusPort, Clock
 from hil.analysis.report import build_report
-from hil.analysis.reports import RunReport
+from hil.analysis.reports import (
+    CommandTimingFigures,
+    FirmwareLoopFigures,
+    LoopFigures,
+    PowerStageBrake,
+    RunReport,
+    WallClockFigures,
+)
 from hil.buses import fresh_virtual_channel, open_node_bus, own_ids
 from hil.faults.plan import FaultPlan
 from hil.nodes import HostNode, PlantNode
@@ -93,18 +99,19 @@ class CommandTiming:
             self.latencies_s.append(stamp_s - self._sensors_s)
             self._answered = True
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> CommandTimingFigures:
         periods = [b - a for a, b in zip(self.stamps, self.stamps[1:], strict=False)]
-        return {
-            "command_period_jitter_ms": percentiles_ms(
+        return CommandTimingFigures(
+            command_period_jitter_ms=percentiles_ms(
                 [abs(p - self.period_s) for p in periods]),
-            "command_latency_ms": percentiles_ms(self.latencies_s),
-            "missed_commands": self.missed,
-            "commands": len(self.stamps),
-            "power_stage_brakes": [{"last_command_s": round(a, 4), "braked_s": round(b, 4),
-                                    "after_ms": round((b - a) * 1000.0, 2)}
-                                   for a, b in self.brakes],
-        }
+            command_latency_ms=percentiles_ms(self.latencies_s),
+            missed_commands=self.missed,
+            commands=len(self.stamps),
+            power_stage_brakes=tuple(
+                PowerStageBrake(last_command_s=round(a, 4), braked_s=round(b, 4),
+                                after_ms=round((b - a) * 1000.0, 2))
+                for a, b in self.brakes),
+        )
 
 
 class FreeRunningPlant:
@@ -196,9 +203,6 @@ class FreeRunningPlant:
                 node.recorder.flush(before=now - self.tick_s)
             tick += 1
 
-    def summary(self) -> dict[str, Any]:
-        return {**self.timing.summary(), "plant_loop": self.deadlines.stats.summary()}
-
 
 def run_host(host: HostNode, bus: BusPort, clock: Clock, t0: float,
              stop: Callable[[], bool]) -> PeriodStats:
@@ -249,21 +253,27 @@ class _Node(threading.Thread):
             self.error = err
 
 
-def realtime_report(plant: FreeRunningPlant, nodes: dict[str, dict[str, Any]],
-                    scheduling: list[Scheduling | None], sim_sync_frames: int) -> dict[str, Any]:
-    """The report's ``realtime`` section."""
+def realtime_report(plant: FreeRunningPlant, scheduling: list[Scheduling | None],
+                    sim_sync_frames: int, *, firmware_loop: FirmwareLoopFigures | None = None,
+                    host_loop: LoopFigures | None = None,
+                    t0_monotonic_s: float | None = None) -> WallClockFigures:
+    """The report's ``realtime`` section: the plant's view of the commands, and the loops
+    of the nodes in this process."""
     granted = [s for s in scheduling if s is not None]
-    loops = {"plant_loop": plant.deadlines.stats.summary(), **nodes}
-    return {
-        "clock": "wall",
-        **plant.timing.summary(),
-        "overruns": sum(int(loop["overruns"]) for loop in loops.values()),
-        "realtime_scheduling": bool(granted) and len(granted) == len(scheduling) and
+    plant_loop = plant.deadlines.stats.summary()
+    loops = [loop for loop in (plant_loop, firmware_loop, host_loop) if loop is not None]
+    return WallClockFigures(
+        commands=plant.timing.summary(),
+        overruns=sum(loop.overruns for loop in loops),
+        realtime_scheduling=bool(granted) and len(granted) == len(scheduling) and
         all(s.realtime for s in granted),
-        "scheduling": sorted({s.detail for s in granted}) or ["not requested"],
-        "sim_sync_frames": sim_sync_frames,
-        **loops,
-    }
+        scheduling=tuple(sorted({s.detail for s in granted}) or ["not requested"]),
+        sim_sync_frames=sim_sync_frames,
+        plant_loop=plant_loop,
+        firmware_loop=firmware_loop,
+        host_loop=host_loop,
+        t0_monotonic_s=t0_monotonic_s,
+    )
 
 
 def _run_threads(threads: list[_Node], done: threading.Event) -> None:
@@ -330,11 +340,11 @@ def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec |
     wall = time.perf_counter() - wall0
     outcome = str(threads[2].result)
     host_stats = threads[1].result
-    loops = {"firmware_loop": driver.summary()}
-    if isinstance(host_stats, PeriodStats):
-        loops["host_loop"] = host_stats.summary()
-    timing = realtime_report(free, loops, [t.scheduling for t in threads],
-                             setup.collector.by_name.get("SIM_Sync", 0))
+    timing = realtime_report(free, [t.scheduling for t in threads],
+                             setup.collector.by_name.get("SIM_Sync", 0),
+                             firmware_loop=driver.summary(),
+                             host_loop=host_stats.summary()
+                             if isinstance(host_stats, PeriodStats) else None)
     report = build_report(scenario, setup, outcome, host.first_command_s, firmware, wall,
                           safety=safety_figures(ends), realtime=timing)
     return RunResult(report, setup.collector, setup.network, firmware)
@@ -386,11 +396,11 @@ def serve_firmware_wall(firmware: Firmware, bus: BusPort, *, start_s: float, idl
     driver = WallClockDriver(firmware, watch, clock=clock)
     driver.run(watch.idle)
     loop = driver.summary()
-    jitter = loop["period_jitter_ms"]
+    jitter = loop.period_jitter_ms
     say(f"sensor frames silent for {idle_s:g} s; state {firmware.state.value}, fault "
         f"{firmware.fault.value}, {firmware.steps} steps; period jitter median "
-        f"{jitter['median']} p99 {jitter['p99']} max {jitter['max']} ms, "
-        f"{loop['overruns']} overruns; "
+        f"{jitter.median} p99 {jitter.p99} max {jitter.max} ms, "
+        f"{loop.overruns} overruns; "
         f"{'SCHED_FIFO' if sched is not None and sched.realtime else 'normal scheduling'}")
     latched, host_before = driver.fault_latched_s, driver.host_before_fault_s
     if latched is not None and host_before is not None and \
@@ -441,7 +451,7 @@ def run_plant_wall(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None
     error = None if outcome != "failed" else (
         f"no valid FW_MotorCommand for {firmware_timeout_s:g} s (the power stage braked "
         "100 ms after the last one); ended the run")
-    timing = realtime_report(free, {}, [sched], setup.collector.by_name.get("SIM_Sync", 0))
-    timing["t0_monotonic_s"] = round(free.t0, 6)
+    timing = realtime_report(free, [sched], setup.collector.by_name.get("SIM_Sync", 0),
+                             t0_monotonic_s=round(free.t0, 6))
     return build_report(scenario, setup, outcome, watch.first_command_s, watch, wall,
                         error=error, realtime=timing)

@@ -129,5 +129,5 @@ def _run(inputs: Mapping[str, Value]) -> tuple[dict[str, Any], dict[str, Any]]:
     result = run_lockstep(scenario, codec=codec)
     extra: dict[str, Any] = {}
     if plan is not None:
-        extra["derived.fault_outcome"] = row_for(plan, result, scenario)["outcome"]
+        extra["derived.fault_outcome"] = row_for(plan, result, scenario).outcome
     return result.report.to_json(), extra

@@ -302,6 +302,7 @@ def _log_timing(log: Path) -> dict[str, dict[str, float | None]]:
     command. Every command on the bus counts, also those the plant did not read in time
     or refused as stale (a plant that cannot keep up with wall time catches up on its
     ticks first and reads the bus only when it is ahead)."""
+    from hil.analysis.reports import as_json
     from hil.runners.drivers import percentiles_ms
 
     command = f"{load_codec().info('FW_MotorCommand').frame_id:03X}#"
@@ -320,8 +321,8 @@ def _log_timing(log: Path) -> dict[str, dict[str, float | None]]:
                 latencies.append(t - sensors)
                 sensors = None
     periods = [abs(b - a - PERIOD_S) for a, b in itertools.pairwise(stamps)]
-    return {"command_period_jitter": percentiles_ms(periods),
-            "command_latency": percentiles_ms(latencies)}
+    return {"command_period_jitter": as_json(percentiles_ms(periods)),
+            "command_latency": as_json(percentiles_ms(latencies))}
 
 
 def test_wall_clock_three_processes_report_the_timing(
