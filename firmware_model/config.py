@@ -1,39 +1,15 @@
-"""Firmware configuration: limits, timeouts, controller gains and the robot calibration."""
+"""Firmware configuration: limits, timeouts, controller gains; the robot calibration
+(:mod:`firmware_model.calibration`), the estimator's and the plausibility checks'."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 
+from firmware_model.calibration import RobotCalibration
 from firmware_model.estimator import EstimatorConfig
 from firmware_model.plausibility import PlausibilityConfig
 from inpipe.errors import ConfigError
-
-
-@dataclass(frozen=True)
-class RobotCalibration:
-    """What the firmware is told about the robot (its calibration, not the physics)."""
-
-    differential_ratio: float  # G, input-shaft speed / mean output speed
-    sprocket_diameter_mm: float
-    shaft_encoder_cpr: int
-    sprocket_encoder_cpr: int
-    #: Input-shaft speed per volt at no load (1 / (worm ratio * back-EMF constant)),
-    #: used for the feed-forward term.
-    shaft_rad_s_per_volt: float
-    supply_voltage_v: float
-    #: Speed-law weights of the outputs: input / G = sum w_i * output_i.
-    differential_weights: tuple[float, float, float] = (1 / 3, 1 / 3, 1 / 3)
-    #: Body travel per odometer-wheel count (None: no wheel fitted).
-    odometer_mm_per_count: float | None = None
-
-    @property
-    def sprocket_mm_per_count(self) -> float:
-        """Track travel per sprocket-encoder count [mm]."""
-        return math.pi * self.sprocket_diameter_mm / self.sprocket_encoder_cpr
-
-    def shaft_rad_s_for(self, body_speed_mm_s: float) -> float:
-        return body_speed_mm_s / (self.sprocket_diameter_mm / 2.0) * self.differential_ratio
 
 
 @dataclass(frozen=True)
@@ -81,3 +57,6 @@ class FirmwareConfig:
                               f"{self.calibration_hold_s}")
         if self.duty_limit > 1.0:
             raise ConfigError("firmware duty_limit: at most 1")
+        if self.estimator is not None and self.estimator.drive != self.calibration.drive:
+            raise ConfigError("firmware: the estimator's drive calibration differs from the "
+                              "firmware's (give both the same DriveCalibration)")

@@ -74,6 +74,7 @@ from numpy.typing import NDArray
 
 from dbc import Codec, Decoded
 from dbc.codec import COUNTER_MODULO, Value
+from firmware_model.calibration import DriveCalibration
 from firmware_model.encoder import Encoder
 from firmware_model.map_match import (
     DistanceFix,
@@ -112,17 +113,13 @@ class EstimatorConfig:
     """The robot and pipe as the firmware knows them, and the filter's tuning."""
 
     pipe_inner_radius_mm: float
-    sprocket_diameter_mm: float
-    sprocket_encoder_cpr: int
-    shaft_encoder_cpr: int
-    differential_ratio: float
+    #: Sprockets, encoders and differential law: the firmware's own (one declaration).
+    drive: DriveCalibration
     odometer_wheel_diameter_mm: float
     odometer_encoder_cpr: int
     odometer_roll_deg: float
     #: White noise of one gyro sample, 1 sigma (the IMU's data sheet figure).
     gyro_noise_rad_s: float
-    #: Speed-law weights of the outputs (input / G = sum w_i * output_i).
-    differential_weights: tuple[float, float, float] = (1 / 3, 1 / 3, 1 / 3)
     # -- tuning (per control period unless stated) ---------------------------------------
     speed_walk_mm_s: float = 2.0
     #: Curvature change per mm travelled, 1/mm^2: about the steepest bend entry, 1/R
@@ -201,16 +198,8 @@ class EstimatorConfig:
     bend_min_per_mm: float = 0.0002
 
     @property
-    def sprocket_mm_per_count(self) -> float:
-        return math.pi * self.sprocket_diameter_mm / self.sprocket_encoder_cpr
-
-    @property
     def odometer_mm_per_count(self) -> float:
         return math.pi * self.odometer_wheel_diameter_mm / self.odometer_encoder_cpr
-
-    @property
-    def shaft_rad_per_count(self) -> float:
-        return 2.0 * math.pi / self.shaft_encoder_cpr
 
 
 @dataclass(frozen=True)
@@ -310,7 +299,7 @@ class SlipEstimator:
         self.ekf.P = np.diag(p0)
         self._track_units = tuple(_units(120.0 * i) for i in range(3))
         self._odo_unit = _units(cfg.odometer_roll_deg)
-        self._weights = np.asarray(cfg.differential_weights, dtype=float)
+        self._weights = np.asarray(cfg.drive.differential_weights, dtype=float)
         self._h: Array = np.zeros((0, DIM_X))
         self._hx: Array = np.zeros((0, 1))
         self._dt = 0.02
@@ -323,10 +312,10 @@ class SlipEstimator:
         self._speed_lost = 0  # consecutive steps with every speed measurement rejected
         self._process_cache: dict[tuple[float, bool, bool], tuple[Array, Array]] = {}
         # -- constants of the measurement model, and its buffers (filled each step) --------
-        self._sprocket_mm = cfg.sprocket_mm_per_count
+        self._sprocket_mm = cfg.drive.sprocket_mm_per_count
         self._odometer_mm = cfg.odometer_mm_per_count
-        rs = cfg.sprocket_diameter_mm / 2.0
-        self._shaft_mm = cfg.shaft_rad_per_count * rs / cfg.differential_ratio
+        rs = cfg.drive.sprocket_diameter_mm / 2.0
+        self._shaft_mm = cfg.drive.shaft_rad_per_count * rs / cfg.drive.differential_ratio
         self._zupt_var = cfg.zupt_speed_std_mm_s ** 2
         self._gyro_var = cfg.gyro_noise_rad_s ** 2
         self._curv_floor2 = cfg.curvature_walk_floor_per_mm ** 2
@@ -826,10 +815,11 @@ class EstimatorFrontEnd:
         #: Stationary one-sigma of a slip under its full walk and pull to zero.
         self._slip_stationary_std = config.slip_walk / math.sqrt(
             1.0 - math.exp(-2.0 * period_s / config.slip_correlation_s))
-        self._sprocket_mm = config.sprocket_mm_per_count
+        self._sprocket_mm = config.drive.sprocket_mm_per_count
         self._odometer_mm = config.odometer_mm_per_count
-        self._shaft_scale = (config.shaft_rad_per_count, config.sprocket_diameter_mm,
-                             config.differential_ratio)
+        drive = config.drive
+        self._shaft_scale = (drive.shaft_rad_per_count, drive.sprocket_diameter_mm,
+                             drive.differential_ratio)
 
     def on_frame(self, d: Decoded) -> None:
         s = d.signals

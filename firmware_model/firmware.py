@@ -482,8 +482,8 @@ class Firmware:
             self._shaft_periods = 0
             self._w_meas = 0.0
             return
-        turn = 2.0 * math.pi / cal.shaft_encoder_cpr
-        w_ref = cal.shaft_rad_s_for(self.speed_ref_mm_s)
+        turn = cal.drive.shaft_rad_per_count
+        w_ref = cal.drive.shaft_rad_s_for(self.speed_ref_mm_s)
         if self._last_shaft_total is None or self._shaft_periods > 0:
             # a new encoder sample: speed and position error over the encoder periods
             # since the last one (more than one when frames were lost)
@@ -512,8 +512,7 @@ class Firmware:
     def _measure_track_speed(self, dt: float) -> None:
         totals = self._in.sprocket_totals
         if totals is not None and self._last_sprocket_totals is not None:
-            cal = self.config.calibration
-            mm_per_count = math.pi * cal.sprocket_diameter_mm / cal.sprocket_encoder_cpr
+            mm_per_count = self.config.calibration.drive.sprocket_mm_per_count
             moved = sum(totals) - sum(self._last_sprocket_totals)
             self.measured_speed_mm_s = moved / 3.0 * mm_per_count / dt
         self._last_sprocket_totals = totals

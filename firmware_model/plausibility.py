@@ -32,8 +32,8 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:  # config.py imports this module for PlausibilityConfig
-    from firmware_model.config import RobotCalibration
+if TYPE_CHECKING:
+    from firmware_model.calibration import RobotCalibration
 
 STANDARD_GRAVITY_M_S2 = 9.80665
 #: How a sample problem that means a stuck sensor (not stale data) ends.
@@ -170,11 +170,9 @@ class Plausibility:
         self.config = config
         self.max_speed_mm_s = max_speed_mm_s
         self.period_s = period_s
-        track_mm = math.pi * cal.sprocket_diameter_mm / cal.sprocket_encoder_cpr
-        self.shaft = _Sensor(math.pi * cal.sprocket_diameter_mm /
-                             (cal.differential_ratio * cal.shaft_encoder_cpr))
-        self.tracks = tuple(_Sensor(track_mm) for _ in range(3))
-        self.weights = cal.differential_weights
+        self.shaft = _Sensor(cal.drive.shaft_mm_per_count)
+        self.tracks = tuple(_Sensor(cal.drive.sprocket_mm_per_count) for _ in range(3))
+        self.weights = cal.drive.differential_weights
         self.odometer = None if cal.odometer_mm_per_count is None else \
             _Sensor(cal.odometer_mm_per_count)
         self.current_a = 0.0

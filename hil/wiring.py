@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import Any
 
 from dbc import Codec
-from firmware_model import FirmwareConfig, RobotCalibration
+from firmware_model import DriveCalibration, FirmwareConfig, RobotCalibration
 from firmware_model.estimator import EstimatorConfig
 from firmware_model.map_match import MapSegment, PipeMap
 from inpipe.errors import ConfigError
@@ -18,17 +18,25 @@ from sim_plant.network import Network
 from sim_plant.params import RobotParams
 
 
-def calibration_from(params: RobotParams, differential: str = "three_output",
-                     odometer: bool = True) -> RobotCalibration:
-    weights = DIFFERENTIALS.get(differential) or (1 / 3, 1 / 3, 1 / 3)
-    return RobotCalibration(
+def drive_calibration_from(params: RobotParams,
+                           differential: str = "three_output") -> DriveCalibration:
+    """Sprockets, encoders and the differential's speed law (an unknown differential:
+    the symmetric law)."""
+    return DriveCalibration(
         differential_ratio=params.differential_ratio,
         sprocket_diameter_mm=params.sprocket_diameter_mm,
         shaft_encoder_cpr=params.shaft_encoder_cpr,
         sprocket_encoder_cpr=params.sprocket_encoder_cpr,
+        differential_weights=DIFFERENTIALS.get(differential) or (1 / 3, 1 / 3, 1 / 3),
+    )
+
+
+def calibration_from(params: RobotParams, differential: str = "three_output",
+                     odometer: bool = True) -> RobotCalibration:
+    return RobotCalibration(
+        drive=drive_calibration_from(params, differential),
         shaft_rad_s_per_volt=1.0 / (params.worm_ratio * params.motor_torque_constant_nm_per_a),
         supply_voltage_v=params.supply_voltage_v,
-        differential_weights=weights,
         odometer_mm_per_count=params.odometer_mm_per_count if odometer else None,
     )
 
@@ -73,16 +81,11 @@ def estimator_config_for(params: RobotParams, network: Network, differential: st
                          map_matching: bool = True) -> EstimatorConfig:
     """What the firmware is told: robot calibration, pipe radius, differential law and,
     with ``map_matching``, the pipe map."""
-    weights = DIFFERENTIALS.get(differential)
     if differential not in DIFFERENTIALS:
         raise ConfigError(f"unknown differential {differential!r}")
     return EstimatorConfig(
         pipe_inner_radius_mm=network.pipe_inner_radius_mm,
-        sprocket_diameter_mm=params.sprocket_diameter_mm,
-        sprocket_encoder_cpr=params.sprocket_encoder_cpr,
-        shaft_encoder_cpr=params.shaft_encoder_cpr,
-        differential_ratio=params.differential_ratio,
-        differential_weights=weights if weights is not None else (1 / 3, 1 / 3, 1 / 3),
+        drive=drive_calibration_from(params, differential),
         odometer_wheel_diameter_mm=params.odometer_wheel_diameter_mm,
         odometer_encoder_cpr=params.odometer_encoder_cpr,
         odometer_roll_deg=params.odometer_roll_deg,

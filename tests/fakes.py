@@ -98,7 +98,7 @@ class Driver:
         return self.bus.sent[before:]
 
     def track_counts(self) -> tuple[int, int, int]:
-        cal = self.fw.config.calibration
+        cal = self.fw.config.calibration.drive
         per_shaft = cal.sprocket_encoder_cpr / (cal.shaft_encoder_cpr * cal.differential_ratio)
         base = math.floor(self.shaft * per_shaft)
         a, b, c = self.track_offsets
@@ -108,8 +108,8 @@ class Driver:
         """This cycle's sprocket, odometer and accelerometer frames."""
         a, b, c = self.track_counts()
         cal = self.fw.config.calibration
-        mm = self.shaft * math.pi * cal.sprocket_diameter_mm / (
-            cal.differential_ratio * cal.shaft_encoder_cpr)
+        mm = self.shaft * math.pi * cal.drive.sprocket_diameter_mm / (
+            cal.drive.differential_ratio * cal.drive.shaft_encoder_cpr)
         odo = round((mm + self.odometer_offset_mm) / (cal.odometer_mm_per_count or 1.0))
         return [
             self.codec.message("PLANT_TrackEncoders", {"CountA": a, "CountB": b, "CountC": c},

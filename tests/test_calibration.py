@@ -109,3 +109,22 @@ def test_no_hold_without_estimator_or_with_zero_hold(codec):
 def test_encoder_unwraps_both_ways():
     enc = Encoder(modulus=256)
     assert [enc.update(r) for r in (250, 5, 250, 100)] == [0, 11, 0, 106]
+
+
+def test_the_estimator_and_the_firmware_share_one_drive_calibration():
+    """Sprockets, encoders and differential law are declared once (DriveCalibration):
+    a run gives the estimator the firmware's, and a configuration whose two disagree
+    (a cascade estimator in a three-output firmware) is refused."""
+    from dbc import load_codec
+    from hil.wiring import firmware_config_from
+    from inpipe.errors import ConfigError
+
+    codec, network = load_codec(), load_network("paper")
+    config = firmware_config_from(PAPER_ROBOT, codec, "cascade", estimator=estimator_config_for(
+        PAPER_ROBOT, network, "cascade"))
+    assert config.estimator is not None
+    assert config.estimator.drive == config.calibration.drive
+    assert config.calibration.drive.differential_weights == (0.5, 0.25, 0.25)
+    with pytest.raises(ConfigError, match="drive calibration"):
+        firmware_config_from(PAPER_ROBOT, codec, "three_output",
+                             estimator=estimator_config_for(PAPER_ROBOT, network, "cascade"))

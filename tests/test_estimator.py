@@ -133,7 +133,7 @@ def _straight_common_mode(unreferenced: bool, seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
     cfg = estimator_config_for(PAPER_ROBOT, load_network("paper"), "three_output")
     est = SlipEstimator(cfg)
-    mm = cfg.sprocket_mm_per_count
+    mm = cfg.drive.sprocket_mm_per_count
     position, last, out = 0.0, [0, 0, 0], []
     for k in range(650):
         v = 0.0 if k < 150 else min(50.0, 2.0 * (k - 149))

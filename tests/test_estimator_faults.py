@@ -54,9 +54,10 @@ class _Robot:
 
     def counts(self, k: int) -> tuple[int, int, int, int]:
         x = self.position(k)
-        track = math.floor(x / CONFIG.sprocket_mm_per_count)
-        shaft = math.floor(x * CONFIG.differential_ratio / (CONFIG.sprocket_diameter_mm / 2)
-                           / CONFIG.shaft_rad_per_count)
+        drive = CONFIG.drive
+        track = math.floor(x / drive.sprocket_mm_per_count)
+        shaft = math.floor(x * drive.differential_ratio / (drive.sprocket_diameter_mm / 2)
+                           / drive.shaft_rad_per_count)
         odo = math.floor(x / CONFIG.odometer_mm_per_count)
         return track % 65536, shaft % 65536, odo % 65536, track
 

@@ -77,7 +77,7 @@ def _replay(log, differential="three_output"):
     codec = load_codec()
     network = load_network(DATA / "short.toml")
     estimator = estimator_config_for(PAPER_ROBOT, network, differential)
-    return replay_frames(read_log(log), firmware_config_from(PAPER_ROBOT, codec,
+    return replay_frames(read_log(log), firmware_config_from(PAPER_ROBOT, codec, differential,
                                                              estimator=estimator), codec)
 
 

@@ -77,7 +77,7 @@ def run_figure(result: RunResult) -> Any:
     t = np.asarray(ser.time_s)
     counts = np.asarray(ser.counts, dtype=float)
     slip = np.asarray(ser.slip)
-    mm_per_count = result.firmware.config.calibration.sprocket_mm_per_count
+    mm_per_count = result.firmware.config.calibration.drive.sprocket_mm_per_count
     n = SPEED_WINDOW_CYCLES
     speed = (counts[n:] - counts[:-n]) * mm_per_count / (t[n:] - t[:-n])[:, None]
     t_mid = (t[n:] + t[:-n]) / 2.0

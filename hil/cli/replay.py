@@ -56,8 +56,8 @@ def _do_replay(args: argparse.Namespace) -> int:
     estimator = estimator_config_for(params, network, args.differential,
                                      map_matching=not args.no_map)
     frames = _Counted(read_frames(args.log))
-    result = replay_frames(frames, firmware_config_from(params, codec, estimator=estimator),
-                           codec)
+    result = replay_frames(frames, firmware_config_from(params, codec, args.differential,
+                                                        estimator=estimator), codec)
     if frames.count == 0:
         raise ConfigError(f"{args.log}: no frames (empty log)")
     if not result.live and not result.replayed:
