@@ -49,12 +49,15 @@ class DriveCalibration:
 @dataclass(frozen=True)
 class RobotCalibration:
     """What the firmware is told about the robot: its drive train, motor and supply,
-    and the odometer wheel if one is fitted."""
+    gravity, and the odometer wheel if one is fitted."""
 
     drive: DriveCalibration
     #: Input-shaft speed per volt at no load (1 / (worm ratio * back-EMF constant)),
     #: used for the feed-forward term [rad/s/V].
     shaft_rad_s_per_volt: float
     supply_voltage_v: float
+    #: What the accelerometer reads at rest [m/s^2]: standard gravity, from the one
+    #: parameters module (the free-fall check's reference).
+    gravity_m_s2: float
     #: Body travel per odometer-wheel count [mm] (None: no wheel fitted).
     odometer_mm_per_count: float | None = None

@@ -35,7 +35,6 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from firmware_model.calibration import RobotCalibration
 
-STANDARD_GRAVITY_M_S2 = 9.80665
 #: How a sample problem that means a stuck sensor (not stale data) ends.
 STUCK = "stuck sensor"
 #: Samples further apart than this are not judged for a jump (after a long gap).
@@ -173,6 +172,7 @@ class Plausibility:
         self.shaft = _Sensor(cal.drive.shaft_mm_per_count)
         self.tracks = tuple(_Sensor(cal.drive.sprocket_mm_per_count) for _ in range(3))
         self.weights = cal.drive.differential_weights
+        self.gravity_m_s2 = cal.gravity_m_s2
         self.odometer = None if cal.odometer_mm_per_count is None else \
             _Sensor(cal.odometer_mm_per_count)
         self.current_a = 0.0
@@ -238,7 +238,7 @@ class Plausibility:
     def on_accel(self, ax: float, ay: float, az: float) -> bool:
         """An accelerometer sample; True when it shows free fall for long enough."""
         low = math.sqrt(ax * ax + ay * ay + az * az) < \
-            self.config.free_fall_fraction * STANDARD_GRAVITY_M_S2
+            self.config.free_fall_fraction * self.gravity_m_s2
         self._free_fall = self._free_fall + 1 if low else 0
         return self._free_fall >= self.config.free_fall_samples
 

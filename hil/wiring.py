@@ -15,7 +15,7 @@ from firmware_model.map_match import MapSegment, PipeMap
 from inpipe.errors import ConfigError
 from sim_plant import DIFFERENTIALS
 from sim_plant.network import Network
-from sim_plant.params import RobotParams
+from sim_plant.params import GRAVITY_M_S2, RobotParams
 
 
 def drive_calibration_from(params: RobotParams,
@@ -37,6 +37,7 @@ def calibration_from(params: RobotParams, differential: str = "three_output",
         drive=drive_calibration_from(params, differential),
         shaft_rad_s_per_volt=1.0 / (params.worm_ratio * params.motor_torque_constant_nm_per_a),
         supply_voltage_v=params.supply_voltage_v,
+        gravity_m_s2=GRAVITY_M_S2,
         odometer_mm_per_count=params.odometer_mm_per_count if odometer else None,
     )
 

@@ -18,6 +18,7 @@ from typing import Any
 
 from inpipe.errors import ConfigError
 
+#: Standard gravity [m/s^2]: the plant's, and what the firmware is told (hil/wiring.py).
 GRAVITY_M_S2 = 9.80665
 #: Number of tracked modules, 120 degrees apart; tracks are named in this order.
 TRACKS = ("A", "B", "C")
