@@ -35,9 +35,8 @@ class FirmwareConfig:
     #: Standstill calibration: after an ARM the firmware stays ARMED this long (motor
     #: braked, the self-locking worm holds the robot) before a nonzero target takes it to
     #: RUNNING, so the estimator's zero-velocity updates learn the gyro bias. Only when
-    #: the estimator runs (nothing to calibrate otherwise); 0: no hold. 3 s (150
-    #: samples) leave about 0.00016 rad/s of gyro bias (1 s left 0.0003, which put
-    #: the no-slip slip RMSE at 0.52-0.54 points for some seeds; scripts/estimation_table.py).
+    #: the estimator runs (nothing to calibrate otherwise); 0: no hold. Why 3 s:
+    #: docs/calibration-hold.md.
     calibration_hold_s: float = 3.0
     #: Seed of the ARM-token generator (the simulation's stand-in for the MCU's
     #: hardware random source; fixed, so a replayed log re-arms the same way).

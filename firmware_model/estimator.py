@@ -15,9 +15,7 @@ the slip of track i (fraction, as in the reference: ``s = (v_t - v_c) / v_t``), 
 bz`` the gyro's y and z biases (rad/s). All but ``d`` are random walks; ``d`` integrates
 ``v`` over the period: ``d_k = d_(k-1) + v_k dt`` with ``v_k = v_(k-1) + w_k``, so the
 speed's walk ``w`` enters ``d`` over the whole period (``Q_dd = q dt^2``, ``Q_dv = q
-dt``). (Taking ``v`` as the speed at the period's end, ``Q_dd = q dt^2 / 4``, ``Q_dv = q
-dt / 2``, put only half of each speed change into ``d``: the distance lagged by
-``v dt / 2``, 0.5 mm after the start ramp.)
+dt``; why the period mean: docs/estimator-period-mean-speed.md).
 
 Measurements (each used when its frame arrived this period)::
 
@@ -41,8 +39,8 @@ common-mode slip (a scale state fitted against the slips' pull to zero drags ``d
 towards the slipping tracks). In a bend the wheel's wall speed ``k_o v`` also needs the
 curvature, and a gyro-bias error ``b`` gives a curvature error ``b / v``: over the
 bends ``d`` is then off by up to ``r |b| / (k_o v)`` (0.09 % for a 0.0003 rad/s bias
-error, what a 1 s standstill calibration leaves, in the paper's bends; about half that
-with the default 3 s hold), with the sign of the bias error.
+error in the paper's bends), with the sign of the bias error; the standstill
+calibration hold bounds ``b`` (docs/calibration-hold.md).
 
 What stays weakly observable: at constant speed a gyro bias ``b`` looks like a constant
 curvature offset ``b / v``, and the sprocket encoders cannot tell a curvature offset from
@@ -140,9 +138,8 @@ class EstimatorConfig:
     #: Model error added to the quantisation noise of every speed measurement.
     speed_model_noise_mm_s: float = 0.07
     #: Variance of the quantisation of a count difference (counts^2) as the filter sees
-    #: it: 1/6 for two independent floors, but consecutive differences share a floor
-    #: and their errors cancel over the filter's memory; 1/12 brings the fault-free
-    #: NEES from 0.29-0.38 to about 0.5 at the same slip RMSE (docs/estimator-noise.md).
+    #: it: less than the 1/6 of two independent floors, as consecutive differences share
+    #: a floor and their errors cancel over the filter's memory (docs/estimator-noise.md).
     count_quantisation_var: float = 1.0 / 12.0
     #: One-sigma of the zero-velocity update at standstill (mm/s): the braked robot is
     #: held by the self-locking worm; zero counts bound |v| to one count per period.
@@ -185,9 +182,8 @@ class EstimatorConfig:
     #: Relative calibration uncertainty of the distance's speed reference: the
     #: odometer wheel's scale and slip (with the wheel), the common-mode slip the tracks
     #: cannot see (without it). It is a systematic error, so it adds to the distance's
-    #: one-sigma in proportion to the distance since the last map fix (the filter's
-    #: random walks alone gave 1.2 mm for a true error of 4 mm), and a map fix weighs
-    #: against that.
+    #: one-sigma in proportion to the distance since the last map fix, and a map fix
+    #: weighs against that (docs/estimator-noise.md).
     odometer_scale_std: float = 0.002
     track_scale_std: float = 0.05
     #: The pipe map (firmware_model/map_match.py), given at configuration time; None:
