@@ -405,6 +405,32 @@ class _Attempt:
     vng_returncode: int | None
 
 
+def _watch_boot(proc: subprocess.Popen[bytes], outdir: Path, start: float, deadline: float,
+                boot_timeout_s: float) -> tuple[float | None, bool]:
+    """Wait for the VM to end, noting when its boot marker appears; kill it when it gives
+    no sign of life within *boot_timeout_s* or the wall *deadline* passes. Returns the
+    boot time (None: no boot seen) and whether the deadline killed it."""
+    boot_time: float | None = None
+    while True:
+        try:
+            proc.wait(timeout=_POLL_S)
+            return boot_time, False
+        except subprocess.TimeoutExpired:
+            pass
+        now = time.monotonic()
+        if boot_time is None and (outdir / BOOTED_MARKER).exists():
+            boot_time = now - start
+            log.info("VM booted after %.1f s", boot_time)
+        if boot_time is None and now - start > boot_timeout_s:
+            log.warning("VM gave no sign of life in %.0f s; killing it", boot_timeout_s)
+            _kill_group(proc)
+            return boot_time, False
+        if now > deadline:
+            log.error("wall timeout reached; killing the VM")
+            _kill_group(proc)
+            return boot_time, True
+
+
 def _run_once(
     argv: list[str], outdir: Path, deadline: float, boot_timeout_s: float, attempt: int
 ) -> _Attempt:
@@ -430,28 +456,8 @@ def _run_once(
             target=_copy_stream, args=(proc.stdout, con), name="vng-console", daemon=True
         )
         copier.start()
-        boot_time: float | None = None
-        timed_out = False
         try:
-            while True:
-                try:
-                    proc.wait(timeout=_POLL_S)
-                    break
-                except subprocess.TimeoutExpired:
-                    pass
-                now = time.monotonic()
-                if boot_time is None and (outdir / BOOTED_MARKER).exists():
-                    boot_time = now - start
-                    log.info("VM booted after %.1f s", boot_time)
-                if boot_time is None and now - start > boot_timeout_s:
-                    log.warning("VM gave no sign of life in %.0f s; killing it", boot_timeout_s)
-                    _kill_group(proc)
-                    break
-                if now > deadline:
-                    log.error("wall timeout reached; killing the VM")
-                    timed_out = True
-                    _kill_group(proc)
-                    break
+            boot_time, timed_out = _watch_boot(proc, outdir, start, deadline, boot_timeout_s)
         finally:
             if proc.poll() is None:  # e.g. KeyboardInterrupt
                 _kill_group(proc)
@@ -502,27 +508,11 @@ def run_in_vm(
         raise VmError("no command given")
     if timeout_s <= 0:
         raise VmError(f"timeout must be positive, got {timeout_s}")
-    vng_path = vng if vng is not None else find_vng()
-    if not (vng_path.is_file() and os.access(vng_path, os.X_OK)):
-        raise VmError(f"vng executable {vng_path} not found")
-    if kernel is not None and not kernel.is_file():
-        raise VmError(f"kernel image {kernel} not found")
-    kernel_path = kernel if kernel is not None else find_kernel()
-    if outdir is None:
-        out = Path(tempfile.mkdtemp(prefix="inpipe-vm-"))
-    else:
-        out = Path(outdir).resolve()
-        try:
-            out.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise VmError(f"cannot create output directory {out}: {exc}") from exc
+    vng_path, kernel_path = _tools(vng, kernel)
+    out = _output_dir(outdir)
     work_dir = Path(cwd).resolve() if cwd is not None else Path.cwd()
     _write_command_script(out, command, work_dir)
-    folders = [f for f in _outermost([Path(p).resolve() for p in pack])
-               if not out.is_relative_to(f)]
-    for skipped in sorted(set(Path(p).resolve() for p in pack) - set(folders)):
-        if out.is_relative_to(skipped):
-            log.warning("not packing %s: the output directory %s is inside it", skipped, out)
+    folders = _folders_to_pack(pack, out)
     image_dir = Path(tempfile.mkdtemp(prefix="inpipe-vm-images-")) if folders else None
     try:
         return _run_packed(command, out, folders, image_dir, list(pack_exclude), timeout_s,
@@ -530,6 +520,39 @@ def run_in_vm(
     finally:
         if image_dir is not None:
             shutil.rmtree(image_dir, ignore_errors=True)
+
+
+def _tools(vng: Path | None, kernel: Path | None) -> tuple[Path, Path]:
+    """The vng executable and the kernel image: the ones given, or found."""
+    vng_path = vng if vng is not None else find_vng()
+    if not (vng_path.is_file() and os.access(vng_path, os.X_OK)):
+        raise VmError(f"vng executable {vng_path} not found")
+    if kernel is not None and not kernel.is_file():
+        raise VmError(f"kernel image {kernel} not found")
+    return vng_path, kernel if kernel is not None else find_kernel()
+
+
+def _output_dir(outdir: Path | str | None) -> Path:
+    """The host folder the guest writes to: *outdir* (created), or a fresh temp dir."""
+    if outdir is None:
+        return Path(tempfile.mkdtemp(prefix="inpipe-vm-"))
+    out = Path(outdir).resolve()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise VmError(f"cannot create output directory {out}: {exc}") from exc
+    return out
+
+
+def _folders_to_pack(pack: Sequence[Path], out: Path) -> list[Path]:
+    """The outermost folders of *pack*, but for one holding *out* (the guest must write
+    there, so it stays on 9p)."""
+    folders = [f for f in _outermost([Path(p).resolve() for p in pack])
+               if not out.is_relative_to(f)]
+    for skipped in sorted(set(Path(p).resolve() for p in pack) - set(folders)):
+        if out.is_relative_to(skipped):
+            log.warning("not packing %s: the output directory %s is inside it", skipped, out)
+    return folders
 
 
 def _run_packed(command: Sequence[str], out: Path, folders: list[Path], image_dir: Path | None,

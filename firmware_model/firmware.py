@@ -140,6 +140,21 @@ class Firmware:
         #: The cycle number the last motor command carried (FW_MotorCommand.SyncCycle).
         self.cycle = 0
         self.steps = 0
+        period = config.control_period_s
+        self._init_controller()
+        self._in = _Inputs()
+        self._fresh = FreshnessCheck()
+        self._cycle_s = {m.name: m.cycle_time_s or period for m in self.codec.messages}
+        self._init_arming()
+        self.plausibility = Plausibility(config.calibration, config.plausibility,
+                                         config.max_speed_mm_s, period)
+        self._driving = False  # the motor command last sent was DRIVE
+        self._init_from_dbc(period)
+        self._init_handlers()
+        self._init_bus_checks(period)
+
+    def _init_controller(self) -> None:
+        """The speed reference and the PI on the input shaft's speed."""
         self.speed_ref_mm_s = 0.0
         self.duty = 0.0
         self._integral_rad = 0.0
@@ -150,21 +165,19 @@ class Firmware:
         #: (several when frames were lost); 0: no new sample.
         self._shaft_periods = 0
         self._shaft_counter: int | None = None
-        self._in = _Inputs()
-        self._fresh = FreshnessCheck()
-        period = config.control_period_s
-        self._cycle_s = {m.name: m.cycle_time_s or period for m in self.codec.messages}
-        #: ARM tokens (FW_Heartbeat.ArmToken): drawn from a generator seeded with
-        #: ``config.arm_token_seed`` (on the robot: a hardware random source at boot),
-        #: a new one after every accepted ARM.
-        self._rng = np.random.default_rng([config.arm_token_seed, 0x41524D])
+
+    def _init_arming(self) -> None:
+        """ARM tokens (FW_Heartbeat.ArmToken): drawn from a generator seeded with
+        ``config.arm_token_seed`` (on the robot: a hardware random source at boot), a
+        new one after every accepted ARM."""
+        self._rng = np.random.default_rng([self.config.arm_token_seed, 0x41524D])
         self.arm_token = self._new_token()
         self._used_token: int | None = None
         self.acknowledged = Request.NONE
-        self.plausibility = Plausibility(config.calibration, config.plausibility,
-                                         config.max_speed_mm_s, period)
-        self._driving = False  # the motor command last sent was DRIVE
-        self._init_from_dbc(period)
+
+    def _init_handlers(self) -> None:
+        """The frame handlers, and the estimator fed every accepted frame it reads."""
+        config = self.config
         self._handlers: dict[str, Callable[[Decoded], None]] = {
             "HOST_Command": self._on_host_command,
             "PLANT_MotorEncoder": self._on_motor_encoder,
@@ -184,6 +197,9 @@ class Firmware:
         if self.estimator is not None:
             for name in ESTIMATOR_INPUTS:
                 self._handlers.setdefault(name, self.estimator.on_frame)
+
+    def _init_bus_checks(self, period: float) -> None:
+        """Bus-level checks, and the hooks that see each frame's verdict."""
         #: Bus-level checks (babbling, error frames).
         self.safety = SafetyMonitor(expected_frames_per_period=sum(
             period / (m.cycle_time_s or period) for m in self.codec.messages
