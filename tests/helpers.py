@@ -1,5 +1,6 @@
 """Helpers shared by the test modules (test modules never import from each other or
-from conftest): data paths, the in-process CLI, a bus drain, the E2E reference CRC."""
+from conftest): data paths, the in-process CLI, a bus drain, the E2E reference CRC, the
+report's typed estimation section."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from typing import Any
 import can
 import pytest
 
+from hil.analysis.reports import EstimationFigures, RunReport
 from hil.cli import main
 
 DATA = Path(__file__).with_name("data")
@@ -69,3 +71,10 @@ def documented_crc(data_id: int, payload: bytes) -> int:
     """docs/e2e-profile1.md: poly 0x1D, init 0x00, no final XOR, over
     [data ID low byte, data ID high byte, payload bytes 1..n-1]."""
     return crc8(bytes([data_id & 0xFF, data_id >> 8]) + payload[1:], 0x1D, 0x00, 0x00)
+
+
+def estimation_figures(report: RunReport) -> EstimationFigures:
+    """The report's estimation section of a run with truth frames (typed)."""
+    est = report.estimation
+    assert isinstance(est, EstimationFigures), est
+    return est

@@ -16,6 +16,7 @@ from hil.wiring import estimator_config_for
 from sim_plant import PAPER_ROBOT
 from sim_plant.network import load_network
 from tests.conftest import DATA
+from tests.helpers import estimation_figures
 
 CONFIG = estimator_config_for(PAPER_ROBOT, load_network("paper"), "three_output",
                               map_matching=False)
@@ -155,12 +156,12 @@ def drop_run():
 
 
 def test_drop5_flip1_estimates_stay_honest(drop_run):
-    est = drop_run.report.to_json()["estimation"]
-    assert drop_run.report.to_json()["faults"]["injected"] > 100
-    assert est["false_alarms"] == 0
-    assert max(est["slip_rmse"].values()) < 0.01
-    assert 0.3 <= est["nees_mean"] <= 3.0
-    assert abs(est["distance_error_percent"]) < 0.5
+    est = estimation_figures(drop_run.report)
+    assert drop_run.report.faults is not None and drop_run.report.faults.injected > 100
+    assert est.false_alarms == 0
+    assert all(v is not None and v < 0.01 for v in est.slip_rmse.values())
+    assert est.nees_mean is not None and 0.3 <= est.nees_mean <= 3.0
+    assert est.distance_error_percent is not None and abs(est.distance_error_percent) < 0.5
 
 
 def test_sliding_robot_is_never_reported_valid():
@@ -168,9 +169,9 @@ def test_sliding_robot_is_never_reported_valid():
     and the odometer wheel disagree, and no slip may be reported valid."""
     params = PAPER_ROBOT.with_overrides({"wall_friction": "0"})
     result = run_lockstep(Scenario(params=params, time_limit_factor=0.2))
-    est = result.report.to_json()["estimation"]
-    assert max(est["slip_valid_fraction"].values()) == 0.0
-    assert est["common_mode_observable_fraction"] == 0.0
+    est = estimation_figures(result.report)
+    assert max(est.slip_valid_fraction.values()) == 0.0
+    assert est.common_mode_observable_fraction == 0.0
 
 
 def test_campaign_columns_are_the_estimators(drop_run):

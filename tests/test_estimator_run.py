@@ -17,6 +17,7 @@ from hil.scenario import RunResult, Scenario
 from hil.wiring import estimator_config_for, firmware_config_from
 from sim_plant import PAPER_ROBOT, load_network
 from tests.conftest import DATA, ROOT
+from tests.helpers import estimation_figures
 
 
 @pytest.fixture(scope="module")
@@ -55,22 +56,25 @@ def test_every_estimate_frame_is_sent_each_cycle(short_run):
 
 def test_without_odometer_common_mode_is_reported_not_observable():
     result = run_lockstep(Scenario(network=DATA / "short.toml", odometer=False))
-    est = result.report.to_json()["estimation"]
-    assert est["odometer_wheel"] is False
-    assert "PLANT_Odometer" not in result.report.to_json()["bus"]["by_message"]
-    assert est["common_mode_observable_fraction"] < 0.5
-    assert max(est["slip_valid_fraction"].values()) < 0.5
+    est = estimation_figures(result.report)
+    assert est.odometer_wheel is False
+    assert "PLANT_Odometer" not in result.report.bus.by_message
+    assert est.common_mode_observable_fraction < 0.5
+    assert max(est.slip_valid_fraction.values()) < 0.5
 
 
 def test_oil_patch_track_a_flagged_others_not(oil_run):
-    est = oil_run.report.to_json()["estimation"]
-    assert est["max_true_abs_slip"]["A"] > 0.1
-    assert est["detection_latency_s"]["A"] is not None
-    assert est["detection_latency_s"]["A"] <= 0.1
-    assert est["detection_latency_s"]["B"] is None and est["detection_latency_s"]["C"] is None
-    assert est["false_alarms"] == 0
-    assert est["slip_rmse"]["A"] < 0.02
-    assert abs(est["distance_error_percent"]) * 3 < abs(est["naive_distance_error_percent"])
+    est = estimation_figures(oil_run.report)
+    latency, true_a, rmse_a = est.detection_latency_s, est.max_true_abs_slip["A"], \
+        est.slip_rmse["A"]
+    assert true_a is not None and true_a > 0.1
+    assert latency["A"] is not None
+    assert latency["A"] <= 0.1
+    assert latency["B"] is None and latency["C"] is None
+    assert est.false_alarms == 0
+    assert rmse_a is not None and rmse_a < 0.02
+    error, naive = est.distance_error_percent, est.naive_distance_error_percent
+    assert error is not None and naive is not None and abs(error) * 3 < abs(naive)
 
 
 def _replay(log, differential="three_output"):

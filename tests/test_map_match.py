@@ -17,6 +17,7 @@ from hil.wiring import pipe_map_for
 from sim_plant import PAPER_ROBOT
 from sim_plant.network import Network, load_network
 from tests.conftest import DATA
+from tests.helpers import estimation_figures
 
 GYRO_NOISE = PAPER_ROBOT.gyro_noise_rad_s
 DT = 0.02
@@ -145,13 +146,16 @@ def paper_no_odometer():
 
 
 def test_paper_traverse_is_map_matched_to_2_mm(paper_no_odometer):
-    est = paper_no_odometer.report.to_json()["estimation"]
-    assert abs(est["distance_error_mm"]) <= 2.0
-    assert all(abs(e["error_mm"]) <= 2.0 for e in est["distance_error_after_exit_mm"])
-    assert est["segment_correct_percent"] >= 99.0
-    kinds = [e["event"] for e in est["map_events"]]
-    assert kinds == ["ENTRY", "EXIT", "ENTRY", "EXIT"]
-    assert est["map_mismatch_fraction"] == 0.0
+    est = estimation_figures(paper_no_odometer.report)
+    on_network, matching = est.map.network, est.map.matching
+    assert on_network is not None and matching is not None
+    assert abs(est.distance_error_mm) <= 2.0
+    assert all(e.error_mm is not None and abs(e.error_mm) <= 2.0
+               for e in on_network.distance_error_after_exit_mm)
+    correct = on_network.segment_correct_percent
+    assert correct is not None and correct >= 99.0
+    assert [e.event for e in matching.map_events] == ["ENTRY", "EXIT", "ENTRY", "EXIT"]
+    assert matching.map_mismatch_fraction == 0.0
 
 
 def test_no_map_option_sends_no_map_frames(tmp_path, capsys):
