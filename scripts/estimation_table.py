@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
 
 from dbc import load_codec
+from hil.analysis.reports import EstimationFigures
 from hil.faults.plan import load_plan
 from hil.runners.lockstep import run_lockstep
 from hil.scenario import Scenario
@@ -74,52 +74,66 @@ OTHER_NETWORKS = (
 FAULT_PLANS = ("drop5-flip1", "jitter")
 
 
-def _run(case: Case, seed: int) -> dict[str, Any]:
+@dataclass(frozen=True)
+class Result:
+    """A run's outcome and its estimation section (with truth)."""
+
+    outcome: str
+    est: EstimationFigures
+
+
+def _run(case: Case, seed: int) -> Result:
     network: str | Path = case.network if case.network == "paper" else \
         NETWORKS / f"{case.network}.toml"
     plan = None if case.faults is None else load_plan(case.faults, load_codec())
     scenario = Scenario(network=network, orientation_deg=case.orientation_deg,
                         differential=case.differential, seed=seed, odometer=case.odometer,
                         faults=plan, map_matching=case.map_matching)
-    report = run_lockstep(scenario).report.to_json()
-    est: dict[str, Any] = dict(report["estimation"])
-    est["outcome"] = report["outcome"]
-    return est
+    report = run_lockstep(scenario).report
+    if not isinstance(report.estimation, EstimationFigures):
+        raise SystemExit(f"{case.label}, seed {seed}: no estimates against the truth")
+    return Result(report.outcome, report.estimation)
 
 
-def _tracks(values: dict[str, float | None], scale: float = 100.0) -> str:
+def _tracks(values: Mapping[str, float | None], scale: float = 100.0) -> str:
     return " / ".join("-" if v is None else f"{v * scale:.2f}" for v in values.values())
 
 
-def _max_slip(est: dict[str, Any]) -> str:
-    slips = est["max_true_abs_slip"]
+def _max_slip(est: EstimationFigures) -> str:
+    slips = {k: v for k, v in est.max_true_abs_slip.items() if v is not None}
     if max(slips.values()) - min(slips.values()) < 0.01:
         return f"{max(slips.values()):.3f} (all)"
-    worst = max(slips, key=slips.get)
+    worst = max(slips, key=lambda k: slips[k])
     return f"{worst} {slips[worst]:.3f}"
 
 
-def _rmse(est: dict[str, Any]) -> str:
-    valid = min(est["slip_valid_fraction"].values())
-    return _tracks(est["slip_rmse"]) if valid > 0 else \
+def _rmse(est: EstimationFigures) -> str:
+    valid = min(est.slip_valid_fraction.values())
+    return _tracks(est.slip_rmse) if valid > 0 else \
         f"not valid ({valid * 100:.0f} % of cycles)"
 
 
-def _nees(est: dict[str, Any]) -> str:
-    return "-" if est["nees_mean"] is None else f"{est['nees_mean']:.2f}"
+def _nees(est: EstimationFigures) -> str:
+    return "-" if est.nees_mean is None else f"{est.nees_mean:.2f}"
 
 
 SLIP_HEADER = ("| scenario | seed | true max slip | slip RMSE A / B / C [points] | latency [s] "
                "| false alarms | distance error | naive error | naive / estimator | NEES |")
 
 
-def slip_row(case: Case, seed: int, est: dict[str, Any]) -> str:
-    latency = ", ".join(f"{k} {v:.2f}" for k, v in est["detection_latency_s"].items()
+def _percent(value: float | None) -> str:
+    return "-" if value is None else f"{value:+.3f} %"
+
+
+def slip_row(case: Case, seed: int, run: Result) -> str:
+    est = run.est
+    latency = ", ".join(f"{k} {v:.2f}" for k, v in est.detection_latency_s.items()
                         if v is not None) or "-"
-    err, naive = est["distance_error_percent"], est["naive_distance_error_percent"]
-    ratio = f"{abs(naive) / abs(err):.1f}x" if case.odometer and err != 0 else "-"
+    err, naive = est.distance_error_percent, est.naive_distance_error_percent
+    ratio = f"{abs(naive) / abs(err):.1f}x" if case.odometer and err and naive is not None \
+        else "-"
     return (f"| {case.label} | {seed} | {_max_slip(est)} | {_rmse(est)} | {latency} | "
-            f"{est['false_alarms']} | {err:+.3f} % | {naive:+.3f} % | {ratio} | "
+            f"{est.false_alarms} | {_percent(err)} | {_percent(naive)} | {ratio} | "
             f"{_nees(est)} |")
 
 
@@ -127,10 +141,11 @@ FAULT_HEADER = ("| plan | map | seed | outcome | estimator distance error | slip
                 "[points] | valid A / B / C [%] | false alarms | NEES |")
 
 
-def fault_row(case: Case, seed: int, est: dict[str, Any]) -> str:
+def fault_row(case: Case, seed: int, run: Result) -> str:
+    est = run.est
     return (f"| {case.faults} | {'yes' if case.map_matching else 'no'} | {seed} | "
-            f"{est['outcome']} | {est['distance_error_percent']:+.3f} % | {_rmse(est)} | "
-            f"{_tracks(est['slip_valid_fraction'], 100.0)} | {est['false_alarms']} | "
+            f"{run.outcome} | {_percent(est.distance_error_percent)} | {_rmse(est)} | "
+            f"{_tracks(est.slip_valid_fraction, 100.0)} | {est.false_alarms} | "
             f"{_nees(est)} |")
 
 
@@ -138,16 +153,19 @@ MAP_HEADER = ("| scenario | odometer | seed | final distance error [mm] | error 
               "bend exit [mm] | segment correct [%] | map events |")
 
 
-def map_row(case: Case, seed: int, est: dict[str, Any]) -> str:
-    exits = " / ".join("-" if e["error_mm"] is None else f"{e['error_mm']:+.2f}"
-                       for e in est.get("distance_error_after_exit_mm", []))
+def map_row(case: Case, seed: int, run: Result) -> str:
+    est = run.est
+    on_network, matching = est.map.network, est.map.matching
+    exits = " / ".join("-" if e.error_mm is None else f"{e.error_mm:+.2f}"
+                       for e in (() if on_network is None
+                                 else on_network.distance_error_after_exit_mm))
     events: dict[str, int] = {}
-    for event in est.get("map_events", []):
-        events[event["event"]] = events.get(event["event"], 0) + 1
+    for event in () if matching is None else matching.map_events:
+        events[event.event] = events.get(event.event, 0) + 1
     listed = ", ".join(f"{n} {k.lower()}" for k, n in events.items()) or "-"
-    seg = est.get("segment_correct_percent")
+    seg = None if on_network is None else on_network.segment_correct_percent
     return (f"| {case.label} | {'yes' if case.odometer else 'no'} | {seed} | "
-            f"{est['distance_error_mm']:+.2f} | {exits} | "
+            f"{est.distance_error_mm:+.2f} | {exits} | "
             f"{'-' if seg is None else f'{seg:.2f}'} | {listed} |")
 
 
@@ -170,7 +188,7 @@ def _jobs(table: str, seeds: Sequence[int], plans: Sequence[str],
                    for c in (case, replace(case, odometer=False)) for seed in other_seeds]
 
 
-TABLES: dict[str, tuple[str, Callable[[Case, int, dict[str, Any]], str]]] = {
+TABLES: dict[str, tuple[str, Callable[[Case, int, Result], str]]] = {
     "slip": (SLIP_HEADER, slip_row),
     "faults": (FAULT_HEADER, fault_row),
     "map": (MAP_HEADER, map_row),
