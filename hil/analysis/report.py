@@ -18,6 +18,7 @@ from hil.analysis.estimation import estimation_metrics
 from hil.analysis.provenance import report_provenance
 from hil.analysis.reports import (
     BusFigures,
+    EncoderTrackSpeeds,
     FirmwareFigures,
     Percentiles,
     RobotFramesFigures,
@@ -145,11 +146,11 @@ def robot_frames_report(collector: ReportCollector, params: RobotParams,
     counts = np.asarray(ser.counts, dtype=float)
     mm_per_count = params.sprocket_mm_per_count
     i0 = startup_end_index(counts, t, mm_per_count, target_mm_s)
-    encoders: dict[str, Any] = {"window_s": None, "mean_track_speed_mm_s": None}
+    encoders = EncoderTrackSpeeds(window_s=None, mean_track_speed_mm_s=None)
     if len(t) - i0 >= 2 and t[-1] > t[i0]:
         speeds = (counts[-1] - counts[i0]) * mm_per_count / (t[-1] - t[i0])
-        encoders = {"window_s": [round(float(t[i0]), 3), round(float(t[-1]), 3)],
-                    "mean_track_speed_mm_s": _per_track(speeds)}
+        encoders = EncoderTrackSpeeds(window_s=(round(float(t[i0]), 3), round(float(t[-1]), 3)),
+                                      mean_track_speed_mm_s=_per_track(speeds))
     return RobotFramesFigures(
         robot_frames_only=True,
         encoder_track_speeds=encoders,

@@ -76,11 +76,21 @@ class SafetyFigures:
 
 
 @dataclass(frozen=True)
+class EncoderTrackSpeeds:
+    """Mean track speeds from the sprocket encoders over the driving after start-up
+    (None: fewer than two samples after it)."""
+
+    window_s: tuple[float, float] | None
+    mean_track_speed_mm_s: PerTrack | None
+
+
+@dataclass(frozen=True)
 class RobotFramesFigures:
     """A run on the robot's frames alone (no SIM_* frame): what needs no truth."""
 
     robot_frames_only: bool
-    encoder_track_speeds: dict[str, Any]
+    encoder_track_speeds: EncoderTrackSpeeds
+    #: The figures left out, and the truth frames each would need.
     needs_truth: dict[str, str]
 
 
