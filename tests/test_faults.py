@@ -154,3 +154,18 @@ def test_sim_only_frames_spared_unless_asked(codec, faulty_pair):
     tx, rx, _ = faulty_pair(FaultPlan("d", (FaultSpec("drop", ids=(sync[0].arbitration_id,)),)))
     send_all(tx, sync)
     assert drain(rx) == []
+
+
+def test_a_genuine_frame_never_counts_as_made(make_injector):
+    """The injector knows its own frames by object id; a made frame that was dropped
+    before being sent must not pass its id on to a genuine frame (CPython hands a
+    collected object's id to the next one), or genuine frames count as injected."""
+    import gc
+
+    injector = make_injector(FaultPlan("none"))
+    for _ in range(200):
+        injector._made_frame(can.Message(arbitration_id=0x100, data=b"\x00"))
+    gc.collect()
+    genuine = [can.Message(arbitration_id=0x101, data=b"\x01") for _ in range(200)]
+    assert not any(injector.was_made(msg) for msg in genuine)
+    assert injector.stats.injected_frames == 0

@@ -90,8 +90,9 @@ class FaultInjector:
         self._sim_ids = frozenset(m.frame_id for m in codec.messages if m.sim_only)
         self._depth = max((f.replay_age for f in plan.faults if f.kind == "replay"),
                           default=1) + 1
-        #: Frames made by the injector (by object id) until they are sent.
-        self._made: set[int] = set()
+        #: Frames made by the injector, by object id, until they are sent; each is held so
+        #: that its id cannot pass to a genuine frame (CPython reuses a collected object's).
+        self._made: dict[int, can.Message] = {}
         #: Wrappers told which received frame was injected (see ``track_receivers``).
         self._receivers: list[FaultyBus] = []
         #: Set by a runner whose every node is wrapped on one in-process virtual bus.
@@ -136,13 +137,13 @@ class FaultInjector:
         return out
 
     def _made_frame(self, msg: can.Message) -> can.Message:
-        self._made.add(id(msg))
+        self._made[id(msg)] = msg
         return msg
 
     def was_made(self, msg: can.Message) -> bool:
         """Whether ``msg`` (about to be sent) was made by the injector; forgets it."""
-        if id(msg) in self._made:
-            self._made.discard(id(msg))
+        if self._made.get(id(msg)) is msg:
+            del self._made[id(msg)]
             self.stats.injected_frames += 1
             return True
         return False
