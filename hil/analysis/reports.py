@@ -279,6 +279,8 @@ class FirmwareLoopFigures(LoopFigures):
     """The firmware's loop, and whether its phase locked to the sensor frames."""
 
     phase_locked: bool
+    #: Times the phase was locked again after the sensor frames drifted off it.
+    phase_relocks: int
 
 
 @dataclass(frozen=True)

@@ -130,6 +130,8 @@ class FreeRunningPlant:
         self.power_stage_timeout_s = power_stage_timeout_s
         self.deadlines = Deadlines(self.tick_s, clock, spin_s=spin_s, catch_up=True)
         self.t0 = self.deadlines.t0
+        #: Set once :meth:`run` has started the grid (``t0`` is final from then on).
+        self.started = threading.Event()
         self.rx_time = ReceiveTime()
         self.timing = CommandTiming(node.period_s)
         #: Stamp of the last valid motor command (None: none yet).
@@ -175,6 +177,11 @@ class FreeRunningPlant:
         node, plant = self.node, self.node.plant
         pending: list[DriveInput] = []  # ticks to integrate, each with its drive
         tick = 0
+        # the grid from the loop's start, not from set-up (a thread's start and its
+        # real-time set-up take tens of milliseconds: no burst of catch-up periods)
+        self.deadlines.restart()
+        self.t0 = self.deadlines.t0
+        self.started.set()
         while True:
             start = self.deadlines.serve(node.bus, self._on_frame, stop)
             if stop is not None and stop():
@@ -219,6 +226,15 @@ def run_host(host: HostNode, bus: BusPort, clock: Clock, t0: float,
             break
         host.on_time(start - t0)
     return deadlines.stats
+
+
+def _host_after_plant(host: HostNode, bus: BusPort, clock: Clock, plant: FreeRunningPlant,
+                      stop: Callable[[], bool]) -> PeriodStats:
+    """:func:`run_host` on the plant's time grid, once the plant's loop has started."""
+    while not plant.started.wait(0.05):
+        if stop():
+            return PeriodStats(host.period_s)
+    return run_host(host, bus, clock, plant.t0, stop)
 
 
 @contextmanager
@@ -292,10 +308,11 @@ def _run_threads(threads: list[_Node], done: threading.Event) -> None:
 
 
 def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec | None = None,
-             progress: Progress | None = None, realtime: bool = True) -> RunResult:
+             progress: Progress | None = None, realtime: bool = True,
+             keep_series: bool = False) -> RunResult:
     """Run ``scenario`` with the three nodes free-running on the wall clock, each on its
     own thread, on a fresh virtual bus; returns the report (with ``realtime``)."""
-    setup = prepare_run(scenario, codec, log_path)
+    setup = prepare_run(scenario, codec, log_path, keep_series=keep_series)
     codec, plant = setup.codec, setup.plant
     channel = fresh_virtual_channel()
     # the virtual bus stamps each frame when it is sent: the receivers' arrival times
@@ -323,7 +340,7 @@ def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec |
 
         threads = [
             _Node("firmware", lambda: driver.run(done.is_set), realtime),
-            _Node("host", lambda: run_host(host, host_bus, clock, free.t0, done.is_set),
+            _Node("host", lambda: _host_after_plant(host, host_bus, clock, free, done.is_set),
                   realtime),
             _Node("plant", lambda: free.run(ends, safe_stopped, max_cycles, stop=done.is_set),
                   realtime),
