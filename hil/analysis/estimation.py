@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar, NamedTuple
 
 import can
@@ -28,6 +28,18 @@ from dbc import Codec, Decoded
 from firmware_model.encoder import Encoder
 from firmware_model.estimator import ESTIMATE_FRAMES, MAP_FRAMES
 from hil.analysis.recorder import DecodingListener
+from hil.analysis.reports import (
+    BendExitError,
+    EstimatesWithoutTruth,
+    EstimationFigures,
+    EstimationSection,
+    EstimatorColumns,
+    MapEvent,
+    MapFigures,
+    MapMatchFigures,
+    NetworkMapFigures,
+    NoEstimates,
+)
 from hil.analysis.series import SeriesSetup, track_totals
 from hil.analysis.streaming import StartGate, Triple
 from sim_plant.network import Network
@@ -216,26 +228,22 @@ class _MapFigures:
         self.matched += row.map_matched
         self.mismatch += row.map_mismatch
 
-    def section(self, last_position_mm: float, events: list[dict[str, Any]]
-                ) -> dict[str, Any]:
+    def section(self, last_position_mm: float, events: list[dict[str, Any]]) -> MapFigures:
         exits = []
         for k, seg in enumerate(self.bends):
             err = self.exit_error[k]
             if err is None and self.rows and last_position_mm > seg.s_end_mm:
                 err = self.last_error  # the run ended before: its last cycle
-            exits.append({"segment": seg.name,
-                          "error_mm": None if err is None else round(float(err), 3)})
-        out: dict[str, Any] = {"distance_error_after_exit_mm": exits}
-        if self.bends and self.have_segment:
-            out["segment_correct_percent"] = round(self.hits / self.from_first * 100.0, 3) \
-                if self.from_first else None
-        else:
-            out["segment_correct_percent"] = None
-        if self.have_segment:
-            out["map_matched_fraction"] = round(self.matched / self.rows, 4)
-            out["map_mismatch_fraction"] = round(self.mismatch / self.rows, 4)
-            out["map_events"] = list(events)
-        return out
+            exits.append(BendExitError(seg.name, None if err is None else round(float(err), 3)))
+        correct = None
+        if self.bends and self.have_segment and self.from_first:
+            correct = round(self.hits / self.from_first * 100.0, 3)
+        matching = MapMatchFigures(
+            map_matched_fraction=round(self.matched / self.rows, 4),
+            map_mismatch_fraction=round(self.mismatch / self.rows, 4),
+            map_events=tuple(MapEvent(**event) for event in events),
+        ) if self.have_segment else None
+        return MapFigures(NetworkMapFigures(tuple(exits), correct), matching)
 
 
 class EstimationCollector(DecodingListener):
@@ -381,23 +389,23 @@ def _round(value: float | None, digits: int = 5) -> float | None:
 
 
 def _without_truth(c: EstimationCollector, first: EstimateRow, last: EstimateRow,
-                   naive: float) -> dict[str, Any]:
+                   naive: float) -> EstimatesWithoutTruth:
     """What the estimation section gives from the robot's frames alone."""
-    return {
-        "samples": c.samples,
-        "odometer_wheel": c.odometer_frames > 0,
-        "estimated_distance_mm": round(float(last.distance_mm - first.distance_mm), 2),
-        "final_distance_std_mm": round(float(last.distance_std_mm), 2),
-        "final_speed_mm_s": round(float(last.speed_mm_s), 3),
-        "naive_distance_mm": round(naive, 2),
-        "slip_valid_fraction": {name: round(c.valid_all[j] / c.samples, 4)
-                                for j, name in enumerate(TRACKS)},
-        "needs_truth": ["slip_rmse", "slip_max_abs_error", "detection_latency_s",
-                        "false_alarms", "distance_error_percent", "nees_mean"],
-    }
+    return EstimatesWithoutTruth(
+        samples=c.samples,
+        odometer_wheel=c.odometer_frames > 0,
+        estimated_distance_mm=round(float(last.distance_mm - first.distance_mm), 2),
+        final_distance_std_mm=round(float(last.distance_std_mm), 2),
+        final_speed_mm_s=round(float(last.speed_mm_s), 3),
+        naive_distance_mm=round(naive, 2),
+        slip_valid_fraction={name: round(c.valid_all[j] / c.samples, 4)
+                             for j, name in enumerate(TRACKS)},
+        needs_truth=("slip_rmse", "slip_max_abs_error", "detection_latency_s",
+                     "false_alarms", "distance_error_percent", "nees_mean"),
+    )
 
 
-def estimation_metrics(collector: EstimationCollector) -> dict[str, Any]:
+def estimation_metrics(collector: EstimationCollector) -> EstimationSection:
     """The report's ``estimation`` section (definitions in the module docstring;
     ``distance_error_after_exit_mm``: estimated minus true distance travelled at the
     first cycle the true centre is half a contact length past each bend's end (the
@@ -409,7 +417,7 @@ def estimation_metrics(collector: EstimationCollector) -> dict[str, Any]:
     n, first, last = collector.samples, collector.first, collector.last
     odometer = collector.odometer_frames > 0
     if n < 2 or first is None or last is None:
-        return {"samples": n, "odometer_wheel": odometer}
+        return NoEstimates(n, odometer)
     ref = collector.first_truth
     moved = np.asarray(last.counts, dtype=float) - \
         np.asarray((first if ref is None else ref).counts, dtype=float)
@@ -420,86 +428,90 @@ def estimation_metrics(collector: EstimationCollector) -> dict[str, Any]:
     true_distance = float(last.true_position_mm - ref.true_position_mm)
     distance = float(last.distance_mm - ref.distance_mm)
     figures = slips.section()
-    return {
-        "samples": n,
-        "odometer_wheel": odometer,
-        **{k: figures[k] for k in ("slip_rmse", "slip_max_abs_error", "slip_valid_fraction",
-                                   "common_mode_observable_fraction", "detection_latency_s",
-                                   "false_alarms", "max_true_abs_slip")},
-        "true_distance_mm": round(true_distance, 2),
-        "estimated_distance_mm": round(distance, 2),
-        "final_distance_std_mm": round(float(last.distance_std_mm), 2),
-        "distance_error_percent": _round((distance - true_distance) / true_distance * 100.0,
-                                         4) if true_distance else None,
-        "distance_error_mm": round(distance - true_distance, 3),
-        **collector.map.section(last.true_position_mm, collector.map_events),
-        "naive_distance_mm": round(naive, 2),
-        "naive_distance_error_percent": _round((naive - true_distance) / true_distance
-                                               * 100.0, 4) if true_distance else None,
-        "nees_mean": _round(slips.nees_sum / slips.nees_terms, 3)
+    return EstimationFigures(
+        samples=n,
+        odometer_wheel=odometer,
+        slip_rmse=figures["slip_rmse"],
+        slip_max_abs_error=figures["slip_max_abs_error"],
+        slip_valid_fraction=figures["slip_valid_fraction"],
+        common_mode_observable_fraction=figures["common_mode_observable_fraction"],
+        detection_latency_s=figures["detection_latency_s"],
+        false_alarms=figures["false_alarms"],
+        max_true_abs_slip=figures["max_true_abs_slip"],
+        true_distance_mm=round(true_distance, 2),
+        estimated_distance_mm=round(distance, 2),
+        final_distance_std_mm=round(float(last.distance_std_mm), 2),
+        distance_error_percent=_round((distance - true_distance) / true_distance * 100.0,
+                                      4) if true_distance else None,
+        distance_error_mm=round(distance - true_distance, 3),
+        map=collector.map.section(last.true_position_mm, collector.map_events),
+        naive_distance_mm=round(naive, 2),
+        naive_distance_error_percent=_round((naive - true_distance) / true_distance
+                                            * 100.0, 4) if true_distance else None,
+        nees_mean=_round(slips.nees_sum / slips.nees_terms, 3)
         if slips.nees_terms else None,
-        "nees_note": "mean over valid samples and tracks of ((est - true) / std)^2; "
-                     "1 for a consistent filter",
-    }
+    )
 
 
 #: Estimator columns of a campaign row (``inpipe faults``), from the run report.
-CAMPAIGN_COLUMNS = ("estimator_distance_error_percent", "slip_rmse_max", "false_alarms",
-                    "nees_mean")
+CAMPAIGN_COLUMNS = tuple(f.name for f in fields(EstimatorColumns))
 
 
-def campaign_columns(est: Mapping[str, Any]) -> dict[str, Any]:
+def campaign_columns(est: EstimationSection) -> EstimatorColumns:
     """The estimator's figures for a campaign row, from a report's ``estimation``
-    section: its distance error (not the sprocket odometry's), the worst track's slip
-    RMSE over its valid cycles (null when no track was ever valid), false alarms and
-    mean NEES."""
-    rmse = [v for v in (est.get("slip_rmse") or {}).values() if v is not None]
-    return {
-        "estimator_distance_error_percent": est.get("distance_error_percent"),
-        "slip_rmse_max": max(rmse) if rmse else None,
-        "false_alarms": est.get("false_alarms"),
-        "nees_mean": est.get("nees_mean"),
-    }
-
+    section (all None without the truth to compare with)."""
+    if not isinstance(est, EstimationFigures):
+        return EstimatorColumns(None, None, None, None)
+    rmse = [v for v in est.slip_rmse.values() if v is not None]
+    return EstimatorColumns(
+        estimator_distance_error_percent=est.distance_error_percent,
+        slip_rmse_max=max(rmse) if rmse else None,
+        false_alarms=est.false_alarms,
+        nees_mean=est.nees_mean,
+    )
 
 
 def _num(value: float | None, spec: str) -> str:
     return "-" if value is None else format(value, spec)
 
 
-def format_estimation(est: Mapping[str, Any]) -> str:
+def format_estimation(est: EstimationSection) -> str:
     """One block of text for a run's ``estimation`` section."""
-    if "needs_truth" in est:
+    if isinstance(est, EstimatesWithoutTruth):
         return (f"estimation (no truth on the bus): estimated distance "
-                f"{est['estimated_distance_mm']:.1f} mm (naive odometry "
-                f"{est['naive_distance_mm']:.1f} mm), final one-sigma "
-                f"{est['final_distance_std_mm']:.1f} mm; errors need the truth frames")
-    if "slip_rmse" not in est:
+                f"{est.estimated_distance_mm:.1f} mm (naive odometry "
+                f"{est.naive_distance_mm:.1f} mm), final one-sigma "
+                f"{est.final_distance_std_mm:.1f} mm; errors need the truth frames")
+    if isinstance(est, NoEstimates):
         return "estimation: no estimates"
 
-    def tracks(values: dict[str, Any], scale: float = 1.0, digits: int = 2) -> str:
+    def tracks(values: Mapping[str, float | None], scale: float = 1.0,
+               digits: int = 2) -> str:
         return " ".join(f"{k} {'-' if v is None else format(v * scale, f'.{digits}f')}"
                         for k, v in values.items())
 
-    wheel = "with odometer wheel" if est["odometer_wheel"] else "WITHOUT odometer wheel"
+    wheel = "with odometer wheel" if est.odometer_wheel else "WITHOUT odometer wheel"
     lines = [
-        f"estimation ({wheel}): slip RMSE [points] {tracks(est['slip_rmse'], 100.0)}; "
-        f"valid {tracks(est['slip_valid_fraction'], 100.0, 0)} %; common mode observable "
-        f"{est['common_mode_observable_fraction'] * 100.0:.0f} %",
-        f"  detection latency [s] {tracks(est['detection_latency_s'], 1.0, 3)}; false alarms "
-        f"{est['false_alarms']}; mean NEES {est['nees_mean']}",
-        f"  distance error {_num(est['distance_error_percent'], '+.3f')} % "
-        f"({_num(est['distance_error_mm'], '+.2f')} mm; naive odometry "
-        f"{_num(est['naive_distance_error_percent'], '+.3f')} %), final one-sigma "
-        f"{_num(est['final_distance_std_mm'], '.1f')} mm",
+        f"estimation ({wheel}): slip RMSE [points] {tracks(est.slip_rmse, 100.0)}; "
+        f"valid {tracks(est.slip_valid_fraction, 100.0, 0)} %; common mode observable "
+        f"{est.common_mode_observable_fraction * 100.0:.0f} %",
+        f"  detection latency [s] {tracks(est.detection_latency_s, 1.0, 3)}; false alarms "
+        f"{est.false_alarms}; mean NEES {est.nees_mean}",
+        f"  distance error {_num(est.distance_error_percent, '+.3f')} % "
+        f"({_num(est.distance_error_mm, '+.2f')} mm; naive odometry "
+        f"{_num(est.naive_distance_error_percent, '+.3f')} %), final one-sigma "
+        f"{_num(est.final_distance_std_mm, '.1f')} mm",
     ]
-    if "map_events" in est:
-        exits = ", ".join(f"{e['segment']} {'-' if e['error_mm'] is None else e['error_mm']}"
-                          for e in est.get("distance_error_after_exit_mm", []))
+    matching = est.map.matching
+    if matching is not None:
+        on_network = est.map.network
+        exits = ", ".join(f"{e.segment} {'-' if e.error_mm is None else e.error_mm}"
+                          for e in (on_network.distance_error_after_exit_mm
+                                    if on_network is not None else ()))
         kinds: dict[str, int] = {}
-        for event in est["map_events"]:
-            kinds[event["event"]] = kinds.get(event["event"], 0) + 1
-        seg = est.get("segment_correct_percent")
+        for event in matching.map_events:
+            kinds[event.event] = kinds.get(event.event, 0) + 1
+        seg = None if on_network is None else on_network.segment_correct_percent
         lines.append(
             f"  map: error after bend exits [mm] {exits or '-'}; segment correct "
             f"{'-' if seg is None else f'{seg:.2f}'} %; map events "

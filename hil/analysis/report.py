@@ -18,10 +18,13 @@ from hil.analysis.estimation import estimation_metrics
 from hil.analysis.provenance import report_provenance
 from hil.analysis.reports import (
     BusFigures,
+    EncoderTrackSpeeds,
     FirmwareFigures,
+    Percentiles,
     RobotFramesFigures,
     RunReport,
     SectionRow,
+    WallClockFigures,
 )
 from hil.analysis.series import ReportCollector
 from sim_plant.geometry import kim_track_speeds
@@ -128,14 +131,15 @@ def robot_frames_report(collector: ReportCollector, params: RobotParams,
     true position), and which figures need the simulation's truth frames."""
     first, last = collector.startup_sample, collector.last
     mm_per_count = params.sprocket_mm_per_count
-    encoders: dict[str, Any] = {"window_s": None, "mean_track_speed_mm_s": None}
+    encoders = EncoderTrackSpeeds(window_s=None, mean_track_speed_mm_s=None)
     if first is not None and last is not None and last is not first and \
             last.time_s > first.time_s:
         speeds = (np.asarray(last.counts, dtype=float) -
                   np.asarray(first.counts, dtype=float)) * mm_per_count / \
             (last.time_s - first.time_s)
-        encoders = {"window_s": [round(float(first.time_s), 3), round(float(last.time_s), 3)],
-                    "mean_track_speed_mm_s": _per_track(speeds)}
+        encoders = EncoderTrackSpeeds(
+            window_s=(round(float(first.time_s), 3), round(float(last.time_s), 3)),
+            mean_track_speed_mm_s=_per_track(speeds))
     return RobotFramesFigures(
         robot_frames_only=True,
         encoder_track_speeds=encoders,
@@ -148,19 +152,20 @@ def robot_frames_report(collector: ReportCollector, params: RobotParams,
     )
 
 
-def format_realtime(report: RunReport) -> str:
-    """The ``realtime`` section (wall clock) as two lines."""
-    rt = report.realtime or {}
+def format_realtime(rt: WallClockFigures) -> str:
+    """The ``realtime`` section of a run on the wall clock as two lines."""
 
-    def three(values: dict[str, Any]) -> str:
-        return " / ".join("-" if values[k] is None else f"{values[k]:.3f}"
-                          for k in ("median", "p99", "max"))
+    def three(values: Percentiles) -> str:
+        return " / ".join("-" if v is None else f"{v:.3f}"
+                          for v in (values.median, values.p99, values.max))
 
-    return (f"wall clock: motor command period jitter {three(rt['command_period_jitter_ms'])} "
-            f"ms, latency {three(rt['command_latency_ms'])} ms (median / p99 / max)\n"
-            f"  {rt['missed_commands']} periods without a new command, {rt['overruns']} "
+    commands = rt.commands
+    return (f"wall clock: motor command period jitter "
+            f"{three(commands.command_period_jitter_ms)} "
+            f"ms, latency {three(commands.command_latency_ms)} ms (median / p99 / max)\n"
+            f"  {commands.missed_commands} periods without a new command, {rt.overruns} "
             f"loop overruns, real-time scheduling "
-            f"{'yes' if rt['realtime_scheduling'] else 'no'}, {rt['sim_sync_frames']} SIM_Sync")
+            f"{'yes' if rt.realtime_scheduling else 'no'}, {rt.sim_sync_frames} SIM_Sync")
 
 
 def build_report(scenario: Scenario, setup: RunSetup, outcome: str,
