@@ -12,6 +12,7 @@ from dbc.codec import (
     Decoded,
     E2EState,
     MessageInfo,
+    Unwrap,
     frame_bits_worst_case,
     load_codec,
 )
@@ -22,6 +23,7 @@ __all__ = [
     "Decoded",
     "E2EState",
     "MessageInfo",
+    "Unwrap",
     "frame_bits_worst_case",
     "load_codec",
 ]

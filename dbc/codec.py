@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cache
@@ -112,7 +113,18 @@ class Codec:
         self._info = {m.name: self._make_info(m) for m in self.db.messages}
         self._wrap = {
             m.name: {
-                s.name: 1 << s.length for s in m.signals if _attr(s, "Wrapping") == 1
+                s.name: 1 << s.length for s in m.signals
+                if _attr(s, "Wrapping") == 1 and s.scale == 1 and not s.is_signed
+            }
+            for m in self.db.messages
+        }
+        #: Wrapping signals with a scale (distances): (lowest value, span) in physical
+        #: units; a value is reduced into [lowest, lowest + span).
+        self._wrap_span = {
+            m.name: {
+                s.name: (float(s.minimum if s.minimum is not None else 0.0),
+                         float((1 << s.length) * s.scale)) for s in m.signals
+                if _attr(s, "Wrapping") == 1 and (s.scale != 1 or s.is_signed)
             }
             for m in self.db.messages
         }
@@ -174,6 +186,15 @@ class Codec:
         except KeyError:
             raise ValueError(f"{name}.{signal} is not a wrapping signal") from None
 
+    def wrap_span(self, name: str, signal: str) -> float:
+        """Span of a wrapping scaled signal (a distance) in its physical unit: its values
+        repeat after this much (attribute ``Wrapping``; receivers unwrap, see
+        :class:`Unwrap`)."""
+        try:
+            return self._wrap_span[name][signal][1]
+        except KeyError:
+            raise ValueError(f"{name}.{signal} is not a wrapping scaled signal") from None
+
     def choices(self, name: str, signal: str) -> dict[int, str]:
         return dict(self._choice_names[name].get(signal, {}))
 
@@ -207,10 +228,13 @@ class Codec:
         info = self._info[name]
         values: dict[str, Value] = {}
         limits = self._limits[name]
-        wrap = self._wrap[name]
+        wrap, spans = self._wrap[name], self._wrap_span[name]
         for key, value in signals.items():
             if key in wrap:
                 values[key] = int(value) % wrap[key]
+            elif key in spans and not limits[key][0] <= value <= limits[key][1]:
+                lo, span = spans[key]
+                values[key] = value - span * math.floor((value - lo) / span)
             elif key in limits:
                 lo, hi = limits[key]
                 values[key] = min(max(value, lo), hi)
@@ -304,3 +328,27 @@ def _check_classic_data_frame(msg: can.Message) -> None:
 def load_codec(path: str = str(DBC_PATH)) -> Codec:
     """The codec for ``path`` (cached: the DBC is parsed once per process)."""
     return Codec(path)
+
+
+class Unwrap:
+    """A wrapping scaled signal (a distance) back to a running value: a step of more
+    than half the ``span`` (:meth:`Codec.wrap_span`) between two values is a wrap, and
+    the value is the signal plus the whole spans wrapped (so, before the first wrap,
+    the signal itself, to the bit)."""
+
+    def __init__(self, span: float) -> None:
+        self.span = span
+        self.laps = 0
+        self._last: float | None = None
+
+    def __call__(self, raw: float) -> float:
+        last = self._last
+        if last is not None and math.isfinite(raw):
+            step = raw - last
+            if step < -self.span / 2.0:
+                self.laps += 1
+            elif step > self.span / 2.0:
+                self.laps -= 1
+        if math.isfinite(raw):
+            self._last = raw
+        return raw + self.laps * self.span if self.laps else raw

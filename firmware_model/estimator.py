@@ -1045,12 +1045,13 @@ def _clamp(value: float, low: float, high: float) -> float:
 
 
 def map_signals(pos: MapPosition, distance_valid: bool) -> list[tuple[str, dict[str, Value]]]:
-    """FW_MapEstimate and FW_MapEvent (values clamped to their DBC ranges)."""
+    """FW_MapEstimate and FW_MapEvent (values clamped to their DBC ranges; the network
+    distance wraps, the DBC's ``Wrapping``)."""
     return [
         ("FW_MapEstimate", {"MapMatched": int(pos.matched), "MapMismatch": int(pos.mismatch),
                             "DistanceValid": int(distance_valid),
                             "Segment": min(pos.segment, _NO_SEGMENT),
-                            "NetworkDistance": _clamp(pos.network_distance_mm, 0.0, 167772.15),
+                            "NetworkDistance": max(pos.network_distance_mm, 0.0),  # wraps
                             "NetworkDistanceStd": _clamp(pos.network_distance_std_mm, 0.0,
                                                          655.35)}),
         ("FW_MapEvent", {"Event": pos.event.value, "EventSeq": pos.event_seq,

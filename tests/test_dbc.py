@@ -146,3 +146,28 @@ def test_bad_dbc_path_is_config_error(tmp_path):
     bad.write_text("BO_ this is not a dbc\n")
     with pytest.raises(ConfigError, match="invalid DBC"):
         Codec(bad)
+
+
+def test_distances_wrap_on_the_wire_and_unwrap_to_the_run(codec):
+    """Positions and distances past the 24-bit range (167.77 m at 0.01 mm) wrap on the
+    wire (the DBC's Wrapping attribute) instead of saturating, and receivers unwrap them:
+    a 1 km traverse keeps its figures. In range, the bytes are as before."""
+    from dbc import E2EState, Unwrap
+
+    span = codec.wrap_span("SIM_TruthBody", "Position")
+    assert span == pytest.approx(167772.16)
+    assert codec.message("SIM_TruthBody", {"Position": 1234.56, "Speed": 0.0,
+                                           "Segment": 0}).data == \
+        codec.encode("SIM_TruthBody", {"Position": 1234.56, "Speed": 0.0, "Segment": 0})
+    unwrap, e2e = Unwrap(codec.wrap_span("FW_OdometryEstimate", "Distance")), E2EState()
+    back = Unwrap(span)
+    for k in range(0, 1_000_000, 25_000):  # a metre per 40 frames, both signals
+        true = float(k) + 0.25
+        position = codec.decode(codec.message(
+            "SIM_TruthBody", {"Position": true, "Speed": 50.0, "Segment": 1}))
+        distance = codec.decode(codec.message(
+            "FW_OdometryEstimate", {"Distance": true - 500.0, "Speed": 50.0}, e2e))
+        assert back(float(position.signals["Position"])) == pytest.approx(true, abs=0.006)
+        assert unwrap(float(distance.signals["Distance"])) == pytest.approx(true - 500.0,
+                                                                          abs=0.006)
+    assert back.laps == 5 and unwrap.laps == 6

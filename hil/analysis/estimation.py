@@ -24,7 +24,7 @@ from typing import Any, ClassVar, NamedTuple
 import can
 import numpy as np
 
-from dbc import Codec, Decoded
+from dbc import Codec, Decoded, Unwrap
 from firmware_model.encoder import Encoder
 from firmware_model.estimator import ESTIMATE_FRAMES, MAP_FRAMES
 from hil.analysis.recorder import DecodingListener
@@ -274,6 +274,8 @@ class EstimationCollector(DecodingListener):
         self._encoders = tuple(Encoder(modulus) for _ in range(3))
         self._totals = (0, 0, 0)
         self._position = math.nan
+        self._unwrap_position = Unwrap(codec.wrap_span("SIM_TruthBody", "Position"))
+        self._unwrap_distance = Unwrap(codec.wrap_span("FW_OdometryEstimate", "Distance"))
         self._slip = (math.nan, math.nan, math.nan)
         self._time = math.nan
         self._segment = -1
@@ -308,7 +310,7 @@ class EstimationCollector(DecodingListener):
         self.odometer_frames += 1
 
     def _truth_body(self, d: Decoded) -> None:
-        self._position = float(d.signals["Position"])
+        self._position = self._unwrap_position(float(d.signals["Position"]))
         self._segment = int(d.signals["Segment"])
 
     def _truth_slip(self, d: Decoded) -> None:
@@ -355,7 +357,7 @@ class EstimationCollector(DecodingListener):
             slip_std=(std["SlipStdA"], std["SlipStdB"], std["SlipStdC"]),
             valid=(slip["ValidA"] == 1, slip["ValidB"] == 1, slip["ValidC"] == 1),
             common_mode=slip["CommonModeObservable"] == 1,
-            distance_mm=odo["Distance"], speed_mm_s=odo["Speed"],
+            distance_mm=self._unwrap_distance(odo["Distance"]), speed_mm_s=odo["Speed"],
             distance_std_mm=self._est["FW_BendEstimate"]["DistanceStd"],
             segment=-1 if pos is None else int(pos["Segment"]),
             map_matched=pos is not None and pos["MapMatched"] == 1,

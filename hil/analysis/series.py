@@ -16,7 +16,7 @@ from typing import ClassVar
 
 import can
 
-from dbc import Codec, Decoded, frame_bits_worst_case
+from dbc import Codec, Decoded, Unwrap, frame_bits_worst_case
 from dbc.codec import Value
 from firmware_model.encoder import Encoder
 from hil.analysis.recorder import DecodingListener
@@ -122,6 +122,7 @@ class ReportCollector(DecodingListener):
         modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
         self._encoders = tuple(Encoder(modulus) for _ in range(3))
         self._totals = (0, 0, 0)
+        self._unwrap_position = Unwrap(codec.wrap_span("SIM_TruthBody", "Position"))
         self._truth: tuple[float, float] | None = None
         self._slip = (0.0, 0.0, 0.0)
         self._springs = (math.nan, math.nan, math.nan)
@@ -148,7 +149,7 @@ class ReportCollector(DecodingListener):
         self._totals = track_totals(self._encoders, s)
 
     def _truth_body(self, msg: can.Message, s: Signals) -> None:
-        self._truth = (float(s["Position"]), float(s["Speed"]))
+        self._truth = (self._unwrap_position(float(s["Position"])), float(s["Speed"]))
 
     def _truth_slip(self, msg: can.Message, s: Signals) -> None:
         self._slip = (float(s["SlipA"]), float(s["SlipB"]), float(s["SlipC"]))
