@@ -129,6 +129,11 @@ class EstimatorConfig:
     #: over a contact length (2.4e-3 / 122 mm = 2e-5 in the paper's bends).
     curvature_walk_per_mm2: float = 1.5e-5
     curvature_walk_floor_per_mm: float = 1.0e-7
+    #: In a joint's ramp (the map matches and gives no curvature there) the curvature
+    #: walks this many times faster: the ramp's slope (K / L_c per mm) is 1.3 sigma of
+    #: the walk per period, and a lagging curvature turns the gyro's ``v c`` into a
+    #: speed error (docs/map-ramp-curvature-walk.md).
+    ramp_curvature_walk_factor: float = 3.0
     slip_walk: float = 0.0035
     #: Without a speed reference (no odometer wheel) and with the robot's contact wholly
     #: in mapped straight pipe, the slips walk this fraction of ``slip_walk``: the
@@ -241,6 +246,10 @@ class Measurements:
     #: straight pipe by the map: the slips walk less
     #: (``EstimatorConfig.unreferenced_slip_walk_fraction``).
     straight_unreferenced: bool = False
+    #: The map matches but gives no curvature here (a joint's ramp, or the distance too
+    #: uncertain to say): the curvature walks faster
+    #: (``EstimatorConfig.ramp_curvature_walk_factor``).
+    joint_ramp: bool = False
 
 
 @dataclass(frozen=True)
@@ -346,13 +355,15 @@ class SlipEstimator:
 
     # -- model -----------------------------------------------------------------------
     def _predict(self, dt: float, standstill: bool = False,
-                 straight_unreferenced: bool = False) -> None:
+                 straight_unreferenced: bool = False, joint_ramp: bool = False) -> None:
         ekf = self.ekf
         f, q = self._process(dt, standstill, straight_unreferenced and not standstill)
         if not standstill:  # the curvature walks with the distance travelled
-            v = float(ekf.x[_V, 0])
-            q[_C1, _C1] = q[_C2, _C2] = \
-                (self.config.curvature_walk_per_mm2 * abs(v) * dt) ** 2 + self._curv_floor2
+            cfg = self.config
+            walk = cfg.curvature_walk_per_mm2 * abs(float(ekf.x[_V, 0])) * dt
+            if joint_ramp:
+                walk *= cfg.ramp_curvature_walk_factor
+            q[_C1, _C1] = q[_C2, _C2] = walk * walk + self._curv_floor2
         ekf.F = f
         ekf.Q = q
         ekf.predict()
@@ -578,7 +589,7 @@ class SlipEstimator:
         (``FirmwareConfig.calibration_hold_s``) gives every run such a standstill
         before it moves; any later standstill is used the same way."""
         self._dt = dt
-        self._predict(dt, m.standstill, m.straight_unreferenced)
+        self._predict(dt, m.standstill, m.straight_unreferenced, m.joint_ramp)
         n = self._model(m)
         if n == 0:
             return []
@@ -872,13 +883,15 @@ class EstimatorFrontEnd:
         standstill = (tracks is not None and all(t == 0.0 for t in tracks)
                       and shaft in (None, 0.0) and odometer in (None, 0.0))
         prior = None
-        unreferenced = False
+        unreferenced = ramp = False
         if self.matcher is not None and not standstill:
             d, d_std, *_ = self.filter.kinematics()
             prior = self.matcher.curvature_prior(d, math.hypot(d_std, self._scale_std_mm))
             unreferenced = not self._odometer.seen and not self.matcher.mismatch \
                 and self.matcher.in_straight(d)
+            ramp = prior is None and not self.matcher.mismatch
         return Measurements(
+            joint_ramp=ramp,
             straight_unreferenced=unreferenced,
             track_speed_mm_s=tracks,
             track_periods=(track_periods,) * 3,
