@@ -132,13 +132,14 @@ class EstimatorConfig:
     #: In a joint's ramp (the map matches and gives no curvature there) the curvature
     #: walks this many times faster: the ramp's slope (K / L_c per mm) is 1.3 sigma of
     #: the walk per period, and a lagging curvature turns the gyro's ``v c`` into a
-    #: speed error (docs/map-ramp-curvature-walk.md).
+    #: speed error (docs/map-joint-ramps.md).
     ramp_curvature_walk_factor: float = 3.0
     slip_walk: float = 0.0035
     #: Without a speed reference (no odometer wheel) and with the robot's contact wholly
-    #: in mapped straight pipe, the slips walk this fraction of ``slip_walk``: the
-    #: common-mode slip cannot be observed there, and freely walking differential slips
-    #: drag it (and the speed) off by 2-3 % within seconds (docs/map-straight-slip-walk.md).
+    #: in mapped straight pipe (or in a bend's exit ramp), the slips walk this fraction
+    #: of ``slip_walk``: the common-mode slip cannot be observed there, and freely
+    #: walking differential slips drag it (and the speed) off by 2-3 % within seconds
+    #: (docs/map-straight-slip-walk.md, docs/map-joint-ramps.md).
     unreferenced_slip_walk_fraction: float = 0.3
     #: Slips are random walks with a weak pull to zero (first-order Gauss-Markov with
     #: this correlation time): it decides the direction the encoders cannot (a
@@ -243,8 +244,9 @@ class Measurements:
     #: measurements, see :meth:`SlipEstimator.step`.
     standstill: bool = False
     #: No speed reference (no odometer wheel fitted) and the robot's contact wholly in
-    #: straight pipe by the map: the slips walk less
-    #: (``EstimatorConfig.unreferenced_slip_walk_fraction``).
+    #: straight pipe by the map, or on its way out of a bend (the exit ramp, where the
+    #: map gives no curvature): the slips walk less
+    #: (``EstimatorConfig.unreferenced_slip_walk_fraction``; docs/map-joint-ramps.md).
     straight_unreferenced: bool = False
     #: The map matches but gives no curvature here (a joint's ramp, or the distance too
     #: uncertain to say): the curvature walks faster
@@ -887,9 +889,10 @@ class EstimatorFrontEnd:
         if self.matcher is not None and not standstill:
             d, d_std, *_ = self.filter.kinematics()
             prior = self.matcher.curvature_prior(d, math.hypot(d_std, self._scale_std_mm))
-            unreferenced = not self._odometer.seen and not self.matcher.mismatch \
-                and self.matcher.in_straight(d)
             ramp = prior is None and not self.matcher.mismatch
+            # leaving a bend (its exit ramp: no curvature prior) counts as straight pipe
+            unreferenced = not self._odometer.seen and not self.matcher.mismatch and (
+                self.matcher.in_straight(d) or (ramp and self.matcher.leaving_bend(d)))
         return Measurements(
             joint_ramp=ramp,
             straight_unreferenced=unreferenced,

@@ -296,6 +296,23 @@ class MapMatcher:
         seg = self.pipe_map.segments[self.pipe_map.segment_index(s)]
         return not seg.is_bend and seg.start_mm <= s - half and s + half <= seg.end_mm
 
+    def leaving_bend(self, distance_mm: float) -> bool:
+        """The robot is on its way out of the latest bend, by the filter's distance: in
+        the bend and past its first contact length (its exit ramp is the next joint), or
+        after it and less than half a contact length (plus the gate's margin) past its
+        end. False while the map does not match."""
+        if self.mismatch or self._phase is _Phase.UNKNOWN:
+            return False
+        lc = self.pipe_map.contact_length_mm
+        s = self.pipe_map.start_mm + distance_mm
+        if self._phase is _Phase.BEND:
+            bend = self._bend()
+            return bend is not None and s > bend[1].start_mm + lc
+        if self._next == 0:
+            return False
+        left = self.pipe_map.segments[self._bends[self._next - 1]]
+        return s < left.end_mm + lc / 2.0 + self.config.gate_margin_mm
+
     # -- the step ----------------------------------------------------------------------
     def step(self, time_s: float, distance_mm: float, distance_std_mm: float,
              speed_mm_s: float, speed_rel_std: float,

@@ -34,10 +34,11 @@ DT = 0.02
 
 def simulate(steps: int, *, slip=lambda k: (0.0, 0.0, 0.0), kappa_per_mm=0.0,
              bend_deg=0.0, bend_from=150, odometer=True, seed=3,
-             speed=50.0) -> list[Estimate]:
+             speed=50.0, ramp_walk=False) -> list[Estimate]:
     """Robot at ``speed`` (after a ramp), launched in straight pipe; from step
     ``bend_from`` the curvature ramps up over a 122 mm contact length, the bend's centre at
-    ``bend_deg`` from track A."""
+    ``bend_deg`` from track A. ``ramp_walk``: the ramp is flagged a joint's ramp
+    (``Measurements.joint_ramp``, as the map matcher's front end does)."""
     rng = np.random.default_rng(seed)
     est = SlipEstimator(CONFIG)
     phi = math.radians(-bend_deg)  # centre direction in the body frame
@@ -64,6 +65,7 @@ def simulate(steps: int, *, slip=lambda k: (0.0, 0.0, 0.0), kappa_per_mm=0.0,
                            v * c[0] + float(rng.normal(0.0, 0.002))),
             odometer_speed_mm_s=odo_ratio * v + float(rng.normal(0.0, 0.3)) if odometer
             else None,
+            joint_ramp=ramp_walk and 0.0 < kappa < kappa_per_mm,
         )
         est.step(DT, m)
         out.append(est.estimate(k * DT))
@@ -159,3 +161,29 @@ def test_straight_pipe_without_speed_reference_keeps_the_common_mode(seed):
     # 2 % (docs/map-straight-slip-walk.md); with the straight-pipe walk it stays put
     assert np.abs(_straight_common_mode(False, seed)).max() > 0.015
     assert np.abs(_straight_common_mode(True, seed)).max() < 0.003
+
+
+def _travelled(steps: int, speed: float = 50.0) -> np.ndarray:
+    """The true distance after each step of :func:`simulate`."""
+    return np.cumsum([min(speed, 2.0 * (k + 1)) * DT for k in range(steps)])
+
+
+@pytest.mark.parametrize("seed", [3, 5])
+def test_ramp_walk_keeps_the_speed_through_a_joint_without_the_wheel(seed):
+    # across the 122 mm entry ramp (steps 150-272 at 50 mm/s) the curvature changes by
+    # 1.3 sigma of its walk per period: a lagging curvature makes the gyro's v c read as
+    # a speed error, and without the wheel nothing corrects it (docs/map-joint-ramps.md)
+    kappa = 1.0 / 418.79
+    truth = _travelled(280)
+    grown = {}
+    for ramp_walk in (False, True):
+        out = simulate(280, kappa_per_mm=kappa, odometer=False, seed=seed,
+                       ramp_walk=ramp_walk)
+        error = np.array([e.distance_mm for e in out]) - truth
+        curvature = np.array([e.curvature_per_mm[0] for e in out[160:270]])
+        grown[ramp_walk] = error[272] - error[150]
+        lag = float(np.abs(curvature - kappa * np.clip(
+            (truth[160:270] - truth[150]) / 122.0, 0.0, 1.0)).mean())
+        assert (lag < 3.0e-5) if ramp_walk else (lag > 4.5e-5)  # 1/mm, mean over the ramp
+    assert abs(grown[False]) > 2.0
+    assert abs(grown[True]) < 1.0

@@ -46,11 +46,13 @@ def _straight(tmp_path, like: Network) -> Network:
 
 def _drive(real: Network, mapped: Network, offset_mm: float, drift: float = 0.0,
            seed: int = 4, segments: list[tuple[float, int, int]] | None = None,
+           leaving: list[tuple[float, bool]] | None = None,
            ) -> tuple[MapMatcher, list[float]]:
     """The robot through ``real`` at 50 mm/s; the matcher knows ``mapped``. The filter's
     distance starts ``offset_mm`` off and drifts by ``drift`` of the travel; every fix
     is applied in full. Returns the matcher and the distance error after each step;
-    ``segments`` collects (true arc length, reported segment, true segment) per step."""
+    ``segments`` collects (true arc length, reported segment, true segment) per step,
+    ``leaving`` (true arc length, :meth:`MapMatcher.leaving_bend`)."""
     rng = np.random.default_rng(seed)
     matcher = MapMatcher(pipe_map_for(mapped, PAPER_ROBOT),
                          MapMatchConfig(gyro_noise_rad_s=GYRO_NOISE))
@@ -71,6 +73,8 @@ def _drive(real: Network, mapped: Network, offset_mm: float, drift: float = 0.0,
         if segments is not None:
             true = next(i for i, seg in enumerate(real.segments) if s < seg.s_end_mm)
             segments.append((s, matcher.position(travelled + error)[1], true))
+        if leaving is not None:
+            leaving.append((s, matcher.leaving_bend(travelled + error)))
         travelled += SPEED * DT
         error += drift * SPEED * DT
         t += DT
@@ -116,6 +120,26 @@ def test_segment_changes_at_the_joints_whatever_the_distance_says(tmp_path):
     wrong = [s for s, reported, true in segments if reported != true]
     assert all(min(abs(s - j) for j in joints) <= 3.0 for s in wrong), wrong
     assert len(wrong) <= 2 * len(joints)
+
+
+def test_leaving_bend_from_past_the_entry_to_half_a_contact_after_the_exit(tmp_path):
+    net = _network(tmp_path, [(90.0, 418.79), (45.0, 300.0)])
+    lc = PAPER_ROBOT.contact_length_mm
+    flags: list[tuple[float, bool]] = []
+    _drive(net, net, offset_mm=0.0, leaving=flags)
+    for bend in (net.segments[1], net.segments[3]):
+        near = [(s, flag) for s, flag in flags
+                if bend.s_start_mm - 100.0 <= s <= bend.s_end_mm + 100.0]
+        for s, flag in near:
+            if s < bend.s_start_mm + lc or s > bend.s_end_mm + lc / 2.0 + 10.0:
+                assert not flag, s
+            elif bend.s_start_mm + lc + 5.0 < s < bend.s_end_mm + lc / 2.0 + 5.0:
+                assert flag, s
+    # a mismatch (an unknown bend) ends it
+    real = _network(tmp_path, [(90.0, 418.79)], "real")
+    flags = []
+    matcher, _ = _drive(real, _straight(tmp_path, real), offset_mm=0.0, leaving=flags)
+    assert matcher.mismatch and not any(flag for _, flag in flags)
 
 
 def test_unknown_bend_is_flagged_not_forced(tmp_path):
