@@ -308,6 +308,11 @@ class SlipEstimator:
         cfg = config
         self.config = cfg
         from filterpy.kalman import ExtendedKalmanFilter  # scipy: only where a filter runs
+        from scipy.linalg import lapack  # type: ignore[import-untyped]  # (no stubs)
+
+        #: LAPACK's general solver (what ``np.linalg.solve`` calls, without its checks
+        #: and conversions: a third of the cost for these sizes).
+        self._gesv = lapack.dgesv
 
         self.ekf = ExtendedKalmanFilter(dim_x=DIM_X, dim_z=7)
         x = np.zeros((DIM_X, 1))
@@ -366,9 +371,10 @@ class SlipEstimator:
             if joint_ramp:
                 walk *= cfg.ramp_curvature_walk_factor
             q[_C1, _C1] = q[_C2, _C2] = walk * walk + self._curv_floor2
-        ekf.F = f
-        ekf.Q = q
-        ekf.predict()
+        # filterpy's ``predict`` (x = F x, P = F P F^T + Q) without the control input and
+        # the copies of the prior it keeps (nothing here reads them)
+        ekf.x = np.dot(f, ekf.x)
+        ekf.P = np.dot(np.dot(f, ekf.P), f.T) + q
 
     def _process(self, dt: float, standstill: bool,
                  straight_unreferenced: bool = False) -> tuple[Array, Array]:
@@ -641,7 +647,10 @@ class SlipEstimator:
         ekf = self.ekf
         m = r.size
         hph.flat[::m + 1] += r  # S = H P H^T + R (hph is this step's own, used once)
-        k = np.linalg.solve(hph, hp).T
+        _, _, sol, info = self._gesv(hph, hp)
+        if info != 0:
+            raise np.linalg.LinAlgError("singular innovation covariance")
+        k = sol.T
         ekf.x = ekf.x + (k @ y).reshape(-1, 1)
         i_kh = self._eye - k @ h
         ekf.P = i_kh @ ekf.P @ i_kh.T + (k * r) @ k.T
