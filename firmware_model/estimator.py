@@ -129,10 +129,10 @@ class EstimatorConfig:
     #: over a contact length (2.4e-3 / 122 mm = 2e-5 in the paper's bends).
     curvature_walk_per_mm2: float = 1.5e-5
     curvature_walk_floor_per_mm: float = 1.0e-7
-    #: In a joint's ramp (the map matches and gives no curvature there) the curvature
-    #: walks this many times faster: the ramp's slope (K / L_c per mm) is 1.3 sigma of
-    #: the walk per period, and a lagging curvature turns the gyro's ``v c`` into a
-    #: speed error (docs/map-joint-ramps.md).
+    #: In a joint's ramp (the map matches and gives no curvature there) without a speed
+    #: reference (no odometer wheel) the curvature walks this many times faster: the
+    #: ramp's slope (K / L_c per mm) is 1.3 sigma of the walk per period, and a lagging
+    #: curvature turns the gyro's ``v c`` into a speed error (docs/map-joint-ramps.md).
     ramp_curvature_walk_factor: float = 3.0
     slip_walk: float = 0.0035
     #: Without a speed reference (no odometer wheel) and with the robot's contact wholly
@@ -248,9 +248,9 @@ class Measurements:
     #: map gives no curvature): the slips walk less
     #: (``EstimatorConfig.unreferenced_slip_walk_fraction``; docs/map-joint-ramps.md).
     straight_unreferenced: bool = False
-    #: The map matches but gives no curvature here (a joint's ramp, or the distance too
-    #: uncertain to say): the curvature walks faster
-    #: (``EstimatorConfig.ramp_curvature_walk_factor``).
+    #: No speed reference (no odometer wheel), the map matches but gives no curvature
+    #: here (a joint's ramp, or the distance too uncertain to say): the curvature walks
+    #: faster (``EstimatorConfig.ramp_curvature_walk_factor``).
     joint_ramp: bool = False
 
 
@@ -898,7 +898,7 @@ class EstimatorFrontEnd:
         if self.matcher is not None and not standstill:
             d, d_std, *_ = self.filter.kinematics()
             prior = self.matcher.curvature_prior(d, math.hypot(d_std, self._scale_std_mm))
-            ramp = prior is None and not self.matcher.mismatch
+            ramp = prior is None and not self.matcher.mismatch and not self._odometer.seen
             # leaving a bend (its exit ramp: no curvature prior) counts as straight pipe
             unreferenced = not self._odometer.seen and not self.matcher.mismatch and (
                 self.matcher.in_straight(d) or (ramp and self.matcher.leaving_bend(d)))
