@@ -34,18 +34,18 @@ from sim_plant import PAPER_ROBOT
 def _frozen_count_a(start_s: float) -> Iterator[None]:
     codec = load_codec()
     frame_id = codec.info("PLANT_TrackEncoders").frame_id
-    original: Callable[[Firmware, can.Message], None] = Firmware.handle
+    original: Callable[[Firmware, can.Message, float], None] = Firmware.handle
     held: dict[str, float | int] = {}
 
-    def handle(self: Firmware, msg: can.Message) -> None:
-        if msg.arbitration_id == frame_id and self.now >= start_s - 1e-9:
+    def handle(self: Firmware, msg: can.Message, now: float) -> None:
+        if msg.arbitration_id == frame_id and now >= start_s - 1e-9:
             d = codec.decode(msg)
             signals = {k: v for k, v in d.signals.items() if k not in ("CRC", "AliveCounter")}
             signals["CountA"] = held.setdefault("CountA", signals["CountA"])
             msg = can.Message(arbitration_id=frame_id, is_extended_id=False,
                               timestamp=msg.timestamp,
                               data=codec.encode("PLANT_TrackEncoders", signals, d.counter))
-        original(self, msg)
+        original(self, msg, now)
 
     Firmware.handle = handle  # type: ignore[method-assign]
     try:
