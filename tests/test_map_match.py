@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -175,6 +176,20 @@ def test_paper_traverse_is_map_matched_to_2_mm(paper_no_odometer):
     assert est["segment_correct_percent"] >= 99.0
     kinds = [e["event"] for e in est["map_events"]]
     assert kinds == ["ENTRY", "EXIT", "ENTRY", "EXIT"]
+    assert est["map_mismatch_fraction"] == 0.0
+
+
+@pytest.mark.parametrize(("network", "seed"), [("s-bend-horizontal", 3),
+                                             ("bends-45-out-of-plane", 1)])
+def test_other_networks_without_the_wheel_are_map_matched_to_2_mm(network, seed):
+    # the runs that missed the target before the ramp changes (docs/map-joint-ramps.md):
+    # the s-bend ended +2.54 mm off, the 45 degree network's middle exit +2.10 mm
+    path = Path(__file__).resolve().parents[1] / "sim_plant" / "networks" / f"{network}.toml"
+    est = run_lockstep(Scenario(network=path, seed=seed, odometer=False)).report.to_json()[
+        "estimation"]
+    assert abs(est["distance_error_mm"]) <= 2.0
+    assert all(abs(e["error_mm"]) <= 2.0 for e in est["distance_error_after_exit_mm"])
+    assert est["segment_correct_percent"] >= 99.0
     assert est["map_mismatch_fraction"] == 0.0
 
 
