@@ -15,9 +15,7 @@ the slip of track i (fraction, as in the reference: ``s = (v_t - v_c) / v_t``), 
 bz`` the gyro's y and z biases (rad/s). All but ``d`` are random walks; ``d`` integrates
 ``v`` over the period: ``d_k = d_(k-1) + v_k dt`` with ``v_k = v_(k-1) + w_k``, so the
 speed's walk ``w`` enters ``d`` over the whole period (``Q_dd = q dt^2``, ``Q_dv = q
-dt``). (Taking ``v`` as the speed at the period's end, ``Q_dd = q dt^2 / 4``, ``Q_dv = q
-dt / 2``, put only half of each speed change into ``d``: the distance lagged by
-``v dt / 2``, 0.5 mm after the start ramp.)
+dt``; why the period mean: docs/estimator-period-mean-speed.md).
 
 Measurements (each used when its frame arrived this period)::
 
@@ -41,8 +39,8 @@ common-mode slip (a scale state fitted against the slips' pull to zero drags ``d
 towards the slipping tracks). In a bend the wheel's wall speed ``k_o v`` also needs the
 curvature, and a gyro-bias error ``b`` gives a curvature error ``b / v``: over the
 bends ``d`` is then off by up to ``r |b| / (k_o v)`` (0.09 % for a 0.0003 rad/s bias
-error, what a 1 s standstill calibration leaves, in the paper's bends; about half that
-with the default 3 s hold), with the sign of the bias error.
+error in the paper's bends), with the sign of the bias error; the standstill
+calibration hold bounds ``b`` (docs/calibration-hold.md).
 
 What stays weakly observable: at constant speed a gyro bias ``b`` looks like a constant
 curvature offset ``b / v``, and the sprocket encoders cannot tell a curvature offset from
@@ -67,6 +65,7 @@ step: several times the cost on a motor-driver MCU for no accuracy the sensors c
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -74,6 +73,7 @@ from numpy.typing import NDArray
 
 from dbc import Codec, Decoded
 from dbc.codec import COUNTER_MODULO, Value
+from firmware_model.calibration import DriveCalibration
 from firmware_model.encoder import Encoder
 from firmware_model.map_match import (
     DistanceFix,
@@ -112,17 +112,13 @@ class EstimatorConfig:
     """The robot and pipe as the firmware knows them, and the filter's tuning."""
 
     pipe_inner_radius_mm: float
-    sprocket_diameter_mm: float
-    sprocket_encoder_cpr: int
-    shaft_encoder_cpr: int
-    differential_ratio: float
+    #: Sprockets, encoders and differential law: the firmware's own (one declaration).
+    drive: DriveCalibration
     odometer_wheel_diameter_mm: float
     odometer_encoder_cpr: int
     odometer_roll_deg: float
     #: White noise of one gyro sample, 1 sigma (the IMU's data sheet figure).
     gyro_noise_rad_s: float
-    #: Speed-law weights of the outputs (input / G = sum w_i * output_i).
-    differential_weights: tuple[float, float, float] = (1 / 3, 1 / 3, 1 / 3)
     # -- tuning (per control period unless stated) ---------------------------------------
     speed_walk_mm_s: float = 2.0
     #: Curvature change per mm travelled, 1/mm^2: about the steepest bend entry, 1/R
@@ -149,9 +145,8 @@ class EstimatorConfig:
     #: Model error added to the quantisation noise of every speed measurement.
     speed_model_noise_mm_s: float = 0.07
     #: Variance of the quantisation of a count difference (counts^2) as the filter sees
-    #: it: 1/6 for two independent floors, but consecutive differences share a floor
-    #: and their errors cancel over the filter's memory; 1/12 brings the fault-free
-    #: NEES from 0.29-0.38 to about 0.5 at the same slip RMSE (docs/estimator-noise.md).
+    #: it: less than the 1/6 of two independent floors, as consecutive differences share
+    #: a floor and their errors cancel over the filter's memory (docs/estimator-noise.md).
     count_quantisation_var: float = 1.0 / 12.0
     #: One-sigma of the zero-velocity update at standstill (mm/s): the braked robot is
     #: held by the self-locking worm; zero counts bound |v| to one count per period.
@@ -194,9 +189,8 @@ class EstimatorConfig:
     #: Relative calibration uncertainty of the distance's speed reference: the
     #: odometer wheel's scale and slip (with the wheel), the common-mode slip the tracks
     #: cannot see (without it). It is a systematic error, so it adds to the distance's
-    #: one-sigma in proportion to the distance since the last map fix (the filter's
-    #: random walks alone gave 1.2 mm for a true error of 4 mm), and a map fix weighs
-    #: against that.
+    #: one-sigma in proportion to the distance since the last map fix, and a map fix
+    #: weighs against that (docs/estimator-noise.md).
     odometer_scale_std: float = 0.002
     track_scale_std: float = 0.05
     #: The pipe map (firmware_model/map_match.py), given at configuration time; None:
@@ -207,16 +201,8 @@ class EstimatorConfig:
     bend_min_per_mm: float = 0.0002
 
     @property
-    def sprocket_mm_per_count(self) -> float:
-        return math.pi * self.sprocket_diameter_mm / self.sprocket_encoder_cpr
-
-    @property
     def odometer_mm_per_count(self) -> float:
         return math.pi * self.odometer_wheel_diameter_mm / self.odometer_encoder_cpr
-
-    @property
-    def shaft_rad_per_count(self) -> float:
-        return 2.0 * math.pi / self.shaft_encoder_cpr
 
 
 @dataclass(frozen=True)
@@ -326,7 +312,7 @@ class SlipEstimator:
         self.ekf.P = np.diag(p0)
         self._track_units = tuple(_units(120.0 * i) for i in range(3))
         self._odo_unit = _units(cfg.odometer_roll_deg)
-        self._weights = np.asarray(cfg.differential_weights, dtype=float)
+        self._weights = np.asarray(cfg.drive.differential_weights, dtype=float)
         self._h: Array = np.zeros((0, DIM_X))
         self._hx: Array = np.zeros((0, 1))
         self._dt = 0.02
@@ -339,10 +325,10 @@ class SlipEstimator:
         self._speed_lost = 0  # consecutive steps with every speed measurement rejected
         self._process_cache: dict[tuple[float, bool, bool], tuple[Array, Array]] = {}
         # -- constants of the measurement model, and its buffers (filled each step) --------
-        self._sprocket_mm = cfg.sprocket_mm_per_count
+        self._sprocket_mm = cfg.drive.sprocket_mm_per_count
         self._odometer_mm = cfg.odometer_mm_per_count
-        rs = cfg.sprocket_diameter_mm / 2.0
-        self._shaft_mm = cfg.shaft_rad_per_count * rs / cfg.differential_ratio
+        rs = cfg.drive.sprocket_diameter_mm / 2.0
+        self._shaft_mm = cfg.drive.shaft_rad_per_count * rs / cfg.drive.differential_ratio
         self._zupt_var = cfg.zupt_speed_std_mm_s ** 2
         self._gyro_var = cfg.gyro_noise_rad_s ** 2
         self._curv_floor2 = cfg.curvature_walk_floor_per_mm ** 2
@@ -692,6 +678,10 @@ class SlipEstimator:
         )
 
 
+#: Samples over which a message's in-time lag is the smallest (see :class:`_SampleClock`).
+LAG_WINDOW = 8
+
+
 @dataclass
 class _Sample:
     """One accepted sample of a counting sensor: unwrapped totals and the control period
@@ -708,12 +698,22 @@ class _SampleClock:
     accepted frame (mod 15) give how many periods lie between the two samples, the
     firmware's step count at arrival resolves whole wraps of the counter (15 periods
     or more of loss). A late frame (delayed into a later period) keeps the period it
-    was sent in."""
+    was sent in.
+
+    A sample is this step's when its lag (the step it arrived in minus its period) is
+    the smallest of the last :data:`LAG_WINDOW` samples': 0 in lockstep; on two
+    free-running clocks the offset between the sender's periods and the firmware's
+    steps, which moves when the firmware skips a deadline or the clocks drift apart."""
 
     def __init__(self) -> None:
         self.counter: int | None = None
         self.period = 0
         self.arrival = 0
+        self._lags: deque[int] = deque(maxlen=LAG_WINDOW)
+
+    def in_time(self, period: int, step: int) -> bool:
+        """A sample of ``period`` taken at ``step`` is that step's, not a late one."""
+        return bool(self._lags) and step - period == min(self._lags)
 
     def period_of(self, counter: int | None, step: int) -> int | None:
         """The sample's period; None for a repeat of the last counter."""
@@ -726,6 +726,7 @@ class _SampleClock:
             wraps = max(0, round((step - self.arrival - delta) / COUNTER_MODULO))
             period = self.period + delta + COUNTER_MODULO * wraps
         self.counter, self.period, self.arrival = counter, period, step
+        self._lags.append(step - period)
         return period
 
 
@@ -760,7 +761,7 @@ class _CountInput:
         if used is None:
             return None
         n = latest.period - used.period
-        if n <= 0 or n > max_periods or latest.period != step:
+        if n <= 0 or n > max_periods or not self.clock.in_time(latest.period, step):
             return None
         moved = tuple(a - b for a, b in zip(latest.totals, used.totals, strict=True))
         for j, delta in enumerate(moved):
@@ -831,6 +832,7 @@ class EstimatorFrontEnd:
         self._gyro_clock = _SampleClock()
         self._gyro: tuple[tuple[float, float], int] | None = None
         self._period_s = period_s
+        self._sample_period_s = codec.info("PLANT_TrackEncoders").cycle_time_s or period_s
         self._timeout = max(1, round(config.input_timeout_s / period_s))
         self._last_time: float | None = None
         self.health = InputHealth()
@@ -848,10 +850,11 @@ class EstimatorFrontEnd:
         #: Stationary one-sigma of a slip under its full walk and pull to zero.
         self._slip_stationary_std = config.slip_walk / math.sqrt(
             1.0 - math.exp(-2.0 * period_s / config.slip_correlation_s))
-        self._sprocket_mm = config.sprocket_mm_per_count
+        self._sprocket_mm = config.drive.sprocket_mm_per_count
         self._odometer_mm = config.odometer_mm_per_count
-        self._shaft_scale = (config.shaft_rad_per_count, config.sprocket_diameter_mm,
-                             config.differential_ratio)
+        drive = config.drive
+        self._shaft_scale = (drive.shaft_rad_per_count, drive.sprocket_diameter_mm,
+                             drive.differential_ratio)
 
     def on_frame(self, d: Decoded) -> None:
         s = d.signals
@@ -868,7 +871,7 @@ class EstimatorFrontEnd:
             self._odometer.on_frame((int(s["OdometerCount"]),), d.counter, self.steps)
 
     def _measurements(self) -> Measurements:
-        dt = self._period_s
+        dt = self._sample_period_s  # a span of n samples is n sensor cycles long
         step, span = self.steps, self.config.max_span_periods
         tracks = shaft = odometer = None
         track_periods = 1
@@ -888,7 +891,7 @@ class EstimatorFrontEnd:
             moved, odometer_periods = got
             odometer = moved[0] * self._odometer_mm / (odometer_periods * dt)
         gyro = None
-        if self._gyro is not None and self._gyro[1] == step:
+        if self._gyro is not None and self._gyro_clock.in_time(self._gyro[1], step):
             gyro = self._gyro[0]
         self._gyro = None
         standstill = (tracks is not None and all(t == 0.0 for t in tracks)

@@ -16,6 +16,7 @@ from hil.wiring import estimator_config_for
 from sim_plant import PAPER_ROBOT
 from sim_plant.network import load_network
 from tests.conftest import DATA
+from tests.helpers import estimation_figures
 
 CONFIG = estimator_config_for(PAPER_ROBOT, load_network("paper"), "three_output",
                               map_matching=False)
@@ -54,16 +55,18 @@ class _Robot:
 
     def counts(self, k: int) -> tuple[int, int, int, int]:
         x = self.position(k)
-        track = math.floor(x / CONFIG.sprocket_mm_per_count)
-        shaft = math.floor(x * CONFIG.differential_ratio / (CONFIG.sprocket_diameter_mm / 2)
-                           / CONFIG.shaft_rad_per_count)
+        drive = CONFIG.drive
+        track = math.floor(x / drive.sprocket_mm_per_count)
+        shaft = math.floor(x * drive.differential_ratio / (drive.sprocket_diameter_mm / 2)
+                           / drive.shaft_rad_per_count)
         odo = math.floor(x / CONFIG.odometer_mm_per_count)
         return track % 65536, shaft % 65536, odo % 65536, track
 
     def frame(self, name: str, signals: dict[str, float | int]) -> None:
         self.front.on_frame(self.codec.decode(self.codec.message(name, signals, self.e2e)))
 
-    def cycle(self, drop: tuple[str, ...] = (), late: tuple[str, ...] = ()) -> None:
+    def cycle(self, drop: tuple[str, ...] = (), late: tuple[str, ...] = (),
+              step: bool = True) -> None:
         track, shaft, odo, _ = self.counts(self.k)
         a = track if self.frozen_a is None else self.frozen_a
         frames: list[tuple[str, dict[str, float | int]]] = [
@@ -81,7 +84,8 @@ class _Robot:
                 held.append(self.codec.message(name, signals, self.e2e))
             else:
                 self.frame(name, signals)
-        self.front.step(self.k * DT)
+        if step:  # else the firmware missed this period's deadline (its own clock)
+            self.front.step(self.k * DT)
         for msg in held:  # arrives in the next period, before that period's frames
             self.front.on_frame(self.codec.decode(msg))
         self.k += 1
@@ -110,6 +114,26 @@ def test_lost_and_late_frames_do_not_change_the_speed(codec: Codec):
         assert max(abs(s) for s in est.slip) < 0.01
     assert max(abs(v - SPEED) for v in speeds) < 0.5
     assert robot.front.health.rejected["A"] == 0
+
+
+def test_skipped_firmware_steps_keep_the_samples_in_time(codec: Codec):
+    """On its own clock the firmware may miss deadlines (the steps fall behind the
+    sender's periods) or the clocks may drift: the samples stay this step's and the
+    speeds their size."""
+    robot = _Robot(codec, _front(codec))
+    for _ in range(300):
+        robot.cycle()
+    for k in range(300):
+        robot.cycle(step=k % 10 != 5)  # a missed deadline every 10 periods
+        est = robot.front.last
+        assert est is not None
+        if k % 10 != 5:
+            assert all(est.slip_valid) and est.distance_valid
+            assert est.speed_mm_s == pytest.approx(SPEED, abs=0.5)
+    assert robot.front.health.since_accepted["A"] == 0
+    est = robot.front.last
+    assert est is not None
+    assert est.distance_mm == pytest.approx(robot.position(robot.k - 1), abs=2.0)
 
 
 def test_frozen_track_encoder_goes_invalid_within_0_2_s(codec: Codec):
@@ -154,12 +178,12 @@ def drop_run():
 
 
 def test_drop5_flip1_estimates_stay_honest(drop_run):
-    est = drop_run.report.to_json()["estimation"]
-    assert drop_run.report.to_json()["faults"]["injected"] > 100
-    assert est["false_alarms"] == 0
-    assert max(est["slip_rmse"].values()) < 0.01
-    assert 0.3 <= est["nees_mean"] <= 3.0
-    assert abs(est["distance_error_percent"]) < 0.5
+    est = estimation_figures(drop_run.report)
+    assert drop_run.report.faults is not None and drop_run.report.faults.injected > 100
+    assert est.false_alarms == 0
+    assert all(v is not None and v < 0.01 for v in est.slip_rmse.values())
+    assert est.nees_mean is not None and 0.3 <= est.nees_mean <= 3.0
+    assert est.distance_error_percent is not None and abs(est.distance_error_percent) < 0.5
 
 
 def test_sliding_robot_is_never_reported_valid():
@@ -167,18 +191,20 @@ def test_sliding_robot_is_never_reported_valid():
     and the odometer wheel disagree, and no slip may be reported valid."""
     params = PAPER_ROBOT.with_overrides({"wall_friction": "0"})
     result = run_lockstep(Scenario(params=params, time_limit_factor=0.2))
-    est = result.report.to_json()["estimation"]
-    assert max(est["slip_valid_fraction"].values()) == 0.0
-    assert est["common_mode_observable_fraction"] == 0.0
+    est = estimation_figures(result.report)
+    assert max(est.slip_valid_fraction.values()) == 0.0
+    assert est.common_mode_observable_fraction == 0.0
 
 
 def test_campaign_columns_are_the_estimators(drop_run):
     from hil.analysis.estimation import CAMPAIGN_COLUMNS, campaign_columns
+    from hil.analysis.reports import EstimationFigures, NoEstimates, as_json
 
-    cols = campaign_columns(drop_run.report.estimation)
-    est = drop_run.report.to_json()["estimation"]
-    assert tuple(cols) == CAMPAIGN_COLUMNS
-    assert cols["estimator_distance_error_percent"] == est["distance_error_percent"]
-    assert cols["slip_rmse_max"] == max(est["slip_rmse"].values())
-    assert cols["false_alarms"] == 0 and cols["nees_mean"] == est["nees_mean"]
-    assert campaign_columns({"samples": 1})["slip_rmse_max"] is None
+    est = drop_run.report.estimation
+    assert isinstance(est, EstimationFigures)
+    cols = campaign_columns(est)
+    assert tuple(as_json(cols)) == CAMPAIGN_COLUMNS
+    assert cols.estimator_distance_error_percent == est.distance_error_percent
+    assert cols.slip_rmse_max == max(v for v in est.slip_rmse.values() if v is not None)
+    assert cols.false_alarms == 0 and cols.nees_mean == est.nees_mean
+    assert campaign_columns(NoEstimates(1, True)).slip_rmse_max is None

@@ -74,10 +74,12 @@ def run_figure(result: RunResult) -> Any:
 
     report = result.report
     ser = result.collector.series
+    if ser is None:
+        raise ValueError("run_figure: the run kept no series (run it with keep_series)")
     t = np.asarray(ser.time_s)
     counts = np.asarray(ser.counts, dtype=float)
     slip = np.asarray(ser.slip)
-    mm_per_count = result.firmware.config.calibration.sprocket_mm_per_count
+    mm_per_count = result.firmware.config.calibration.drive.sprocket_mm_per_count
     n = SPEED_WINDOW_CYCLES
     speed = (counts[n:] - counts[:-n]) * mm_per_count / (t[n:] - t[:-n])[:, None]
     t_mid = (t[n:] + t[:-n]) / 2.0

@@ -20,6 +20,8 @@ from dbc import load_codec
 from hil.analysis.estimation import estimation_metrics, format_estimation
 from hil.analysis.logfiles import log_format, read_frames
 from hil.analysis.replay import replay_frames
+from hil.analysis.reports import as_json
+from hil.analysis.series import SeriesSetup
 from hil.cli.options import add_map_option, add_scenario_options, output_path, write_json_atomic
 from hil.outputs import check_writable
 from hil.overrides import apply_network_overrides
@@ -55,23 +57,24 @@ def _do_replay(args: argparse.Namespace) -> int:
     estimator = estimator_config_for(params, network, args.differential,
                                      map_matching=not args.no_map)
     frames = _Counted(read_frames(args.log))
-    result = replay_frames(frames, firmware_config_from(params, codec, estimator=estimator),
-                           codec)
+    result = replay_frames(frames, firmware_config_from(params, codec, args.differential,
+                                                        estimator=estimator),
+                           SeriesSetup.for_run(network, params,
+                                               params.nominal_track_speed_mm_s), codec)
     if frames.count == 0:
         raise ConfigError(f"{args.log}: no frames (empty log)")
     if not result.live and not result.replayed:
         raise ConfigError(f"{args.log}: no estimate frames in the log and none recomputed "
                           f"from its {frames.count} frame(s): not a log of an inpipe run "
                           f"with {codec.path.name}")
-    metrics = estimation_metrics(result.collector, params, params.nominal_track_speed_mm_s,
-                                 network)
+    metrics = estimation_metrics(result.collector)
     print(format_estimation(metrics))
     same = result.identical
     print(f"replay: {len(result.replayed)} estimate frames recomputed, "
           f"{len(result.live)} in the log: "
           f"{'identical' if same else f'{result.mismatches()} differ'}")
     if args.json is not None:
-        write_json_atomic(args.json, {"identical": same, "estimation": metrics})
+        write_json_atomic(args.json, {"identical": same, "estimation": as_json(metrics)})
     if not same:
         print("replay: the estimates differ from the log (wrong --network, --differential, "
               "--param or --no-map?)", file=sys.stderr)
