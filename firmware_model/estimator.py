@@ -125,11 +125,17 @@ class EstimatorConfig:
     #: over a contact length (2.4e-3 / 122 mm = 2e-5 in the paper's bends).
     curvature_walk_per_mm2: float = 1.5e-5
     curvature_walk_floor_per_mm: float = 1.0e-7
+    #: In a joint's ramp (the map matches and gives no curvature there) without a speed
+    #: reference (no odometer wheel) the curvature walks this many times faster: the
+    #: ramp's slope (K / L_c per mm) is 1.3 sigma of the walk per period, and a lagging
+    #: curvature turns the gyro's ``v c`` into a speed error (docs/map-joint-ramps.md).
+    ramp_curvature_walk_factor: float = 3.0
     slip_walk: float = 0.0035
     #: Without a speed reference (no odometer wheel) and with the robot's contact wholly
-    #: in mapped straight pipe, the slips walk this fraction of ``slip_walk``: the
-    #: common-mode slip cannot be observed there, and freely walking differential slips
-    #: drag it (and the speed) off by 2-3 % within seconds (docs/map-straight-slip-walk.md).
+    #: in mapped straight pipe (or in a bend's exit ramp), the slips walk this fraction
+    #: of ``slip_walk``: the common-mode slip cannot be observed there, and freely
+    #: walking differential slips drag it (and the speed) off by 2-3 % within seconds
+    #: (docs/map-straight-slip-walk.md, docs/map-joint-ramps.md).
     unreferenced_slip_walk_fraction: float = 0.3
     #: Slips are random walks with a weak pull to zero (first-order Gauss-Markov with
     #: this correlation time): it decides the direction the encoders cannot (a
@@ -224,9 +230,14 @@ class Measurements:
     #: measurements, see :meth:`SlipEstimator.step`.
     standstill: bool = False
     #: No speed reference (no odometer wheel fitted) and the robot's contact wholly in
-    #: straight pipe by the map: the slips walk less
-    #: (``EstimatorConfig.unreferenced_slip_walk_fraction``).
+    #: straight pipe by the map, or on its way out of a bend (the exit ramp, where the
+    #: map gives no curvature): the slips walk less
+    #: (``EstimatorConfig.unreferenced_slip_walk_fraction``; docs/map-joint-ramps.md).
     straight_unreferenced: bool = False
+    #: No speed reference (no odometer wheel), the map matches but gives no curvature
+    #: here (a joint's ramp, or the distance too uncertain to say): the curvature walks
+    #: faster (``EstimatorConfig.ramp_curvature_walk_factor``).
+    joint_ramp: bool = False
 
 
 @dataclass(frozen=True)
@@ -283,6 +294,11 @@ class SlipEstimator:
         cfg = config
         self.config = cfg
         from filterpy.kalman import ExtendedKalmanFilter  # scipy: only where a filter runs
+        from scipy.linalg import lapack  # type: ignore[import-untyped]  # (no stubs)
+
+        #: LAPACK's general solver (what ``np.linalg.solve`` calls, without its checks
+        #: and conversions: a third of the cost for these sizes).
+        self._gesv = lapack.dgesv
 
         self.ekf = ExtendedKalmanFilter(dim_x=DIM_X, dim_z=7)
         x = np.zeros((DIM_X, 1))
@@ -332,16 +348,19 @@ class SlipEstimator:
 
     # -- model -----------------------------------------------------------------------
     def _predict(self, dt: float, standstill: bool = False,
-                 straight_unreferenced: bool = False) -> None:
+                 straight_unreferenced: bool = False, joint_ramp: bool = False) -> None:
         ekf = self.ekf
         f, q = self._process(dt, standstill, straight_unreferenced and not standstill)
         if not standstill:  # the curvature walks with the distance travelled
-            v = float(ekf.x[_V, 0])
-            q[_C1, _C1] = q[_C2, _C2] = \
-                (self.config.curvature_walk_per_mm2 * abs(v) * dt) ** 2 + self._curv_floor2
-        ekf.F = f
-        ekf.Q = q
-        ekf.predict()
+            cfg = self.config
+            walk = cfg.curvature_walk_per_mm2 * abs(float(ekf.x[_V, 0])) * dt
+            if joint_ramp:
+                walk *= cfg.ramp_curvature_walk_factor
+            q[_C1, _C1] = q[_C2, _C2] = walk * walk + self._curv_floor2
+        # filterpy's ``predict`` (x = F x, P = F P F^T + Q) without the control input and
+        # the copies of the prior it keeps (nothing here reads them)
+        ekf.x = np.dot(f, ekf.x)
+        ekf.P = np.dot(np.dot(f, ekf.P), f.T) + q
 
     def _process(self, dt: float, standstill: bool,
                  straight_unreferenced: bool = False) -> tuple[Array, Array]:
@@ -564,7 +583,7 @@ class SlipEstimator:
         (``FirmwareConfig.calibration_hold_s``) gives every run such a standstill
         before it moves; any later standstill is used the same way."""
         self._dt = dt
-        self._predict(dt, m.standstill, m.straight_unreferenced)
+        self._predict(dt, m.standstill, m.straight_unreferenced, m.joint_ramp)
         n = self._model(m)
         if n == 0:
             return []
@@ -614,7 +633,10 @@ class SlipEstimator:
         ekf = self.ekf
         m = r.size
         hph.flat[::m + 1] += r  # S = H P H^T + R (hph is this step's own, used once)
-        k = np.linalg.solve(hph, hp).T
+        _, _, sol, info = self._gesv(hph, hp)
+        if info != 0:
+            raise np.linalg.LinAlgError("singular innovation covariance")
+        k = sol.T
         ekf.x = ekf.x + (k @ y).reshape(-1, 1)
         i_kh = self._eye - k @ h
         ekf.P = i_kh @ ekf.P @ i_kh.T + (k * r) @ k.T
@@ -875,13 +897,16 @@ class EstimatorFrontEnd:
         standstill = (tracks is not None and all(t == 0.0 for t in tracks)
                       and shaft in (None, 0.0) and odometer in (None, 0.0))
         prior = None
-        unreferenced = False
+        unreferenced = ramp = False
         if self.matcher is not None and not standstill:
             d, d_std, *_ = self.filter.kinematics()
             prior = self.matcher.curvature_prior(d, math.hypot(d_std, self._scale_std_mm))
-            unreferenced = not self._odometer.seen and not self.matcher.mismatch \
-                and self.matcher.in_straight(d)
+            ramp = prior is None and not self.matcher.mismatch and not self._odometer.seen
+            # leaving a bend (its exit ramp: no curvature prior) counts as straight pipe
+            unreferenced = not self._odometer.seen and not self.matcher.mismatch and (
+                self.matcher.in_straight(d) or (ramp and self.matcher.leaving_bend(d)))
         return Measurements(
+            joint_ramp=ramp,
             straight_unreferenced=unreferenced,
             track_speed_mm_s=tracks,
             track_periods=(track_periods,) * 3,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -47,11 +48,13 @@ def _straight(tmp_path, like: Network) -> Network:
 
 def _drive(real: Network, mapped: Network, offset_mm: float, drift: float = 0.0,
            seed: int = 4, segments: list[tuple[float, int, int]] | None = None,
+           leaving: list[tuple[float, bool]] | None = None,
            ) -> tuple[MapMatcher, list[float]]:
     """The robot through ``real`` at 50 mm/s; the matcher knows ``mapped``. The filter's
     distance starts ``offset_mm`` off and drifts by ``drift`` of the travel; every fix
     is applied in full. Returns the matcher and the distance error after each step;
-    ``segments`` collects (true arc length, reported segment, true segment) per step."""
+    ``segments`` collects (true arc length, reported segment, true segment) per step,
+    ``leaving`` (true arc length, :meth:`MapMatcher.leaving_bend`)."""
     rng = np.random.default_rng(seed)
     matcher = MapMatcher(pipe_map_for(mapped, PAPER_ROBOT),
                          MapMatchConfig(gyro_noise_rad_s=GYRO_NOISE))
@@ -72,6 +75,8 @@ def _drive(real: Network, mapped: Network, offset_mm: float, drift: float = 0.0,
         if segments is not None:
             true = next(i for i, seg in enumerate(real.segments) if s < seg.s_end_mm)
             segments.append((s, matcher.position(travelled + error)[1], true))
+        if leaving is not None:
+            leaving.append((s, matcher.leaving_bend(travelled + error)))
         travelled += SPEED * DT
         error += drift * SPEED * DT
         t += DT
@@ -119,6 +124,26 @@ def test_segment_changes_at_the_joints_whatever_the_distance_says(tmp_path):
     assert len(wrong) <= 2 * len(joints)
 
 
+def test_leaving_bend_from_past_the_entry_to_half_a_contact_after_the_exit(tmp_path):
+    net = _network(tmp_path, [(90.0, 418.79), (45.0, 300.0)])
+    lc = PAPER_ROBOT.contact_length_mm
+    flags: list[tuple[float, bool]] = []
+    _drive(net, net, offset_mm=0.0, leaving=flags)
+    for bend in (net.segments[1], net.segments[3]):
+        near = [(s, flag) for s, flag in flags
+                if bend.s_start_mm - 100.0 <= s <= bend.s_end_mm + 100.0]
+        for s, flag in near:
+            if s < bend.s_start_mm + lc or s > bend.s_end_mm + lc / 2.0 + 10.0:
+                assert not flag, s
+            elif bend.s_start_mm + lc + 5.0 < s < bend.s_end_mm + lc / 2.0 + 5.0:
+                assert flag, s
+    # a mismatch (an unknown bend) ends it
+    real = _network(tmp_path, [(90.0, 418.79)], "real")
+    flags = []
+    matcher, _ = _drive(real, _straight(tmp_path, real), offset_mm=0.0, leaving=flags)
+    assert matcher.mismatch and not any(flag for _, flag in flags)
+
+
 def test_unknown_bend_is_flagged_not_forced(tmp_path):
     real = _network(tmp_path, [(90.0, 418.79)], "real")
     matcher, errors = _drive(real, _straight(tmp_path, real), offset_mm=3.0)
@@ -156,6 +181,20 @@ def test_paper_traverse_is_map_matched_to_2_mm(paper_no_odometer):
     assert correct is not None and correct >= 99.0
     assert [e.event for e in matching.map_events] == ["ENTRY", "EXIT", "ENTRY", "EXIT"]
     assert matching.map_mismatch_fraction == 0.0
+
+
+@pytest.mark.parametrize(("network", "seed"), [("s-bend-horizontal", 3),
+                                             ("bends-45-out-of-plane", 1)])
+def test_other_networks_without_the_wheel_are_map_matched_to_2_mm(network, seed):
+    # the runs that missed the target before the ramp changes (docs/map-joint-ramps.md):
+    # the s-bend ended +2.54 mm off, the 45 degree network's middle exit +2.10 mm
+    path = Path(__file__).resolve().parents[1] / "sim_plant" / "networks" / f"{network}.toml"
+    est = run_lockstep(Scenario(network=path, seed=seed, odometer=False)).report.to_json()[
+        "estimation"]
+    assert abs(est["distance_error_mm"]) <= 2.0
+    assert all(abs(e["error_mm"]) <= 2.0 for e in est["distance_error_after_exit_mm"])
+    assert est["segment_correct_percent"] >= 99.0
+    assert est["map_mismatch_fraction"] == 0.0
 
 
 def test_no_map_option_sends_no_map_frames(tmp_path, capsys):
