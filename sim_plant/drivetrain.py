@@ -65,6 +65,26 @@ def _curve(x: float) -> tuple[float, float]:
     return 1.0 - (1.0 - e) / x, (1.0 - e - x * e) / (x * x)
 
 
+def _track(vt: float, kv: float, grip: float, v_ref2: float,
+           inv_scale: float) -> tuple[float, float, float, float]:
+    """One track's tractive force in the integrator: ``(F, sl, ts, D)`` for the track
+    speed ``vt`` [m/s] against the wall's ``kv`` (the body speed times the wall speed
+    ratio), grip ``mu N`` [N], ``v_ref2 = v_ref^2`` and ``1 / traction_slip_scale``:
+    ``dF/dv = -sl k``, ``dF/dv_track = ts``, ``D = sqrt(vt^2 + v_ref^2)``."""
+    dv = vt - kv
+    dd = vt * vt + v_ref2
+    dn = math.sqrt(dd)
+    x = dv / dn * inv_scale
+    ax = x if x >= 0.0 else -x
+    if ax < _SERIES_BELOW:  # _curve(ax), written out
+        val, slope = ax / 2.0 - ax * ax / 6.0, 0.5 - ax / 3.0
+    else:
+        e = math.exp(-ax)
+        val, slope = 1.0 - (1.0 - e) / ax, (1.0 - e - ax * e) / (ax * ax)
+    sl = grip * slope * inv_scale / dn
+    return (grip * val if x >= 0.0 else -grip * val), sl, sl * (1.0 - dv * vt / dd), dn
+
+
 @dataclass
 class DriveState:
     """Mechanical and electrical state. SI units inside the integrator."""
@@ -233,10 +253,157 @@ class Drivetrain:
         """
         if refine < 1:
             raise ValueError("refine must be at least 1")
-        if self.locked:
-            return self._integrate_locked(state, voltage_v, h, n, path, refine, slip_change)
-        return self._integrate_differential(state, voltage_v, h, n, path, refine,
-                                            slip_change)
+        return self._integrate(state, voltage_v, h, n, path, refine, slip_change)
+
+    def _integrate(self, state: DriveState, voltage_v: float, h: float, n: int,
+                   path: GeometryPath, refine: int,
+                   slip_change: float) -> tuple[float, float, float]:
+        """:meth:`integrate`'s kernel, one for every differential: the locked drive takes
+        its outputs' speeds as ``q / G`` and solves its 2 x 2 system where the
+        differentials solve theirs (docs/physics-speed.md)."""
+        (rs, rs2, inv_scale, v_ref2, kt_nw, r_m, visc_in, worm, inv_wc, visc_out, mass, crr,
+         inv_vroll, inv_g, pivot, scale) = self._consts
+        coarse = self._length_constants(h)
+        fine = self._length_constants(h / refine) if refine > 1 else coarse
+        check = refine > 1
+        lim = slip_change * scale  # the slip change's limit, times the track's |v_t|-scale
+        tanh = math.tanh
+        locked = self.locked
+        a1, a2, a3 = self._a
+        i = state.current_a
+        # the locked drive's q is w_u; its outputs' q1 = q2 = q3 = q / G are set at each step
+        q = state.q[0]
+        q1, q2, q3 = (q, q, q) if locked else state.q
+        v = state.body_speed_m_s
+        s = state.position_mm
+        shaft = state.shaft_angle_rad
+        ang1, ang2, ang3 = state.sprocket_angle_rad
+        lo = hi = ref = 0.0
+        b = m = ZERO_ROW
+        travel = mom1 = mom2 = 0.0
+        for _ in range(n):
+            hs, hk, inv_m00, c_in, d_out = coarse
+            left = 1
+            trial = check
+            while left:
+                if not lo <= s < hi:
+                    lo, hi, ref, b, m = path.cell(s)
+                d = s - ref
+                k1 = b[0] + m[0] * d
+                k2 = b[1] + m[1] * d
+                k3 = b[2] + m[2] * d
+                n1 = b[6] + m[6] * d  # normal forces
+                n2 = b[7] + m[7] * d
+                n3 = b[8] + m[8] * d
+                if locked:
+                    # one track speed for all three: every output at w_u / G
+                    w0 = q
+                    q1 = q2 = q3 = q * inv_g
+                else:
+                    w0 = a1 * q1 + a2 * q2 + a3 * q3
+                # each track's tractive force f, with dF/dv = -sl k and dF/dv_track = ts
+                f1, sl1, ts1, dn1 = _track(rs * q1, k1 * v, (b[3] + m[3] * d) * n1, v_ref2,
+                                           inv_scale)
+                f2, sl2, ts2, dn2 = _track(rs * q2, k2 * v, (b[4] + m[4] * d) * n2, v_ref2,
+                                           inv_scale)
+                f3, sl3, ts3, dn3 = _track(rs * q3, k3 * v, (b[5] + m[5] * d) * n3, v_ref2,
+                                           inv_scale)
+                y = v * inv_vroll
+                th_v = 1.0 if y > 20.0 else -1.0 if y < -20.0 else tanh(y)
+                y = w0 * inv_wc
+                th_w = 1.0 if y > 20.0 else -1.0 if y < -20.0 else tanh(y)
+                rolling = crr * (n1 + n2 + n3)
+                # the step's system, h g on the right, (A - h J) on the left, with the
+                # current's row eliminated: the input's entries c0 and tau0, the body's
+                # row bv, mvv
+                b0 = hs * (voltage_v - r_m * i) - hk * w0
+                tau0 = hs * (kt_nw * i - visc_in * w0 - worm * th_w) + hk * b0 * inv_m00
+                c0 = c_in + hs * worm * inv_wc * (1.0 - th_w * th_w)
+                bv = hs * (k1 * f1 + k2 * f2 + k3 * f3 + mass * (b[9] + m[9] * d)
+                           - rolling * th_v)
+                mvv = mass + hs * (k1 * k1 * sl1 + k2 * k2 * sl2 + k3 * k3 * sl3
+                                   + rolling * inv_vroll * (1.0 - th_v * th_v))
+                if locked:
+                    # the 2 x 2 system in (dq, dv)
+                    qq = c0 + (3.0 * d_out + hs * rs2 * (ts1 + ts2 + ts3)) * inv_g * inv_g
+                    rq = tau0 - hs * (rs * (f1 + f2 + f3) + 3.0 * visc_out * q1) * inv_g
+                    qv = -hs * rs * (sl1 * k1 + sl2 * k2 + sl3 * k3) * inv_g
+                    vq = -hs * rs * (k1 * ts1 + k2 * ts2 + k3 * ts3) * inv_g
+                    det = qq * mvv - qv * vq
+                    dq = (rq * mvv - qv * bv) / det
+                    dv_ = (qq * bv - vq * rq) / det
+                else:
+                    # (diag(d) + c0 a a^T) dq + cv dv = rq;  vq . dq + mvv dv = bv
+                    d1 = d_out + hs * rs2 * ts1
+                    d2 = d_out + hs * rs2 * ts2
+                    d3 = d_out + hs * rs2 * ts3
+                    hrs = hs * rs
+                    rq1 = a1 * tau0 - hs * (rs * f1 + visc_out * q1)
+                    rq2 = a2 * tau0 - hs * (rs * f2 + visc_out * q2)
+                    rq3 = a3 * tau0 - hs * (rs * f3 + visc_out * q3)
+                    cv1, cv2, cv3 = -hrs * sl1 * k1, -hrs * sl2 * k2, -hrs * sl3 * k3
+                    vq1, vq2, vq3 = -hrs * k1 * ts1, -hrs * k2 * ts2, -hrs * k3 * ts3
+                    if d1 > pivot and d2 > pivot and d3 > pivot:
+                        # Sherman-Morrison for the q block, then the Schur complement in v
+                        u1, u2, u3 = a1 / d1, a2 / d2, a3 / d3
+                        sm = c0 / (1.0 + c0 * (a1 * u1 + a2 * u2 + a3 * u3))
+                        y = sm * (u1 * rq1 + u2 * rq2 + u3 * rq3)
+                        p1, p2, p3 = rq1 / d1 - u1 * y, rq2 / d2 - u2 * y, rq3 / d3 - u3 * y
+                        y = sm * (u1 * cv1 + u2 * cv2 + u3 * cv3)
+                        t1, t2, t3 = cv1 / d1 - u1 * y, cv2 / d2 - u2 * y, cv3 / d3 - u3 * y
+                        dv_ = (bv - (vq1 * p1 + vq2 * p2 + vq3 * p3)) \
+                            / (mvv - (vq1 * t1 + vq2 * t2 + vq3 * t3))
+                        dq1, dq2, dq3 = p1 - t1 * dv_, p2 - t2 * dv_, p3 - t3 * dv_
+                    else:
+                        dq1, dq2, dq3, dv_ = _solve_dense(
+                            (d1, d2, d3), c0, self._a, (rq1, rq2, rq3), (cv1, cv2, cv3),
+                            (vq1, vq2, vq3), mvv, bv)
+                if trial:
+                    trial = False
+                    # the change of each track's slip speed v_t - k v over the step (the
+                    # wall speed ratio k moving on with the body) against its limit
+                    e1, e2, e3 = ((rs * dq * inv_g,) * 3 if locked
+                                  else (rs * dq1, rs * dq2, rs * dq3))
+                    ds = hs * (v + dv_) * 1000.0
+                    if (abs(e1 - k1 * dv_ - m[0] * ds * v) > lim * dn1
+                            or abs(e2 - k2 * dv_ - m[1] * ds * v) > lim * dn2
+                            or abs(e3 - k3 * dv_ - m[2] * ds * v) > lim * dn3):
+                        # too far for the linearisation: the same span in finer steps
+                        self.refined_steps += 1
+                        hs, hk, inv_m00, c_in, d_out = fine
+                        left = refine
+                        continue
+                if locked:
+                    i += (b0 - hk * dq) * inv_m00
+                    q += dq
+                    shaft += hs * q
+                    turn = hs * q * inv_g
+                    ang1 += turn
+                    ang2 += turn
+                    ang3 += turn
+                else:
+                    i += (b0 - hk * (a1 * dq1 + a2 * dq2 + a3 * dq3)) * inv_m00
+                    q1 += dq1
+                    q2 += dq2
+                    q3 += dq3
+                    shaft += hs * (a1 * q1 + a2 * q2 + a3 * q3)
+                    ang1 += hs * q1
+                    ang2 += hs * q2
+                    ang3 += hs * q3
+                v += dv_
+                ds = hs * v * 1000.0
+                travel += ds
+                mom1 += ds * (b[10] + m[10] * d)
+                mom2 += ds * (b[11] + m[11] * d)
+                s += ds
+                left -= 1
+        state.current_a = i
+        state.q = (q,) if locked else (q1, q2, q3)
+        state.body_speed_m_s = v
+        state.position_mm = s
+        state.shaft_angle_rad = shaft
+        state.sprocket_angle_rad = (ang1, ang2, ang3)
+        return travel, mom1, mom2
 
     def _constants(self) -> tuple[float, ...]:
         """The step's constants that do not depend on its length."""
@@ -278,263 +445,3 @@ class Drivetrain:
                 self._by_length.clear()
             self._by_length[h] = cached
         return cached
-
-    def _integrate_differential(self, state: DriveState, voltage_v: float, h: float,
-                                n: int, path: GeometryPath, refine: int,
-                                slip_change: float) -> tuple[float, float, float]:
-        (rs, rs2, inv_scale, v_ref2, kt_nw, r_m, visc_in, worm, inv_wc, visc_out, mass, crr,
-         inv_vroll, _, pivot, scale) = self._consts
-        coarse = self._length_constants(h)
-        fine = self._length_constants(h / refine) if refine > 1 else coarse
-        check = refine > 1
-        lim = slip_change * scale  # the slip change's limit, times the track's |v_t|-scale
-        sqrt, tanh = math.sqrt, math.tanh
-        a1, a2, a3 = self._a
-        i = state.current_a
-        q1, q2, q3 = state.q
-        v = state.body_speed_m_s
-        s = state.position_mm
-        shaft = state.shaft_angle_rad
-        ang1, ang2, ang3 = state.sprocket_angle_rad
-        lo = hi = ref = 0.0
-        b = m = ZERO_ROW
-        travel = mom1 = mom2 = 0.0
-        for _ in range(n):
-            hs, hk, inv_m00, c_in, d_out = coarse
-            left = 1
-            trial = check
-            while left:
-                if not lo <= s < hi:
-                    lo, hi, ref, b, m = path.cell(s)
-                d = s - ref
-                k1 = b[0] + m[0] * d
-                k2 = b[1] + m[1] * d
-                k3 = b[2] + m[2] * d
-                n1 = b[6] + m[6] * d  # normal forces
-                n2 = b[7] + m[7] * d
-                n3 = b[8] + m[8] * d
-                w0 = a1 * q1 + a2 * q2 + a3 * q3
-                # each track's tractive force f, with dF/dv = -sl k and dF/dv_track = ts
-                vt = rs * q1
-                dv = vt - k1 * v
-                dd = vt * vt + v_ref2
-                dn1 = sqrt(dd)
-                x = dv / dn1 * inv_scale
-                ax = x if x >= 0.0 else -x
-                val, slope = _curve(ax)
-                grip = (b[3] + m[3] * d) * n1
-                f1 = grip * val if x >= 0.0 else -grip * val
-                sl1 = grip * slope * inv_scale / dn1
-                ts1 = sl1 * (1.0 - dv * vt / dd)
-                vt = rs * q2
-                dv = vt - k2 * v
-                dd = vt * vt + v_ref2
-                dn2 = sqrt(dd)
-                x = dv / dn2 * inv_scale
-                ax = x if x >= 0.0 else -x
-                val, slope = _curve(ax)
-                grip = (b[4] + m[4] * d) * n2
-                f2 = grip * val if x >= 0.0 else -grip * val
-                sl2 = grip * slope * inv_scale / dn2
-                ts2 = sl2 * (1.0 - dv * vt / dd)
-                vt = rs * q3
-                dv = vt - k3 * v
-                dd = vt * vt + v_ref2
-                dn3 = sqrt(dd)
-                x = dv / dn3 * inv_scale
-                ax = x if x >= 0.0 else -x
-                val, slope = _curve(ax)
-                grip = (b[5] + m[5] * d) * n3
-                f3 = grip * val if x >= 0.0 else -grip * val
-                sl3 = grip * slope * inv_scale / dn3
-                ts3 = sl3 * (1.0 - dv * vt / dd)
-                y = v * inv_vroll
-                th_v = 1.0 if y > 20.0 else -1.0 if y < -20.0 else tanh(y)
-                y = w0 * inv_wc
-                th_w = 1.0 if y > 20.0 else -1.0 if y < -20.0 else tanh(y)
-                rolling = crr * (n1 + n2 + n3)
-                # the step's system, h g on the right, (A - h J) on the left, with the
-                # current's row eliminated:
-                # (diag(d) + c0 a a^T) dq + cv dv = rq;  vq . dq + mvv dv = bv
-                b0 = hs * (voltage_v - r_m * i) - hk * w0
-                e0 = hk * b0 * inv_m00
-                tau0 = hs * (kt_nw * i - visc_in * w0 - worm * th_w) + e0
-                bv = hs * (k1 * f1 + k2 * f2 + k3 * f3 + mass * (b[9] + m[9] * d)
-                           - rolling * th_v)
-                mvv = mass + hs * (k1 * k1 * sl1 + k2 * k2 * sl2 + k3 * k3 * sl3
-                                   + rolling * inv_vroll * (1.0 - th_v * th_v))
-                c0 = c_in + hs * worm * inv_wc * (1.0 - th_w * th_w)
-                d1 = d_out + hs * rs2 * ts1
-                d2 = d_out + hs * rs2 * ts2
-                d3 = d_out + hs * rs2 * ts3
-                hrs = hs * rs
-                rq1 = a1 * tau0 - hs * (rs * f1 + visc_out * q1)
-                rq2 = a2 * tau0 - hs * (rs * f2 + visc_out * q2)
-                rq3 = a3 * tau0 - hs * (rs * f3 + visc_out * q3)
-                cv1, cv2, cv3 = -hrs * sl1 * k1, -hrs * sl2 * k2, -hrs * sl3 * k3
-                vq1, vq2, vq3 = -hrs * k1 * ts1, -hrs * k2 * ts2, -hrs * k3 * ts3
-                if d1 > pivot and d2 > pivot and d3 > pivot:
-                    # Sherman-Morrison for the q block, then the Schur complement in v
-                    u1, u2, u3 = a1 / d1, a2 / d2, a3 / d3
-                    sm = c0 / (1.0 + c0 * (a1 * u1 + a2 * u2 + a3 * u3))
-                    y = sm * (u1 * rq1 + u2 * rq2 + u3 * rq3)
-                    p1, p2, p3 = rq1 / d1 - u1 * y, rq2 / d2 - u2 * y, rq3 / d3 - u3 * y
-                    y = sm * (u1 * cv1 + u2 * cv2 + u3 * cv3)
-                    t1, t2, t3 = cv1 / d1 - u1 * y, cv2 / d2 - u2 * y, cv3 / d3 - u3 * y
-                    dv_ = (bv - (vq1 * p1 + vq2 * p2 + vq3 * p3)) \
-                        / (mvv - (vq1 * t1 + vq2 * t2 + vq3 * t3))
-                    dq1, dq2, dq3 = p1 - t1 * dv_, p2 - t2 * dv_, p3 - t3 * dv_
-                else:
-                    dq1, dq2, dq3, dv_ = _solve_dense(
-                        (d1, d2, d3), c0, self._a, (rq1, rq2, rq3), (cv1, cv2, cv3),
-                        (vq1, vq2, vq3), mvv, bv)
-                if trial:
-                    trial = False
-                    # the change of each track's slip speed v_t - k v over the step (the
-                    # wall speed ratio k moving on with the body) against its limit
-                    ds = hs * (v + dv_) * 1000.0
-                    if (abs(rs * dq1 - k1 * dv_ - m[0] * ds * v) > lim * dn1
-                            or abs(rs * dq2 - k2 * dv_ - m[1] * ds * v) > lim * dn2
-                            or abs(rs * dq3 - k3 * dv_ - m[2] * ds * v) > lim * dn3):
-                        # too far for the linearisation: the same span in finer steps
-                        self.refined_steps += 1
-                        hs, hk, inv_m00, c_in, d_out = fine
-                        left = refine
-                        continue
-                i += (b0 - hk * (a1 * dq1 + a2 * dq2 + a3 * dq3)) * inv_m00
-                q1 += dq1
-                q2 += dq2
-                q3 += dq3
-                v += dv_
-                ds = hs * v * 1000.0
-                travel += ds
-                mom1 += ds * (b[10] + m[10] * d)
-                mom2 += ds * (b[11] + m[11] * d)
-                s += ds
-                shaft += hs * (a1 * q1 + a2 * q2 + a3 * q3)
-                ang1 += hs * q1
-                ang2 += hs * q2
-                ang3 += hs * q3
-                left -= 1
-        state.current_a = i
-        state.q = (q1, q2, q3)
-        state.body_speed_m_s = v
-        state.position_mm = s
-        state.shaft_angle_rad = shaft
-        state.sprocket_angle_rad = (ang1, ang2, ang3)
-        return travel, mom1, mom2
-
-    def _integrate_locked(self, state: DriveState, voltage_v: float, h: float, n: int,
-                          path: GeometryPath, refine: int,
-                          slip_change: float) -> tuple[float, float, float]:
-        (rs, rs2, inv_scale, v_ref2, kt_nw, r_m, visc_in, worm, inv_wc, visc_out, mass, crr,
-         inv_vroll, inv_g, _, scale) = self._consts
-        coarse = self._length_constants(h)
-        fine = self._length_constants(h / refine) if refine > 1 else coarse
-        check = refine > 1
-        lim = slip_change * scale  # the slip change's limit, times the track's |v_t|-scale
-        sqrt, tanh = math.sqrt, math.tanh
-        i = state.current_a
-        q = state.q[0]
-        v = state.body_speed_m_s
-        s = state.position_mm
-        shaft = state.shaft_angle_rad
-        ang1, ang2, ang3 = state.sprocket_angle_rad
-        lo = hi = ref = 0.0
-        b = m = ZERO_ROW
-        travel = mom1 = mom2 = 0.0
-        for _ in range(n):
-            hs, hk, inv_m00, c_in, d_out = coarse
-            left = 1
-            trial = check
-            while left:
-                if not lo <= s < hi:
-                    lo, hi, ref, b, m = path.cell(s)
-                d = s - ref
-                k1 = b[0] + m[0] * d
-                k2 = b[1] + m[1] * d
-                k3 = b[2] + m[2] * d
-                n1 = b[6] + m[6] * d  # normal forces
-                n2 = b[7] + m[7] * d
-                n3 = b[8] + m[8] * d
-                # one track speed for all three: every output at w_u / G
-                w_out = q * inv_g
-                vt = rs * w_out
-                dd = vt * vt + v_ref2
-                dn = sqrt(dd)
-                dv = vt - k1 * v
-                x = dv / dn * inv_scale
-                ax = x if x >= 0.0 else -x
-                val, slope = _curve(ax)
-                grip = (b[3] + m[3] * d) * n1
-                f1 = grip * val if x >= 0.0 else -grip * val
-                sl1 = grip * slope * inv_scale / dn
-                ts1 = sl1 * (1.0 - dv * vt / dd)
-                dv = vt - k2 * v
-                x = dv / dn * inv_scale
-                ax = x if x >= 0.0 else -x
-                val, slope = _curve(ax)
-                grip = (b[4] + m[4] * d) * n2
-                f2 = grip * val if x >= 0.0 else -grip * val
-                sl2 = grip * slope * inv_scale / dn
-                ts2 = sl2 * (1.0 - dv * vt / dd)
-                dv = vt - k3 * v
-                x = dv / dn * inv_scale
-                ax = x if x >= 0.0 else -x
-                val, slope = _curve(ax)
-                grip = (b[5] + m[5] * d) * n3
-                f3 = grip * val if x >= 0.0 else -grip * val
-                sl3 = grip * slope * inv_scale / dn
-                ts3 = sl3 * (1.0 - dv * vt / dd)
-                y = v * inv_vroll
-                th_v = 1.0 if y > 20.0 else -1.0 if y < -20.0 else tanh(y)
-                y = q * inv_wc
-                th_w = 1.0 if y > 20.0 else -1.0 if y < -20.0 else tanh(y)
-                rolling = crr * (n1 + n2 + n3)
-                # the 2 x 2 system in (dq, dv) left once the current's row is eliminated
-                b0 = hs * (voltage_v - r_m * i) - hk * q
-                bv = hs * (k1 * f1 + k2 * f2 + k3 * f3 + mass * (b[9] + m[9] * d)
-                           - rolling * th_v)
-                mvv = mass + hs * (k1 * k1 * sl1 + k2 * k2 * sl2 + k3 * k3 * sl3
-                                   + rolling * inv_vroll * (1.0 - th_v * th_v))
-                qq = c_in + hs * worm * inv_wc * (1.0 - th_w * th_w) \
-                    + (3.0 * d_out + hs * rs2 * (ts1 + ts2 + ts3)) * inv_g * inv_g
-                rq = hs * (kt_nw * i - visc_in * q - worm * th_w) + hk * b0 * inv_m00 \
-                    - hs * (rs * (f1 + f2 + f3) + 3.0 * visc_out * w_out) * inv_g
-                qv = -hs * rs * (sl1 * k1 + sl2 * k2 + sl3 * k3) * inv_g
-                vq = -hs * rs * (k1 * ts1 + k2 * ts2 + k3 * ts3) * inv_g
-                det = qq * mvv - qv * vq
-                dq = (rq * mvv - qv * bv) / det
-                dv_ = (qq * bv - vq * rq) / det
-                if trial:
-                    trial = False
-                    dvt = rs * dq * inv_g
-                    ds = hs * (v + dv_) * 1000.0
-                    if (abs(dvt - k1 * dv_ - m[0] * ds * v) > lim * dn
-                            or abs(dvt - k2 * dv_ - m[1] * ds * v) > lim * dn
-                            or abs(dvt - k3 * dv_ - m[2] * ds * v) > lim * dn):
-                        self.refined_steps += 1
-                        hs, hk, inv_m00, c_in, d_out = fine
-                        left = refine
-                        continue
-                i += (b0 - hk * dq) * inv_m00
-                q += dq
-                v += dv_
-                ds = hs * v * 1000.0
-                travel += ds
-                mom1 += ds * (b[10] + m[10] * d)
-                mom2 += ds * (b[11] + m[11] * d)
-                s += ds
-                shaft += hs * q
-                w_out = hs * q * inv_g
-                ang1 += w_out
-                ang2 += w_out
-                ang3 += w_out
-                left -= 1
-        state.current_a = i
-        state.q = (q,)
-        state.body_speed_m_s = v
-        state.position_mm = s
-        state.shaft_angle_rad = shaft
-        state.sprocket_angle_rad = (ang1, ang2, ang3)
-        return travel, mom1, mom2
