@@ -41,6 +41,8 @@ DIFFERENTIALS: dict[str, tuple[float, float, float] | None] = {
 }
 
 Array = NDArray[np.float64]
+#: A step length's constants (:meth:`Drivetrain._length_constants`).
+StepConstants = tuple[float, float, float, float, float, float, float, float]
 
 #: Below this |s| / scale the traction curve is evaluated by its series.
 _SERIES_BELOW = 1e-4
@@ -154,7 +156,7 @@ class Drivetrain:
         self._A[-1, -1] = p.mass_kg
         self._rs = p.sprocket_radius_m
         self._consts = self._constants()
-        self._by_length: dict[float, tuple[float, float, float, float, float]] = {}
+        self._by_length: dict[float, StepConstants] = {}
         #: Steps redone as finer steps (see :meth:`integrate`).
         self.refined_steps = 0
 
@@ -261,7 +263,7 @@ class Drivetrain:
         """:meth:`integrate`'s kernel, one for every differential: the locked drive takes
         its outputs' speeds as ``q / G`` and solves its 2 x 2 system where the
         differentials solve theirs (docs/physics-speed.md)."""
-        (rs, rs2, inv_scale, v_ref2, kt_nw, r_m, visc_in, worm, inv_wc, visc_out, mass, crr,
+        (rs, _, inv_scale, v_ref2, kt_nw, r_m, visc_in, worm, inv_wc, visc_out, mass, crr,
          inv_vroll, inv_g, pivot, scale) = self._consts
         coarse = self._length_constants(h)
         fine = self._length_constants(h / refine) if refine > 1 else coarse
@@ -282,7 +284,7 @@ class Drivetrain:
         b = m = ZERO_ROW
         travel = mom1 = mom2 = 0.0
         for _ in range(n):
-            hs, hk, inv_m00, c_in, d_out = coarse
+            hs, hk, inv_m00, c_in, d_out, h_rs2, h_worm, mh_rs = coarse
             left = 1
             trial = check
             while left:
@@ -318,31 +320,30 @@ class Drivetrain:
                 # row bv, mvv
                 b0 = hs * (voltage_v - r_m * i) - hk * w0
                 tau0 = hs * (kt_nw * i - visc_in * w0 - worm * th_w) + hk * b0 * inv_m00
-                c0 = c_in + hs * worm * inv_wc * (1.0 - th_w * th_w)
+                c0 = c_in + h_worm * (1.0 - th_w * th_w)
                 bv = hs * (k1 * f1 + k2 * f2 + k3 * f3 + mass * (b[9] + m[9] * d)
                            - rolling * th_v)
                 mvv = mass + hs * (k1 * k1 * sl1 + k2 * k2 * sl2 + k3 * k3 * sl3
                                    + rolling * inv_vroll * (1.0 - th_v * th_v))
                 if locked:
                     # the 2 x 2 system in (dq, dv)
-                    qq = c0 + (3.0 * d_out + hs * rs2 * (ts1 + ts2 + ts3)) * inv_g * inv_g
+                    qq = c0 + (3.0 * d_out + h_rs2 * (ts1 + ts2 + ts3)) * inv_g * inv_g
                     rq = tau0 - hs * (rs * (f1 + f2 + f3) + 3.0 * visc_out * q1) * inv_g
-                    qv = -hs * rs * (sl1 * k1 + sl2 * k2 + sl3 * k3) * inv_g
-                    vq = -hs * rs * (k1 * ts1 + k2 * ts2 + k3 * ts3) * inv_g
+                    qv = mh_rs * (sl1 * k1 + sl2 * k2 + sl3 * k3) * inv_g
+                    vq = mh_rs * (k1 * ts1 + k2 * ts2 + k3 * ts3) * inv_g
                     det = qq * mvv - qv * vq
                     dq = (rq * mvv - qv * bv) / det
                     dv_ = (qq * bv - vq * rq) / det
                 else:
                     # (diag(d) + c0 a a^T) dq + cv dv = rq;  vq . dq + mvv dv = bv
-                    d1 = d_out + hs * rs2 * ts1
-                    d2 = d_out + hs * rs2 * ts2
-                    d3 = d_out + hs * rs2 * ts3
-                    hrs = hs * rs
+                    d1 = d_out + h_rs2 * ts1
+                    d2 = d_out + h_rs2 * ts2
+                    d3 = d_out + h_rs2 * ts3
                     rq1 = a1 * tau0 - hs * (rs * f1 + visc_out * q1)
                     rq2 = a2 * tau0 - hs * (rs * f2 + visc_out * q2)
                     rq3 = a3 * tau0 - hs * (rs * f3 + visc_out * q3)
-                    cv1, cv2, cv3 = -hrs * sl1 * k1, -hrs * sl2 * k2, -hrs * sl3 * k3
-                    vq1, vq2, vq3 = -hrs * k1 * ts1, -hrs * k2 * ts2, -hrs * k3 * ts3
+                    cv1, cv2, cv3 = mh_rs * sl1 * k1, mh_rs * sl2 * k2, mh_rs * sl3 * k3
+                    vq1, vq2, vq3 = mh_rs * k1 * ts1, mh_rs * k2 * ts2, mh_rs * k3 * ts3
                     if d1 > pivot and d2 > pivot and d3 > pivot:
                         # Sherman-Morrison for the q block, then the Schur complement in v
                         u1, u2, u3 = a1 / d1, a2 / d2, a3 / d3
@@ -370,7 +371,7 @@ class Drivetrain:
                             or abs(e3 - k3 * dv_ - m[2] * ds * v) > lim * dn3):
                         # too far for the linearisation: the same span in finer steps
                         self.refined_steps += 1
-                        hs, hk, inv_m00, c_in, d_out = fine
+                        hs, hk, inv_m00, c_in, d_out, h_rs2, h_worm, mh_rs = fine
                         left = refine
                         continue
                 if locked:
@@ -428,19 +429,24 @@ class Drivetrain:
             p.traction_slip_scale,
         )
 
-    def _length_constants(self, h: float) -> tuple[float, float, float, float, float]:
-        """``(h, h k_t N_w, 1 / (L + h R), c_in, d_out)`` of a step of ``h`` seconds:
-        c_in is the input's ``(A - h J)`` entry without the worm friction's slope, the
-        current's elimination included; d_out an output's without its traction slope."""
+    def _length_constants(self, h: float) -> StepConstants:
+        """``(h, h k_t N_w, 1 / (L + h R), c_in, d_out, h rs^2, h c_w / w_c, -(h rs))`` of a
+        step of ``h`` seconds: c_in is the input's ``(A - h J)`` entry without the worm
+        friction's slope, the current's elimination included; d_out an output's without
+        its traction slope; the last three are products the kernel would otherwise form at
+        every step, in the same order (``h rs^2 = h * (rs * rs)``, ``h c_w / w_c = h * c_w *
+        (1 / w_c)``; ``-(h rs)`` is ``(-h) rs`` exactly)."""
         cached = self._by_length.get(h)
         if cached is None:
             p = self.params
             ktnw = p.motor_torque_constant_nm_per_a * p.worm_ratio
             m00 = p.motor_inductance_h + h * p.motor_resistance_ohm
+            c = self._consts
             cached = (h, h * ktnw, 1.0 / m00,
                       self._j_input + h * p.worm_ratio**2 * p.motor_viscous_nm_s
                       + h * h * ktnw * ktnw / m00,
-                      p.output_inertia_kg_m2 + h * p.output_viscous_nm_s)
+                      p.output_inertia_kg_m2 + h * p.output_viscous_nm_s,
+                      h * c[1], h * c[7] * c[8], -(h * c[0]))
             if len(self._by_length) > 16:
                 self._by_length.clear()
             self._by_length[h] = cached
