@@ -149,3 +149,52 @@ def test_hard_transient_steps_are_refined():
     assert plant.drivetrain.refined_steps == before  # steady driving: coarse steps only
     plant.step(0.02, DriveInput(brake=False, duty=-0.95))
     assert plant.drivetrain.refined_steps > before
+
+
+#: Drive state after :func:`_kicked_in_the_u_bend` (float.hex) and the refined steps, as
+#: main's two kernels (before the fold into one, 88d7da8) left them: every state field,
+#: bit for bit. A change of the integrator's arithmetic changes these; re-record them
+#: once then, as the golden log, and say so.
+KERNEL_BITS: dict[str, tuple[int, tuple[str, ...]]] = {
+    "three_output": (601, (
+        "0x1.c8838a616dc89p-5", "-0x1.25504c6b249d3p+3", "0x1.667562f28b4cep+3",
+        "0x1.e439dd667df30p+0", "0x1.f7d8eaf65ad7cp-4", "0x1.22a003f354467p+11",
+        "0x1.2bd949568aa86p+6", "0x1.60c96da9502b7p+0", "0x1.a3843fd6587cbp+3",
+        "0x1.0005a8ddca47ap+3",
+    )),
+    "cascade": (601, (
+        "0x1.6587074d093b8p-3", "0x1.980e1ce0dcc24p-2", "0x1.36871e630cc30p+1",
+        "0x1.e35692b85cfa8p+0", "0x1.34bfbaf826c62p-4", "0x1.2802bc858517ep+11",
+        "0x1.2c61494aba8f8p+6", "0x1.be07e29633af5p+1", "0x1.d1f709937e05fp+3",
+        "0x1.103c561089ebap+3",
+    )),
+    "locked": (413, (
+        "0x1.42cd766b9e345p-2", "0x1.9239a78be3f3cp+3", "0x1.9c5d3a5c32417p-5",
+        "0x1.f3825eb0e58bep+10", "0x1.245f2ec3a2061p+6", "0x1.d3cb7e05d00b2p+2",
+        "0x1.d3cb7e05d00b2p+2", "0x1.d3cb7e05d00b2p+2",
+    )),
+}
+
+
+def _kicked_in_the_u_bend(differential: str) -> Plant:
+    """300 periods from the U-bend at 30 deg, with a reverse kick (3 periods of -100 %)
+    and a forward one (2 of +100 %): refined steps, tracks fighting, outputs spinning."""
+    plant = Plant(PAPER_ROBOT, load_network("paper"), 30.0, differential,
+                  np.random.default_rng(0))
+    plant.state.position_mm = 1700.0
+    for k in range(300):
+        duty = -1.0 if 150 <= k < 153 else 1.0 if 250 <= k < 252 else 0.55
+        plant.step(0.02, DriveInput(brake=False, duty=duty))
+    return plant
+
+
+@pytest.mark.parametrize("differential", DIFFS)
+def test_kernel_keeps_its_bits(differential):
+    """The one kernel gives every differential the bits of its former own kernel."""
+    plant = _kicked_in_the_u_bend(differential)
+    st = plant.state
+    values = (st.current_a, *st.q, st.body_speed_m_s, st.position_mm, st.shaft_angle_rad,
+              *st.sprocket_angle_rad)
+    refined, expected = KERNEL_BITS[differential]
+    assert tuple(v.hex() for v in values) == expected
+    assert plant.drivetrain.refined_steps == refined
