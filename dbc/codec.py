@@ -232,9 +232,9 @@ class Codec:
         for key, value in signals.items():
             if key in wrap:
                 values[key] = int(value) % wrap[key]
-            elif key in spans and not limits[key][0] <= value <= limits[key][1]:
-                lo, span = spans[key]
-                values[key] = value - span * math.floor((value - lo) / span)
+            elif key in spans and math.isfinite(value) and \
+                    not limits[key][0] <= value <= limits[key][1]:
+                values[key] = _wrapped(value, *spans[key], limits[key][1])
             elif key in limits:
                 lo, hi = limits[key]
                 values[key] = min(max(value, lo), hi)
@@ -328,6 +328,13 @@ def _check_classic_data_frame(msg: can.Message) -> None:
 def load_codec(path: str = str(DBC_PATH)) -> Codec:
     """The codec for ``path`` (cached: the DBC is parsed once per process)."""
     return Codec(path)
+
+
+def _wrapped(value: float, lowest: float, span: float, highest: float) -> float:
+    """``value`` reduced into ``[lowest, lowest + span)``, within ``highest`` (a value a
+    rounding puts on ``lowest + span`` is ``lowest``)."""
+    wrapped = value - span * math.floor((value - lowest) / span)
+    return lowest if wrapped > highest else max(wrapped, lowest)
 
 
 class Unwrap:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import can
 import cantools
 import pytest
@@ -171,3 +173,12 @@ def test_distances_wrap_on_the_wire_and_unwrap_to_the_run(codec):
         assert unwrap(float(distance.signals["Distance"])) == pytest.approx(true - 500.0,
                                                                           abs=0.006)
     assert back.laps == 5 and unwrap.laps == 6
+
+
+@pytest.mark.parametrize("value", [1e300, -1e300, 167772.16 * 7, -167772.16, 2.0 ** 60,
+                                   math.inf, -math.inf])
+def test_a_wrapping_distance_of_any_size_encodes(codec, value):
+    data = codec.encode("SIM_TruthBody", {"Position": value, "Speed": 0.0, "Segment": 0})
+    position = codec.decode(can.Message(arbitration_id=0x700, data=data,
+                                        is_extended_id=False)).signals["Position"]
+    assert 0.0 <= float(position) <= 167772.15
