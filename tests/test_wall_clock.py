@@ -205,3 +205,7 @@ def test_phase_lock_follows_jitter_slowly_and_a_new_phase_at_once(codec):
         lock(10.0853 + 0.007 + k * PERIOD_S)
     assert phase() == pytest.approx(0.0123, abs=1e-4)
     assert driver.relocks == 1
+    for k, late in enumerate((0.004, -0.006, 0.005, -0.003, 0.007)):  # a stalling machine
+        lock(10.1453 + 0.007 + k * PERIOD_S + late)
+    assert driver.relocks == 1  # scattered errors: slewed, never re-locked
+    assert phase() == pytest.approx(0.0123, abs=6 * cfg.phase_slew_s)

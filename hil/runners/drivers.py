@@ -279,9 +279,10 @@ class WallClockConfig:
     #: most ``phase_slew_s`` (so the lock itself adds no jitter to speak of).
     phase_gain: float = 0.1
     phase_slew_s: float = 0.0001
-    #: A phase error above ``phase_relock_s`` in ``phase_relock_frames`` frames in a row
-    #: is a new phase (the sender started over or locked onto a burst), not jitter:
-    #: the grid moves to it at once.
+    #: A phase error above ``phase_relock_s`` in ``phase_relock_frames`` frames in a row,
+    #: the errors within ``phase_relock_s`` of each other, is a new phase (the sender
+    #: started over, or the lock caught a burst), not jitter: the grid moves to it at
+    #: once. Scattered errors (a stalling machine) only slew.
     phase_relock_s: float = 0.001
     phase_relock_frames: int = 3
 
@@ -301,7 +302,7 @@ class WallClockDriver:
         name = self.config.phase_frame
         self._phase_id = None if name is None else firmware.codec.info(name).frame_id
         self.locked = False
-        self._off_phase = 0  # frames in a row with a phase error above the relock limit
+        self._off_phase: list[float] = []  # the errors in a row above the relock limit
         self.relocks = 0
         self._robot_ids = frozenset(m.frame_id for m in firmware.codec.messages
                                     if "PLANT" in m.senders)
@@ -334,11 +335,18 @@ class WallClockDriver:
         if error > self.period_s / 2.0:
             error -= self.period_s
         cfg = self.config
-        self._off_phase = self._off_phase + 1 if abs(error) > cfg.phase_relock_s else 0
-        if not self.locked or self._off_phase >= cfg.phase_relock_frames:
+        off = self._off_phase
+        if abs(error) > cfg.phase_relock_s:
+            off.append(error)
+            del off[:-cfg.phase_relock_frames]
+        else:
+            off.clear()
+        new_phase = len(off) == cfg.phase_relock_frames and \
+            max(off) - min(off) <= cfg.phase_relock_s
+        if not self.locked or new_phase:
             self.relocks += self.locked
             self.locked = True
-            self._off_phase = 0
+            off.clear()
             dl.shift(error)
             return
         slew = cfg.phase_slew_s
