@@ -41,7 +41,7 @@ from hil.analysis.reports import (
     NoEstimates,
 )
 from hil.analysis.series import SeriesSetup, track_totals
-from hil.analysis.streaming import StartGate, Triple
+from hil.analysis.streaming import StartGate, Triple, nan_max
 from sim_plant.network import Network
 from sim_plant.params import TRACKS
 
@@ -114,13 +114,6 @@ class _Crossings:
             self.armed = True
 
 
-def _top(a: float, b: float) -> float:
-    """The larger of two, NaN if either is (numpy's max)."""
-    if a != a or b != b:
-        return math.nan
-    return a if a >= b else b
-
-
 class _SlipFigures:
     """Running slip figures over the estimates after start-up: per track the valid
     share, RMSE, largest error, the true and estimated crossings; over all tracks the
@@ -144,14 +137,14 @@ class _SlipFigures:
         t = row.time_s
         for j in range(3):
             true, est = row.true_slip[j], row.slip[j]
-            self.max_true[j] = _top(self.max_true[j], abs(true))
+            self.max_true[j] = nan_max(self.max_true[j], abs(true))
             self.true_cross[j].add(t, abs(true))
             if not row.valid[j]:
                 continue
             e = est - true
             self.valid[j] += 1
             self.squared[j] += e * e
-            self.max_err[j] = _top(self.max_err[j], abs(e))
+            self.max_err[j] = nan_max(self.max_err[j], abs(e))
             self.nees_sum += (e / max(row.slip_std[j], 1e-5)) ** 2
             self.nees_terms += 1
             self.est_cross[j].add(t, abs(est))
@@ -267,7 +260,7 @@ class EstimationCollector(DecodingListener):
         self.valid_all = [0, 0, 0]
         self.map_events: list[dict[str, Any]] = []
         self.slips = _SlipFigures()
-        self._after_startup = StartGate[EstimateRow](setup.startup(), self.slips.add)
+        self._after_startup = StartGate[EstimateRow](setup.startup())
         self.map = _MapFigures(setup.network, setup.contact_length_mm)
         self.odometer_frames = 0
         modulus = codec.wrap_modulus("PLANT_TrackEncoders", "CountA")
@@ -372,7 +365,8 @@ class EstimationCollector(DecodingListener):
             self.valid_all[j] += row.valid[j]
         if self.first_truth is not None:
             self.map.add(row)
-        self._after_startup.add(row.time_s, row.counts, row)
+        if self._after_startup.add(row.time_s, row.counts, row):
+            self.slips.add(row)
         if self.series is not None:
             self.series.add(row)
 
@@ -381,7 +375,8 @@ class EstimationCollector(DecodingListener):
         ended."""
         if not self._finished:
             self._finished = True
-            self._after_startup.finish()
+            for row in self._after_startup.held:
+                self.slips.add(row)
 
 
 def _round(value: float | None, digits: int = 5) -> float | None:

@@ -24,6 +24,7 @@ from hil.analysis.streaming import (
     CycleSample,
     SectionWatch,
     Span,
+    StartGate,
     Startup,
     WindowFigures,
 )
@@ -111,10 +112,9 @@ class ReportCollector(DecodingListener):
         self.first: CycleSample | None = None
         self.last: CycleSample | None = None
         self.start: CycleSample | None = None
-        self._startup = setup.startup() if setup is not None else None
+        self._gate = StartGate[CycleSample](setup.startup()) if setup is not None else None
         self._watch = SectionWatch(setup.network, setup.half_length_mm) \
             if setup is not None else None
-        self._held: list[CycleSample] = []  # before the end of start-up
         self.frames = 0
         self.bits = 0
         self.undecodable = 0
@@ -190,13 +190,10 @@ class ReportCollector(DecodingListener):
         if self.first is None:
             self.first = sample
         self.last = sample
-        if self._startup is not None and self._watch is not None:
-            started = self._startup.add(t, self._totals)
+        if self._gate is not None and self._watch is not None:
+            started = self._gate.add(t, self._totals, sample)
             if started and self.start is None:
                 self.start = sample
-                self._held.clear()
-            elif not started:
-                self._held.append(sample)
             self._watch.add(sample, started)
         ser = self.series
         if ser is not None:
@@ -216,13 +213,13 @@ class ReportCollector(DecodingListener):
     def sections(self) -> list[SectionSamples]:
         """Per section the robot reached, its samples (the steady ones from the end of
         start-up on, or from the first sample when start-up never ended)."""
-        live = self._watch
-        if live is None or self.setup is None:
+        live, gate = self._watch, self._gate
+        if live is None or gate is None or self.setup is None:
             return []
         steady_watch = live
         if self.start is None:  # every sample counts: the steady spans from the start
             steady_watch = SectionWatch(self.setup.network, self.setup.half_length_mm)
-            for sample in self._held:
+            for sample in gate.held:
                 steady_watch.add(sample, True)
         out = []
         for k, inside, _ in live.sections():

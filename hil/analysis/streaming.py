@@ -17,7 +17,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Generic, NamedTuple, TypeVar
 
@@ -67,27 +67,21 @@ S = TypeVar("S")
 
 
 class StartGate(Generic[S]):
-    """Samples to ``take`` from the end of start-up on; those before it are held back,
-    dropped once start-up ends, and given to ``take`` by :meth:`finish` when it never
-    does (the start-up rule then counts every sample)."""
+    """The start-up rule with the samples before its end held back: :meth:`add` says
+    whether a sample counts (start-up has ended at or before it); the held samples are
+    dropped once it ends and stay in :attr:`held` when it never does (the rule then
+    counts every sample)."""
 
-    def __init__(self, startup: Startup, take: Callable[[S], None]) -> None:
+    def __init__(self, startup: Startup) -> None:
         self.startup = startup
-        self.take = take
-        self._held: list[S] = []
+        self.held: list[S] = []
 
-    def add(self, time_s: float, counts: tuple[int, int, int], sample: S) -> None:
+    def add(self, time_s: float, counts: tuple[int, int, int], sample: S) -> bool:
         if self.startup.add(time_s, counts):
-            self._held.clear()
-            self.take(sample)
-        else:
-            self._held.append(sample)
-
-    def finish(self) -> None:
-        """At the end of the run: the held samples when start-up never ended."""
-        held, self._held = self._held, []
-        for sample in held:
-            self.take(sample)
+            self.held.clear()
+            return True
+        self.held.append(sample)
+        return False
 
 
 class CycleSample(NamedTuple):
@@ -116,7 +110,7 @@ class _Window(NamedTuple):
 EMPTY = _Window((-math.inf, -math.inf, -math.inf), (0.0, 0.0, 0.0), 0, 0.0)
 
 
-def _top(a: float, b: float) -> float:
+def nan_max(a: float, b: float) -> float:
     """The larger of two, NaN if either is (numpy's max)."""
     if a != a or b != b:
         return math.nan
@@ -126,7 +120,7 @@ def _top(a: float, b: float) -> float:
 def _add(w: _Window, s: CycleSample) -> _Window:
     sa, sb, sc = s.slip
     ws = w.slip
-    slip = (_top(ws[0], abs(sa)), _top(ws[1], abs(sb)), _top(ws[2], abs(sc)))
+    slip = (nan_max(ws[0], abs(sa)), nan_max(ws[1], abs(sb)), nan_max(ws[2], abs(sc)))
     comp, n = w.compression_sum, w.compression_n
     ca, cb, cc = s.compression_mm
     if ca == ca and cb == cb and cc == cc:
@@ -139,7 +133,8 @@ def _add(w: _Window, s: CycleSample) -> _Window:
 def _merge(a: _Window, b: _Window) -> _Window:
     ca, cb = a.compression_sum, b.compression_sum
     return _Window(
-        (_top(a.slip[0], b.slip[0]), _top(a.slip[1], b.slip[1]), _top(a.slip[2], b.slip[2])),
+        (nan_max(a.slip[0], b.slip[0]), nan_max(a.slip[1], b.slip[1]),
+         nan_max(a.slip[2], b.slip[2])),
         (ca[0] + cb[0], ca[1] + cb[1], ca[2] + cb[2]), a.compression_n + b.compression_n,
         max(a.current, b.current))
 
