@@ -4,7 +4,7 @@ By default an embedded ``distributed.LocalCluster`` of worker processes on this 
 (one thread each: a case is one single-threaded lockstep run, so processes are what run
 cases side by side); with ``scheduler`` an existing cluster (``dask scheduler`` and
 ``dask worker`` processes, started by hand). Rows arrive in the order cases finish and
-are written at once (:class:`~hil.sweep.store.ResultStore`).
+are kept at once (:class:`~hil.sweep.store.ResultStore`).
 """
 
 from __future__ import annotations
@@ -148,4 +148,5 @@ def _compute(client: Any, study: Study, pending: Sequence[Case], store: ResultSt
                 progress(n, len(pending), row)
     finally:
         client.cancel(list(futures))
+        store.flush()
     return failed
