@@ -11,7 +11,9 @@ STAMP := $(VENV)/.installed
 LOCK := requirements-lock.txt
 PIP_LOCK := $(if $(filter true,$(CI)),-c $(LOCK),)
 
-$(STAMP): pyproject.toml $(LOCK)
+# setup.py compiles sim_plant/kernel.py (Cython): editing the kernel re-installs, so that
+# the compiled module is never older than its source (a stale one is not used anyway).
+$(STAMP): pyproject.toml $(LOCK) setup.py sim_plant/kernel.py sim_plant/kernel.pxd
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]' $(PIP_LOCK)

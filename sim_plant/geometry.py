@@ -145,8 +145,9 @@ def _row(geo: TrackGeometry) -> PathRow:
 ZERO_ROW = PathRow(*([0.0] * len(PathRow._fields)))
 #: Largest angle of a bend between two of a :class:`GeometryPath`'s samples [rad].
 PATH_STEP_RAD = 0.005
-#: A path cell: (lower end, upper end, reference arc length, row there, slope per mm).
-Cell = tuple[float, float, float, PathRow, PathRow]
+#: A path cell: (lower end, upper end, reference arc length, row there, slope per mm),
+#: the rows as plain tuples in :class:`PathRow`'s order (the compiled kernel reads them).
+Cell = tuple[float, float, float, tuple[float, ...], tuple[float, ...]]
 
 
 class GeometryPath:
@@ -171,11 +172,12 @@ class GeometryPath:
             raise ValueError("need one row per knot, at least one")
         if any(b <= a for a, b in itertools.pairwise(knots)):
             raise ValueError("knots must increase")
-        cells: list[Cell] = [(-math.inf, knots[0], knots[0], rows[0], ZERO_ROW)]
+        zero = tuple(ZERO_ROW)
+        cells: list[Cell] = [(-math.inf, knots[0], knots[0], tuple(rows[0]), zero)]
         for a, b, ra, rb in zip(knots, knots[1:], rows, rows[1:], strict=False):
-            slope = PathRow(*[(y - x) / (b - a) for x, y in zip(ra, rb, strict=True)])
-            cells.append((a, b, a, ra, slope))
-        cells.append((knots[-1], math.inf, knots[-1], rows[-1], ZERO_ROW))
+            slope = tuple([(y - x) / (b - a) for x, y in zip(ra, rb, strict=True)])
+            cells.append((a, b, a, tuple(ra), slope))
+        cells.append((knots[-1], math.inf, knots[-1], tuple(rows[-1]), zero))
         self.knots = knots
         self._cells = cells
 

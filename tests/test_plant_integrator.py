@@ -188,9 +188,19 @@ def _kicked_in_the_u_bend(differential: str) -> Plant:
     return plant
 
 
+@pytest.fixture(params=["python", "compiled"])
+def kernel(request, monkeypatch):
+    """Each kernel in turn: the Python one and its compiled twin (which the project's
+    install builds: its absence is a failure, not a skip)."""
+    module = drivetrain_module.load_kernel(request.param)
+    monkeypatch.setattr(drivetrain_module, "KERNEL", module)
+    return module
+
+
 @pytest.mark.parametrize("differential", DIFFS)
-def test_kernel_keeps_its_bits(differential):
-    """The one kernel gives every differential the bits of its former own kernel."""
+def test_kernel_keeps_its_bits(differential, kernel):
+    """The one kernel, Python or compiled, gives every differential the bits of its
+    former own kernel."""
     plant = _kicked_in_the_u_bend(differential)
     st = plant.state
     values = (st.current_a, *st.q, st.body_speed_m_s, st.position_mm, st.shaft_angle_rad,
@@ -198,3 +208,52 @@ def test_kernel_keeps_its_bits(differential):
     refined, expected = KERNEL_BITS[differential]
     assert tuple(v.hex() for v in values) == expected
     assert plant.drivetrain.refined_steps == refined
+
+
+@pytest.mark.parametrize("differential", DIFFS)
+@pytest.mark.parametrize("orientation", [0.0, 100.0])
+def test_compiled_kernel_is_the_python_kernel_bit_for_bit(differential, orientation,
+                                                          monkeypatch):
+    """Every period of a paper traverse with kicks (refined steps, the dense fallback
+    forced for a stretch): the same state bits from both kernels."""
+    def trace(name: str) -> list[str]:
+        monkeypatch.setattr(drivetrain_module, "KERNEL", drivetrain_module.load_kernel(name))
+        plant = Plant(PAPER_ROBOT, load_network("paper"), orientation, differential,
+                      np.random.default_rng(0))
+        out = []
+        for k in range(3000):
+            if plant.finished:
+                break
+            if k in (900, 1000):  # a stretch with the LU fallback on every step
+                consts = plant.drivetrain._consts
+                pivot = 1e12 if k == 900 else drivetrain_module._PIVOT_FRACTION \
+                    * PAPER_ROBOT.output_inertia_kg_m2
+                plant.drivetrain._consts = (*consts[:14], pivot, consts[15])
+            duty = -1.0 if k % 400 == 399 else 0.55
+            plant.step(0.02, DriveInput(brake=False, duty=duty))
+            st = plant.state
+            out.append(" ".join(v.hex() for v in (
+                st.current_a, *st.q, st.body_speed_m_s, st.position_mm, st.shaft_angle_rad,
+                *st.sprocket_angle_rad)) + f" {plant.drivetrain.refined_steps}")
+        return out
+    python, compiled = trace("python"), trace("compiled")
+    assert len(python) > 2000
+    assert python == compiled
+
+
+def test_a_stale_or_missing_compiled_kernel_is_not_used(monkeypatch, caplog):
+    from inpipe.errors import ConfigError
+
+    assert drivetrain_module.load_kernel("compiled").__name__ == drivetrain_module.COMPILED_KERNEL
+    assert drivetrain_module.load_kernel("python") is drivetrain_module.python_kernel
+    monkeypatch.setattr(drivetrain_module, "kernel_sources_sha256", lambda: "0" * 64)
+    assert drivetrain_module.load_kernel("auto") is drivetrain_module.python_kernel
+    assert "built from other sources" in caplog.text
+    with pytest.raises(ConfigError, match="rebuild it"):
+        drivetrain_module.load_kernel("compiled")
+    monkeypatch.setattr(drivetrain_module, "COMPILED_KERNEL", "sim_plant._no_such_kernel")
+    assert drivetrain_module.load_kernel("auto") is drivetrain_module.python_kernel
+    with pytest.raises(ConfigError, match="not built"):
+        drivetrain_module.load_kernel("compiled")
+    with pytest.raises(ConfigError, match="choose from auto, python, compiled"):
+        drivetrain_module.load_kernel("fast")
