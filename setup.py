@@ -54,6 +54,9 @@ def extensions() -> list[Extension]:
     source = BUILD / "_kernel_c.py"
     return list(cythonize(
         [Extension("sim_plant._kernel_c", [str(source.relative_to(HERE))], optional=True)],
+        # the package's folder under build/cython on the include path, for Cython to find
+        # the module's .pxd by its full name (sim_plant/_kernel_c.pxd)
+        include_path=[str(BUILD.parent)],
         compiler_directives={"language_level": 3, "annotation_typing": False}, quiet=True))
 
 

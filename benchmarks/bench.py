@@ -176,6 +176,8 @@ def measure_help_import() -> dict[str, Any]:
 ROWS = (
     ("physics", "physics_us_per_period", "us per 20 ms period"),
     ("physics", "physics_rtf", "x real time"),
+    ("physics", "physics_kernel", "the integration kernel it ran"),
+    ("physics", "physics_python_us_per_period", "us per period, the Python kernel"),
     ("firmware", "firmware_step_us", "us per control step"),
     ("firmware", "estimator_step_us", "us per estimator step"),
     ("CAN path", "encode_us", "us per frame (cantools encode)"),

@@ -6,8 +6,9 @@ builds it (the paper network, the default robot with the network's overrides, se
 three-output differential, orientation 0) and driven over the whole traverse at the duty
 the firmware commands in the paper run's straights, with a sensor reading and a truth
 sample every period, as the plant node takes them. Each repeat times one traverse; the
-figure is the median over the repeats of the wall time per period. docs/physics-speed.md
-has the figures.
+figure is the median over the repeats of the wall time per period, with the kernel the
+plant runs (the compiled one where it is built), and, alternating with it, with the
+Python kernel (``physics_python_us_per_period``). docs/physics-speed.md has the figures.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ import time
 import numpy as np
 
 from sim_plant import PAPER_ROBOT, DriveInput, Plant, load_network
+from sim_plant import drivetrain as drivetrain_module
+from sim_plant import kernel as python_kernel
 
 #: The control period (the DBC's cycle time of the motor command).
 PERIOD_S = 0.02
@@ -52,30 +55,40 @@ def traverse(plant: Plant, duty: float, max_periods: int = MAX_PERIODS) -> tuple
     return periods, time.perf_counter() - t0
 
 
-def run(quick: bool = False) -> dict[str, float]:
+def run(quick: bool = False) -> dict[str, float | str]:
     """The figures: ``physics_us_per_period`` (median over repeats), ``physics_rtf``
-    (simulated over wall time at that figure), the spread, and the plant's set-up time.
-    ``quick``: two repeats of the first 500 periods instead of five whole traverses."""
+    (simulated over wall time at that figure), the spread, the plant's set-up time, the
+    kernel's name and the Python kernel's figure. ``quick``: two repeats of the first 500
+    periods instead of five whole traverses."""
     repeats = 2 if quick else 5
     max_periods = 500 if quick else MAX_PERIODS
-    per_period_us: list[float] = []
+    kernel = drivetrain_module.KERNEL
+    per_period_us: dict[str, list[float]] = {"run": [], "python": []}
     build_ms: list[float] = []
     periods = 0
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        plant = build_plant()
-        build_ms.append((time.perf_counter() - t0) * 1000.0)
-        periods, wall = traverse(plant, TYPICAL_DUTY, max_periods)
-        per_period_us.append(wall / periods * 1e6)
-    median = statistics.median(per_period_us)
+    try:
+        for _ in range(repeats):
+            for name, module in (("run", kernel), ("python", python_kernel)):
+                drivetrain_module.KERNEL = module
+                t0 = time.perf_counter()
+                plant = build_plant()
+                if name == "run":
+                    build_ms.append((time.perf_counter() - t0) * 1000.0)
+                periods, wall = traverse(plant, TYPICAL_DUTY, max_periods)
+                per_period_us[name].append(wall / periods * 1e6)
+    finally:
+        drivetrain_module.KERNEL = kernel
+    median = statistics.median(per_period_us["run"])
     return {
         "physics_us_per_period": median,
         "physics_rtf": PERIOD_S * 1e6 / median,
-        "physics_us_per_period_min": min(per_period_us),
-        "physics_us_per_period_max": max(per_period_us),
+        "physics_us_per_period_min": min(per_period_us["run"]),
+        "physics_us_per_period_max": max(per_period_us["run"]),
         "physics_periods": float(periods),
         "physics_repeats": float(repeats),
         "plant_build_ms": statistics.median(build_ms),
+        "physics_kernel": kernel.__name__,
+        "physics_python_us_per_period": statistics.median(per_period_us["python"]),
     }
 
 
@@ -90,7 +103,9 @@ def main() -> None:
           f"period (min {figures['physics_us_per_period_min']:.1f}, max "
           f"{figures['physics_us_per_period_max']:.1f}; "
           f"{figures['physics_repeats']:.0f} repeats of {figures['physics_periods']:.0f} "
-          f"periods), real-time factor {figures['physics_rtf']:.1f}; plant set-up "
+          f"periods), real-time factor {figures['physics_rtf']:.1f}, kernel "
+          f"{figures['physics_kernel']}; the Python kernel "
+          f"{figures['physics_python_us_per_period']:.1f} us; plant set-up "
           f"{figures['plant_build_ms']:.1f} ms")
 
 

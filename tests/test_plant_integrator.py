@@ -11,6 +11,7 @@ import pytest
 
 from sim_plant import PAPER_ROBOT, DriveInput, Plant, load_network
 from sim_plant import drivetrain as drivetrain_module
+from sim_plant import kernel as python_kernel
 from sim_plant.drivetrain import DriveState, Drivetrain
 from sim_plant.geometry import GeometryModel, GeometryPath, _row
 from sim_plant.network import NETWORKS_DIR
@@ -244,15 +245,18 @@ def test_compiled_kernel_is_the_python_kernel_bit_for_bit(differential, orientat
 def test_a_stale_or_missing_compiled_kernel_is_not_used(monkeypatch, caplog):
     from inpipe.errors import ConfigError
 
-    assert drivetrain_module.load_kernel("compiled").__name__ == drivetrain_module.COMPILED_KERNEL
-    assert drivetrain_module.load_kernel("python") is drivetrain_module.python_kernel
+    compiled = drivetrain_module.load_kernel("compiled")
+    assert compiled.__name__ == drivetrain_module.COMPILED_KERNEL
+    # built with kernel.pxd's C types: the track force is a C function, not in the module
+    assert hasattr(python_kernel, "track") and not hasattr(compiled, "track")
+    assert drivetrain_module.load_kernel("python") is python_kernel
     monkeypatch.setattr(drivetrain_module, "kernel_sources_sha256", lambda: "0" * 64)
-    assert drivetrain_module.load_kernel("auto") is drivetrain_module.python_kernel
+    assert drivetrain_module.load_kernel("auto") is python_kernel
     assert "built from other sources" in caplog.text
     with pytest.raises(ConfigError, match="rebuild it"):
         drivetrain_module.load_kernel("compiled")
     monkeypatch.setattr(drivetrain_module, "COMPILED_KERNEL", "sim_plant._no_such_kernel")
-    assert drivetrain_module.load_kernel("auto") is drivetrain_module.python_kernel
+    assert drivetrain_module.load_kernel("auto") is python_kernel
     with pytest.raises(ConfigError, match="not built"):
         drivetrain_module.load_kernel("compiled")
     with pytest.raises(ConfigError, match="choose from auto, python, compiled"):
