@@ -139,16 +139,21 @@ def measure_floor(log: Path, repeats: int) -> dict[str, float]:
     return {k: round(v, 3) if isinstance(v, float) else v for k, v in out.items()}
 
 
+#: The child's peak RSS is its own memory's high-water mark (VmHWM in /proc/self/status,
+#: reset by exec). ``getrusage``'s ru_maxrss is not: Linux carries it across exec, so a
+#: child started from this process reported this process's peak (docs/report-memory.md).
 _CHILD = """
-import resource, sys, time
+import sys, time
 from pathlib import Path
 from hil.runners.lockstep import run_lockstep
 from hil.scenario import Scenario
 t0 = time.perf_counter()
 r = run_lockstep(Scenario(network=sys.argv[1]), log_path=Path(sys.argv[2]))
 wall = time.perf_counter() - t0
+hwm = next(line for line in Path("/proc/self/status").read_text().splitlines()
+           if line.startswith("VmHWM:"))
 print(wall, r.report.travel_mm, r.report.sim_time_s, r.report.outcome,
-      resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+      int(hwm.split()[1]) / 1024.0)
 """
 
 
