@@ -141,6 +141,12 @@ class EstimatorConfig:
     #: this correlation time): it decides the direction the encoders cannot (a
     #: constant curvature offset looks like a fixed pattern of slips), see above.
     slip_correlation_s: float = 2.0
+    #: Where the speed is referenced (the odometer wheel, or a bend's plateau where the
+    #: map's curvature and the gyro pin it) a slip beyond this is pulled as one of this
+    #: size: the measurements tell a large slip there. The full pull of the locked
+    #: drive's 42 % slip (0.42 points per period, more than the slip's walk) biased the
+    #: common mode and the speed (docs/slip-pull-limit.md).
+    slip_pull_limit: float = 0.1
     gyro_bias_walk_rad_s: float = 2.0e-6
     #: Model error added to the quantisation noise of every speed measurement.
     speed_model_noise_mm_s: float = 0.07
@@ -238,6 +244,10 @@ class Measurements:
     #: here (a joint's ramp, or the distance too uncertain to say): the curvature walks
     #: faster (``EstimatorConfig.ramp_curvature_walk_factor``).
     joint_ramp: bool = False
+    #: The speed is referenced: the odometer wheel is fitted and healthy, or the map's
+    #: curvature pins the speed through the gyro (a bend's plateau); a large slip's
+    #: pull to zero is bounded (``EstimatorConfig.slip_pull_limit``).
+    speed_referenced: bool = False
 
 
 @dataclass(frozen=True)
@@ -348,9 +358,13 @@ class SlipEstimator:
 
     # -- model -----------------------------------------------------------------------
     def _predict(self, dt: float, standstill: bool = False,
-                 straight_unreferenced: bool = False, joint_ramp: bool = False) -> None:
+                 straight_unreferenced: bool = False, joint_ramp: bool = False,
+                 speed_referenced: bool = False) -> None:
         ekf = self.ekf
         f, q = self._process(dt, standstill, straight_unreferenced and not standstill)
+        x = np.dot(f, ekf.x)
+        if speed_referenced and not standstill:
+            f = self._bounded_pull(f, x)
         if not standstill:  # the curvature walks with the distance travelled
             cfg = self.config
             walk = cfg.curvature_walk_per_mm2 * abs(float(ekf.x[_V, 0])) * dt
@@ -359,8 +373,25 @@ class SlipEstimator:
             q[_C1, _C1] = q[_C2, _C2] = walk * walk + self._curv_floor2
         # filterpy's ``predict`` (x = F x, P = F P F^T + Q) without the control input and
         # the copies of the prior it keeps (nothing here reads them)
-        ekf.x = np.dot(f, ekf.x)
+        ekf.x = x
         ekf.P = np.dot(np.dot(f, ekf.P), f.T) + q
+
+    def _bounded_pull(self, f: Array, x: Array) -> Array:
+        """Bound the slips' pull to zero (``slip_pull_limit``) in the predicted ``x``
+        (9 x 1, changed in place): a slip ``s`` beyond the limit ``a`` is predicted as
+        ``s - (1 - decay) a sign(s)``, whose Jacobian is 1; returns F with those
+        tracks' decay replaced by 1 (a copy; ``f`` itself when no slip is beyond)."""
+        limit = self.config.slip_pull_limit
+        xl = self.ekf.x[_S:_S + 3, 0].tolist()
+        if max(xl) <= limit and min(xl) >= -limit:
+            return f
+        f = f.copy()
+        for j, s in enumerate(xl):
+            if abs(s) > limit:
+                i = _S + j
+                x[i, 0] = s - (1.0 - f[i, i]) * math.copysign(limit, s)
+                f[i, i] = 1.0
+        return f
 
     def _process(self, dt: float, standstill: bool,
                  straight_unreferenced: bool = False) -> tuple[Array, Array]:
@@ -583,7 +614,8 @@ class SlipEstimator:
         (``FirmwareConfig.calibration_hold_s``) gives every run such a standstill
         before it moves; any later standstill is used the same way."""
         self._dt = dt
-        self._predict(dt, m.standstill, m.straight_unreferenced, m.joint_ramp)
+        self._predict(dt, m.standstill, m.straight_unreferenced, m.joint_ramp,
+                      m.speed_referenced)
         n = self._model(m)
         if n == 0:
             return []
@@ -905,7 +937,10 @@ class EstimatorFrontEnd:
             # leaving a bend (its exit ramp: no curvature prior) counts as straight pipe
             unreferenced = not self._odometer.seen and not self.matcher.mismatch and (
                 self.matcher.in_straight(d) or (ramp and self.matcher.leaving_bend(d)))
+        referenced = (self._odometer.seen and self.health.healthy("odometer", self._timeout)
+                      ) or (prior is not None and prior[0] > 0.0)
         return Measurements(
+            speed_referenced=referenced,
             joint_ramp=ramp,
             straight_unreferenced=unreferenced,
             track_speed_mm_s=tracks,

@@ -34,11 +34,15 @@ DT = 0.02
 
 def simulate(steps: int, *, slip=lambda k: (0.0, 0.0, 0.0), kappa_per_mm=0.0,
              bend_deg=0.0, bend_from=150, odometer=True, seed=3,
-             speed=50.0, ramp_walk=False) -> list[Estimate]:
+             speed=50.0, ramp_walk=False, locked=False, map_prior=False,
+             referenced=False) -> list[Estimate]:
     """Robot at ``speed`` (after a ramp), launched in straight pipe; from step
     ``bend_from`` the curvature ramps up over a 122 mm contact length, the bend's centre at
     ``bend_deg`` from track A. ``ramp_walk``: the ramp is flagged a joint's ramp
-    (``Measurements.joint_ramp``, as the map matcher's front end does)."""
+    (``Measurements.joint_ramp``, as the map matcher's front end does). ``locked``: every
+    track runs at the fastest wall speed, the others slip (``s_i = 1 - k_i / k_max``,
+    ``slip`` ignored). ``map_prior``: the map's curvature (1 % one-sigma) in the bend's
+    plateau, flagged ``Measurements.speed_referenced`` with ``referenced``."""
     rng = np.random.default_rng(seed)
     est = SlipEstimator(CONFIG)
     phi = math.radians(-bend_deg)  # centre direction in the body frame
@@ -53,9 +57,11 @@ def simulate(steps: int, *, slip=lambda k: (0.0, 0.0, 0.0), kappa_per_mm=0.0,
         kappa = 0.0 if entered is None else \
             kappa_per_mm * min(1.0, (travelled - entered) / 122.0)
         c = (kappa * math.cos(phi), kappa * math.sin(phi))
-        s = slip(k)
         ratios = [1.0 - R_PIPE * (c[0] * math.cos(math.radians(a))
                                   + c[1] * math.sin(math.radians(a))) for a in (0, 120, 240)]
+        s = tuple(1.0 - r / max(ratios) for r in ratios) if locked else slip(k)
+        prior = (kappa_per_mm, 0.01 * kappa_per_mm) \
+            if map_prior and entered is not None and kappa == kappa_per_mm else None
         tracks = [ratios[j] * v / (1.0 - s[j]) + float(rng.normal(0.0, 0.3)) for j in range(3)]
         odo_ratio = 1.0 - R_PIPE * (c[0] * 0.5 + c[1] * math.sqrt(3) / 2)
         m = Measurements(
@@ -66,6 +72,8 @@ def simulate(steps: int, *, slip=lambda k: (0.0, 0.0, 0.0), kappa_per_mm=0.0,
             odometer_speed_mm_s=odo_ratio * v + float(rng.normal(0.0, 0.3)) if odometer
             else None,
             joint_ramp=ramp_walk and 0.0 < kappa < kappa_per_mm,
+            map_curvature=prior,
+            speed_referenced=referenced and prior is not None,
         )
         est.step(DT, m)
         out.append(est.estimate(k * DT))
@@ -187,3 +195,24 @@ def test_ramp_walk_keeps_the_speed_through_a_joint_without_the_wheel(seed):
         assert (lag < 3.0e-5) if ramp_walk else (lag > 4.5e-5)  # 1/mm, mean over the ramp
     assert abs(grown[False]) > 2.0
     assert abs(grown[True]) < 1.0
+
+
+def _plateau_slip_error(referenced: bool, seed: int) -> np.ndarray:
+    """Mean slip error per track over the last 6 s of a 10 s plateau of the paper's
+    elbow, locked drive, no odometer wheel, the map's curvature pinning the speed."""
+    out = simulate(900, kappa_per_mm=1.0 / 418.79, odometer=False, seed=seed,
+                   locked=True, map_prior=True, referenced=referenced)
+    ratios = [1.0 - R_PIPE / 418.79 * math.cos(math.radians(a)) for a in (0, 120, 240)]
+    true = np.array([1.0 - r / max(ratios) for r in ratios])
+    mean = np.array([e.slip for e in out[600:]]).mean(axis=0)
+    return np.asarray(mean - true)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_bounded_pull_keeps_a_large_slip_unbiased_where_the_speed_is_pinned(seed):
+    # the inner track slips 42 % in the plateau; its full pull to zero (0.42 points per
+    # period, more than its walk) shows as a common error on all three tracks, the speed too
+    # high, growing as the gyro bias takes it up (docs/slip-pull-limit.md)
+    full, bounded = _plateau_slip_error(False, seed), _plateau_slip_error(True, seed)
+    assert np.all(full < -0.015) and full.mean() < -0.02  # -2.1 to -3.2 points
+    assert np.abs(bounded).max() < 0.015 and abs(bounded.mean()) < 0.5 * abs(full.mean())
