@@ -6,12 +6,13 @@
 
 ``slip`` (the default): every slip scenario (the paper at mu 0, 30, 60; the oil patch
 and the weak preload, with and without the odometer wheel; the cascade and locked
-drives). ``faults``: the paper traverse under the fault plans ``drop5-flip1`` and
-``jitter`` (``--plans`` for others), with and without the map (``--no-map``: without
-only). ``map``: map-matched localisation in every paper scenario with and without the
-odometer wheel, and (at the first seed) in the networks of other geometry. One row per
-scenario and seed, with the figures of the run report's ``estimation`` section, on the
-virtual bus. Runs two at a time (the machines have 2 cores).
+drives, the locked one also without the wheel). ``faults``: the paper traverse under
+the fault plans ``drop5-flip1`` and ``jitter`` (``--plans`` for others), with and
+without the map (``--no-map``: without only). ``map``: map-matched localisation in
+every paper scenario with and without the odometer wheel, and (at the first seed) in
+the networks of other geometry. One row per scenario and seed, with the figures of the
+run report's ``estimation`` section, on the virtual bus. Runs two at a time (the
+machines have 2 cores).
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ CASES = (
     Case("weak preload, `--no-odometer`", "paper-weak-preload", odometer=False),
     Case("paper, `--differential cascade`", differential="cascade"),
     Case("paper, `--differential locked`", differential="locked"),
+    Case("locked, `--no-odometer`", differential="locked", odometer=False),
     Case("paper, `--no-odometer`", odometer=False),
 )
 #: The paper scenarios of the map table (each also without the odometer wheel), then
