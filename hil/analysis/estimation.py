@@ -11,7 +11,9 @@ Metric definitions (README "Slip estimation"): slips are fractions; samples befo
 end of start-up (the same rule as the report's section means) are left out; RMSE and NEES
 use the cycles where the firmware flagged the track's estimate valid; a crossing is
 ``|s|`` rising through 0.05 (re-armed below 0.04); an estimate crossing more than
-``MATCH_WINDOW_S`` away from every true crossing of that track is a false alarm.
+``MATCH_WINDOW_S`` away from every true crossing of that track, made while that track's
+true ``|s|`` is below 0.05, is a false alarm (one made while the track truly slips is a
+late detection: the latency says how late).
 """
 
 from __future__ import annotations
@@ -106,12 +108,15 @@ class _Crossings:
         self.times: list[float] = []
         self.armed = True
 
-    def add(self, t: float, magnitude: float) -> None:
+    def add(self, t: float, magnitude: float) -> bool:
+        """Take one sample; True if it is a crossing."""
         if self.armed and magnitude >= SLIP_THRESHOLD:
             self.times.append(t)
             self.armed = False
-        elif not self.armed and magnitude < REARM_THRESHOLD:
+            return True
+        if not self.armed and magnitude < REARM_THRESHOLD:
             self.armed = True
+        return False
 
 
 class _SlipFigures:
@@ -130,6 +135,9 @@ class _SlipFigures:
         self.common = 0
         self.true_cross = [_Crossings() for _ in TRACKS]
         self.est_cross = [_Crossings() for _ in TRACKS]
+        #: per track, the times of the estimate's crossings made while the true |s| was
+        #: below the threshold (the only ones that can be false alarms)
+        self.est_cross_true_low: list[list[float]] = [[] for _ in TRACKS]
 
     def add(self, row: EstimateRow) -> None:
         self.rows += 1
@@ -147,7 +155,8 @@ class _SlipFigures:
             self.max_err[j] = nan_max(self.max_err[j], abs(e))
             self.nees_sum += (e / max(row.slip_std[j], 1e-5)) ** 2
             self.nees_terms += 1
-            self.est_cross[j].add(t, abs(est))
+            if self.est_cross[j].add(t, abs(est)) and abs(true) < SLIP_THRESHOLD:
+                self.est_cross_true_low[j].append(t)
 
     def latency(self, j: int) -> float | None:
         true_cross, est_cross = self.true_cross[j].times, self.est_cross[j].times
@@ -158,7 +167,7 @@ class _SlipFigures:
 
     @property
     def false_alarms(self) -> int:
-        return sum(1 for j in range(3) for c in self.est_cross[j].times
+        return sum(1 for j in range(3) for c in self.est_cross_true_low[j]
                    if not any(abs(c - tc) <= MATCH_WINDOW_S
                               for tc in self.true_cross[j].times))
 
