@@ -23,9 +23,11 @@ $(STAMP): pyproject.toml $(LOCK) setup.py sim_plant/kernel.py sim_plant/kernel.p
 run: $(STAMP)
 	$(VENV)/bin/inpipe run
 
-## test: install, then the whole test suite (CI: every behaviour is tested here)
+## test: install, then the whole test suite (CI: every behaviour is tested here), on
+## TEST_WORKERS cores with pytest-xdist (tests/conftest.py groups and orders the tests)
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder
 
 ## test-fast: the edit loop: the suite without the slow traverses and the fuzz
 ## properties, stopping at the first failure

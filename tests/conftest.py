@@ -179,8 +179,9 @@ _BACKGROUND = background.Background()
 
 
 def pytest_collection_finish(session: pytest.Session) -> None:
-    """Hand the runs the selected tests need to the background process."""
-    if session.config.option.collectonly:
+    """Hand the runs the selected tests need to the background process (not in a
+    pytest-xdist worker: there the other worker has the second core)."""
+    if session.config.option.collectonly or _in_xdist_worker(session.config):
         return
     wanted = {name for item in session.items for name in getattr(item, "fixturenames", ())}
     for fixture, jobs in BACKGROUND_JOBS.items():
@@ -191,6 +192,70 @@ def pytest_collection_finish(session: pytest.Session) -> None:
 
 def pytest_sessionfinish(session: pytest.Session) -> None:
     _BACKGROUND.close()
+
+
+# -- on both cores: pytest-xdist with --dist loadgroup (make test) -----------------------
+#: The session runs, besides the background ones, that tests of several modules share.
+SHARED_RUNS = frozenset({"short_run", "cli_short_run", "cli_fault_run", *BACKGROUND_JOBS})
+
+
+def _in_xdist_worker(config: pytest.Config) -> bool:
+    return hasattr(config, "workerinput")
+
+
+def _runs_of(item: pytest.Item) -> set[str]:
+    """The runs ``item`` needs that a process computes once: the session runs of
+    SHARED_RUNS and the module-scoped fixtures of the test modules."""
+    if not isinstance(item, pytest.Function):
+        return set()
+    runs = set()
+    for name, defs in item._fixtureinfo.name2fixturedefs.items():
+        fixture = defs[-1]  # the definition that applies to this test
+        if fixture.baseid.startswith("tests") and (
+                fixture.scope == "module" or (fixture.scope == "session" and name in SHARED_RUNS)):
+            runs.add(f"{fixture.baseid}::{name}")
+    return runs
+
+
+def _groups_by_shared_run(items: list[pytest.Item]) -> dict[str, str]:
+    """Node id -> group: tests linked by a shared run (directly or through other tests)
+    get one group, so that one worker computes each run once."""
+    parent: dict[str, str] = {}
+
+    def root(run: str) -> str:
+        while parent.setdefault(run, run) != run:
+            run = parent[run]
+        return run
+
+    needs = {item.nodeid: sorted(_runs_of(item)) for item in items}
+    for runs in needs.values():
+        for run in runs[1:]:
+            parent[root(run)] = root(runs[0])
+    return {node: "runs:" + root(runs[0]) for node, runs in needs.items() if runs}
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """In a pytest-xdist worker (``make test``: ``-n 2 --dist loadgroup
+    --no-loadscope-reorder``): the real-time tests in one group (one worker runs them one
+    after another, never two at once) and first, so that their wall time passes while the
+    other worker computes; then the tests that share a run, each set in one group; then
+    the other slow tests; then the rest in their order."""
+    if not _in_xdist_worker(config):
+        return
+    groups = _groups_by_shared_run(items)
+    for item in items:
+        if item.get_closest_marker("realtime") is not None:
+            item.add_marker(pytest.mark.xdist_group("realtime"))
+        elif item.nodeid in groups:
+            item.add_marker(pytest.mark.xdist_group(groups[item.nodeid]))
+
+    def rank(item: pytest.Item) -> int:
+        if item.get_closest_marker("realtime") is not None:
+            return 0
+        slow = item.nodeid in groups or item.get_closest_marker("slow") is not None
+        return 1 if slow else 2
+
+    items.sort(key=rank)  # stable: each group keeps its tests' order
 
 
 @pytest.fixture

@@ -22,12 +22,6 @@ from tests.helpers import estimation_figures
 
 
 @pytest.fixture(scope="module")
-def short_run(tmp_path_factory) -> tuple[RunResult, object]:
-    log = tmp_path_factory.mktemp("est") / "short.log"
-    return run_lockstep(Scenario(network=DATA / "short.toml"), log_path=log), log
-
-
-@pytest.fixture(scope="module")
 def oil_run() -> RunResult:
     return run_lockstep(Scenario(network=DATA / "oil-short.toml"))
 

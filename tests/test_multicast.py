@@ -174,6 +174,7 @@ def test_lockstep_on_udp_multicast_equals_the_single_process_run(
     assert "Traceback" not in "".join(run["stderr"].values())
 
 
+@pytest.mark.realtime
 @pytest.mark.skipif(not _realtime_allowed(), reason="SCHED_FIFO not permitted here")
 def test_wall_clock_on_udp_multicast_completes_and_reports_the_timing(
         multicast: None, tmp_path: Path, record_property: Any) -> None:

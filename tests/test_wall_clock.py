@@ -135,6 +135,7 @@ def _wall_run(scenario: dict[str, Any], log: Path | None = None) -> dict[str, An
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 @needs_realtime
 def test_wall_run_completes_without_sync(tmp_path, quiet_background):
     """On the short network (about 13 s of real time: long enough steady windows that
@@ -166,6 +167,7 @@ def test_wall_run_completes_without_sync(tmp_path, quiet_background):
 
 
 @pytest.mark.slow
+@pytest.mark.realtime
 @needs_realtime
 def test_robot_frames_only(quiet_background):
     report = _wall_run({"network": str(TINY), "clock": "wall", "robot_frames_only": True})
