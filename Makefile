@@ -24,10 +24,12 @@ run: $(STAMP)
 	$(VENV)/bin/inpipe run
 
 ## test: install, then the whole test suite (CI: every behaviour is tested here), on
-## TEST_WORKERS cores with pytest-xdist (tests/conftest.py groups and orders the tests)
+## TEST_WORKERS pytest-xdist workers (tests/conftest.py groups and orders the tests); with
+## bytecode caching on (__pycache__/, git-ignored) also where PYTHONDONTWRITEBYTECODE is
+## set: the suite starts some 30 interpreters, each of which would compile the project again
 TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder
+	PYTHONDONTWRITEBYTECODE= $(PY) -m pytest -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder
 
 ## test-fast: the edit loop: the suite without the slow traverses and the fuzz
 ## properties, stopping at the first failure

@@ -235,25 +235,32 @@ def _groups_by_shared_run(items: list[pytest.Item]) -> dict[str, str]:
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """In a pytest-xdist worker (``make test``: ``-n 2 --dist loadgroup
+    """In a pytest-xdist worker (``make test``: ``--dist loadgroup
     --no-loadscope-reorder``): the real-time tests in one group (one worker runs them one
     after another, never two at once) and first, so that their wall time passes while the
-    other worker computes; then the tests that share a run, each set in one group; then
-    the other slow tests; then the rest in their order."""
+    other workers compute; each set of tests that share a run in one group. Then the
+    longest work first, so that no long test is left for the end: the groups and tests
+    with a slow test (the largest groups first), the other groups, the rest in their
+    order."""
     if not _in_xdist_worker(config):
         return
     groups = _groups_by_shared_run(items)
+    sizes: dict[str, int] = {}
+    slow: set[str] = set()
     for item in items:
-        if item.get_closest_marker("realtime") is not None:
-            item.add_marker(pytest.mark.xdist_group("realtime"))
-        elif item.nodeid in groups:
-            item.add_marker(pytest.mark.xdist_group(groups[item.nodeid]))
+        group = "realtime" if item.get_closest_marker("realtime") else groups.get(item.nodeid)
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))
+            sizes[group] = sizes.get(group, 0) + 1
+        if item.get_closest_marker("slow") is not None:
+            slow.add(group or item.nodeid)
 
-    def rank(item: pytest.Item) -> int:
-        if item.get_closest_marker("realtime") is not None:
-            return 0
-        slow = item.nodeid in groups or item.get_closest_marker("slow") is not None
-        return 1 if slow else 2
+    def rank(item: pytest.Item) -> tuple[int, int]:
+        group = "realtime" if item.get_closest_marker("realtime") else groups.get(item.nodeid)
+        if group == "realtime":
+            return 0, 0
+        unit = group or item.nodeid
+        return (1 if unit in slow else 2 if group else 3), -sizes.get(unit, 1)
 
     items.sort(key=rank)  # stable: each group keeps its tests' order
 
