@@ -4,8 +4,6 @@ a short oily pipe, and offline replay of the log giving the same estimates."""
 from __future__ import annotations
 
 import dataclasses
-import subprocess
-import sys
 
 import pytest
 
@@ -17,8 +15,8 @@ from hil.runners.lockstep import run_lockstep
 from hil.scenario import RunResult, Scenario
 from hil.wiring import estimator_config_for, firmware_config_from
 from sim_plant import PAPER_ROBOT, load_network
-from tests.conftest import DATA, ROOT
-from tests.helpers import estimation_figures
+from tests.conftest import DATA
+from tests.helpers import cli, estimation_figures
 
 
 @pytest.fixture(scope="module")
@@ -98,12 +96,11 @@ def test_replay_with_another_calibration_differs(short_run):
     assert not replay.identical and replay.mismatches() > 0
 
 
-def test_replay_command(short_run):
-    out = subprocess.run([sys.executable, "-m", "hil.cli", "replay", str(short_run[1]),
-                          "--network", str(DATA / "short.toml")], capture_output=True,
-                         text=True, cwd=str(ROOT), timeout=120)
-    assert out.returncode == 0, out.stderr
-    assert "identical" in out.stdout and "slip RMSE" in out.stdout
+def test_replay_command(short_run, capsys):
+    status = cli(["replay", str(short_run[1]), "--network", str(DATA / "short.toml")])
+    out = capsys.readouterr()
+    assert status == 0, out.err
+    assert "identical" in out.out and "slip RMSE" in out.out
 
 
 def test_scenario_default_keeps_the_odometer():
