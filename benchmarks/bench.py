@@ -14,7 +14,11 @@ Measured in one run, on whatever the machine is doing (say so when quoting figur
   benchmarks/firmware_bench.py where present);
 * peak RSS of ``inpipe run`` in a child process, on the paper network and on a long one;
   wall time per metre of pipe on both;
-* the import cost of ``inpipe --help``.
+* the import cost of ``inpipe --help``;
+* the machine's own speed at the start and at the end (``machine_loop_s``: a fixed
+  pure-Python loop, the median of three): this shared virtual machine's speed drifts by
+  up to 40 % within minutes, and figures from different runs compare only at the same
+  loop time.
 
 Not a test: nothing here passes or fails.
 """
@@ -199,7 +203,21 @@ ROWS = (
     ("per metre", "wall_s_per_m", "s wall per metre, paper network"),
     ("per metre", "long_wall_s_per_m", "s wall per metre, long network"),
     ("start-up", "help_import_s", "s to build `inpipe --help`"),
+    ("machine", "machine_loop_s_start", "s for a fixed Python loop, at the start"),
+    ("machine", "machine_loop_s_end", "s for the same loop, at the end"),
 )
+
+
+def machine_loop_s() -> float:
+    """Seconds for a fixed pure-Python loop (median of three): the machine's speed now."""
+    times = []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        x = 0.0
+        for i in range(3_000_000):
+            x += i * 0.5
+        times.append(time.perf_counter() - t0)
+    return round(statistics.median(times), 4)
 
 
 def table(results: dict[str, Any], markdown: bool = False) -> str:
@@ -234,6 +252,7 @@ def main(argv: list[str] | None = None) -> int:
     results: dict[str, Any] = {"python": sys.version.split()[0],
                                "load_average": [round(x, 2) for x in
                                                 __import__("os").getloadavg()]}
+    results["machine_loop_s_start"] = machine_loop_s()
     for name in ("physics_bench", "firmware_bench"):
         module = _module(name)
         if module is not None:
@@ -253,6 +272,7 @@ def main(argv: list[str] | None = None) -> int:
             results["long_peak_rss_mb"] = long["peak_rss_mb"]
             results["long_wall_s_per_m"] = long["wall_s_per_m"]
     results.update(measure_help_import())
+    results["machine_loop_s_end"] = machine_loop_s()
     results["peak_rss_bench_mb"] = round(
         resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)
     print(table(results, args.markdown))
