@@ -62,7 +62,7 @@ def run(quick: bool = False) -> dict[str, float | str]:
     periods instead of five whole traverses."""
     repeats = 2 if quick else 5
     max_periods = 500 if quick else MAX_PERIODS
-    kernel = drivetrain_module.KERNEL
+    kernel = drivetrain_module.kernel()
     per_period_us: dict[str, list[float]] = {"run": [], "python": []}
     build_ms: list[float] = []
     periods = 0

@@ -97,9 +97,18 @@ def load_kernel(choice: str | None = None) -> ModuleType:
     return compiled
 
 
-#: The kernel :meth:`Drivetrain.integrate` runs.
-KERNEL = load_kernel()
+#: The kernel :meth:`Drivetrain.integrate` runs: chosen by :func:`kernel` when the first
+#: drivetrain is made (not at import, so that a bad ``INPIPE_KERNEL`` is the command's
+#: one-line error, not an import's traceback).
+KERNEL: ModuleType | None = None
 
+
+def kernel() -> ModuleType:
+    """The kernel the drivetrains run (:func:`load_kernel` once, then kept)."""
+    global KERNEL
+    if KERNEL is None:
+        KERNEL = load_kernel()
+    return KERNEL
 
 
 def traction(slip: float, scale: float) -> tuple[float, float]:
@@ -172,6 +181,7 @@ class Drivetrain:
         self._A[-1, -1] = p.mass_kg
         self._rs = p.sprocket_radius_m
         self._consts = self._constants()
+        kernel()
         self._by_length: dict[float, StepConstants] = {}
         #: Steps redone as finer steps (see :meth:`integrate`).
         self.refined_steps = 0
@@ -287,7 +297,7 @@ class Drivetrain:
              state.shaft_angle_rad, ang1, ang2, ang3)
         # the slip change's limit, times the track's |v_t|-scale
         lim = slip_change * self._consts[15]
-        x, travel, mom1, mom2, refined = KERNEL.integrate(
+        x, travel, mom1, mom2, refined = kernel().integrate(
             self._consts, coarse, fine, refine, lim, self.locked, self._a, x, voltage_v, n,
             path.cell)
         i, q, q1, q2, q3, v, s, shaft, ang1, ang2, ang3 = x

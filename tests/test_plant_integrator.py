@@ -261,3 +261,13 @@ def test_a_stale_or_missing_compiled_kernel_is_not_used(monkeypatch, caplog):
         drivetrain_module.load_kernel("compiled")
     with pytest.raises(ConfigError, match="choose from auto, python, compiled"):
         drivetrain_module.load_kernel("fast")
+
+
+def test_a_bad_kernel_choice_is_the_commands_one_line_error(monkeypatch, capsys):
+    from hil.cli import main
+
+    monkeypatch.setattr(drivetrain_module, "KERNEL", None)  # chosen again by the run
+    monkeypatch.setenv("INPIPE_KERNEL", "fast")
+    assert main(["run", "-q", "--network", "tests/data/short.toml"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "INPIPE_KERNEL='fast': choose from" in err[0]

@@ -6,7 +6,7 @@ is rewritten whole at most every :data:`PARQUET_EVERY_S` while cases finish and 
 (:meth:`ResultStore.flush`, also on an interrupt). Whole files are written atomically (a
 temporary file in DIR, then ``os.replace``), so a reader never sees half a file, and the
 cost per row does not grow with the study (a study of hundreds of cases rewrote both files
-per row before: docs/sweep-store.md). An interrupted study keeps every finished row: on
+per row before: docs/sweep.md). An interrupted study keeps every finished row: on
 resume the Parquet file's rows are read, then the CSV's rows the Parquet file lacks. Rows
 already in DIR are kept, whichever study wrote them; a case whose key has a row is not run
 again.
@@ -98,10 +98,11 @@ class ResultStore:
         """Keep ``row``: in the CSV at once, in the Parquet file within
         :data:`PARQUET_EVERY_S` (or at :meth:`flush`)."""
         self._new.append(row)
-        if not self._append_csv(row):
-            self._write_csv(self.frame())
+        whole = None if self._append_csv(row) else self.frame()
+        if whole is not None:
+            self._write_csv(whole)
         if time.monotonic() - self._parquet_at >= PARQUET_EVERY_S:
-            self._write_parquet(self.frame())
+            self._write_parquet(self.frame() if whole is None else whole)
 
     def flush(self) -> None:
         """The Parquet file with every row, if it lacks some (the CSV has them all)."""
