@@ -144,6 +144,17 @@ class Codec:
             for m in self.db.messages
         }
 
+        #: The range and choice checks of each message's signals (out_of_range).
+        self._checks = {
+            m.name: tuple(
+                (s.name, float(s.minimum), float(s.maximum), abs(float(s.scale)) / 2.0,
+                 frozenset(int(k) for k in s.choices) if s.choices else None)
+                for s in m.signals
+                if s.minimum is not None and s.maximum is not None
+                and s.name not in (CRC_SIGNAL, COUNTER_SIGNAL))
+            for m in self.db.messages
+        }
+
     @staticmethod
     def _make_info(message: cantools.database.Message) -> MessageInfo:
         cycle = message.cycle_time
@@ -275,6 +286,18 @@ class Codec:
         )
 
     # -- decoding ----------------------------------------------------------------------
+    def out_of_range(self, decoded: Decoded) -> str | None:
+        """Why a decoded frame carries a value its DBC does not allow (None: it does
+        not): a signal beyond its physical range (by more than half its resolution) or a
+        value missing from its choice table. E2E checks the bytes, not their meaning."""
+        for signal, lo, hi, slack, names in self._checks[decoded.name]:
+            value = decoded.signals[signal]
+            if not lo - slack <= value <= hi + slack:
+                return f"{decoded.name}.{signal} = {value:g} outside [{lo:g}, {hi:g}]"
+            if names is not None and value not in names:
+                return f"{decoded.name}.{signal} = {value:g} not in its value table"
+        return None
+
     def decode(self, msg: can.Message) -> Decoded:
         """Decode a received frame; raises :class:`FrameError` for anything not ours or
         not intact (unknown/extended ID, remote, error or CAN FD frame, wrong length,

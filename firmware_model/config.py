@@ -43,17 +43,32 @@ class FirmwareConfig:
     arm_token_seed: int = 0
     #: Physics checks of the sensor values (firmware_model/plausibility.py).
     plausibility: PlausibilityConfig = field(default_factory=PlausibilityConfig)
+    #: The power stage's command watchdog: it brakes once the last motor command is this
+    #: old, and drives again only after a BRAKE command (a latched driver enable). The
+    #: firmware's own steps may be at most ``max_step_gap_s`` apart (docs/stalls.md).
+    power_stage_timeout_s: float = 0.1
+
+    @property
+    def max_step_gap_s(self) -> float:
+        """Longest time between two control steps (two motor commands) before the
+        firmware latches OVERRUN: the power stage's timeout less one control period, the
+        transport's and the power stage's own sampling margin. Beyond it the power stage
+        may have braked, so driving on would drive out of a brake without an ARM."""
+        return self.power_stage_timeout_s - self.control_period_s
 
     def __post_init__(self) -> None:
         for name in ("control_period_s", "host_timeout_s", "sensor_timeout_s",
                      "max_speed_mm_s", "accel_limit_mm_s2", "stop_decel_mm_s2",
-                     "duty_limit"):
+                     "duty_limit", "power_stage_timeout_s"):
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0.0:
                 raise ConfigError(f"firmware {name}: must be positive, got {value}")
         if not math.isfinite(self.calibration_hold_s) or self.calibration_hold_s < 0.0:
             raise ConfigError("firmware calibration_hold_s: must be >= 0, got "
                               f"{self.calibration_hold_s}")
+        if self.power_stage_timeout_s <= self.control_period_s:
+            raise ConfigError("firmware power_stage_timeout_s: must be longer than the "
+                              "control period")
         if self.duty_limit > 1.0:
             raise ConfigError("firmware duty_limit: at most 1")
         if self.estimator is not None and self.estimator.drive != self.calibration.drive:

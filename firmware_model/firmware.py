@@ -38,7 +38,7 @@ from firmware_model.encoder import Encoder
 from firmware_model.estimator import ESTIMATOR_INPUTS, Estimate, EstimatorFrontEnd
 from firmware_model.plausibility import STUCK, Plausibility
 from firmware_model.ports import BusPort
-from firmware_model.safety import SafetyMonitor
+from firmware_model.safety import SafetyMonitor, SenderCheck
 from inpipe.errors import FrameError
 
 
@@ -83,13 +83,22 @@ class Request(enum.Enum):
 
 _ACTIVE = (State.ARMED, State.RUNNING, State.STOPPING)
 #: Faults that brake at once instead of ramping down under speed control: the speed
-#: measurement is wrong, the motor is overloaded, or the robot is losing its grip.
+#: measurement is wrong, missing or not to be believed (stale or forged frames, a second
+#: sender), the motor is overloaded, the robot is losing its grip, or the firmware's own
+#: loop stalled past the power stage's timeout (docs/stalls.md).
 BRAKE_AT_ONCE = frozenset({Fault.SENSOR_MISMATCH, Fault.STUCK_SENSOR, Fault.OVERSPEED,
-                           Fault.REVERSE_MOTION, Fault.SLIDING, Fault.OVERCURRENT})
+                           Fault.REVERSE_MOTION, Fault.SLIDING, Fault.OVERCURRENT,
+                           Fault.SENSOR_TIMEOUT, Fault.STALE_DATA, Fault.OVERRUN,
+                           Fault.SECOND_SENDER})
 #: Float slack of the timeout comparisons: a gap of exactly the timeout is not beyond it.
 _TIME_EPS_S = 1e-9
 #: Longest gap between two encoder samples the PI integrates over (lost frames).
 _MAX_STEP_PERIODS = 5
+#: A controlled stop keeps speed control only while the last accepted input-shaft sample
+#: is at most this many control periods old; beyond, it brakes open-loop.
+_TRUSTED_SHAFT_PERIODS = 3
+#: Entries kept in the fault memory (the first cause stays in ``Firmware.fault``).
+FAULT_MEMORY_SIZE = 32
 
 
 @dataclass
@@ -100,13 +109,27 @@ class Counters:
     rejected_decode: int = 0  # unknown ID, bad length, bad CRC, CAN FD
     rejected_counter: int = 0  # duplicate, late or reordered (alive counter)
     rejected_stale: int = 0  # stale: a counter or content a healthy bus cannot produce
+    rejected_range: int = 0  # a value outside its DBC range or choice table
     ignored: int = 0  # valid frames not meant for the firmware
     clamped_commands: int = 0
     send_errors: int = 0  # frames the interface refused to send (bus-off, queue full)
+    #: Frames that had queued before the driver's loop started (never handled).
+    backlog: int = 0
 
     @property
     def rejected(self) -> int:
-        return self.rejected_decode + self.rejected_counter + self.rejected_stale
+        return self.rejected_decode + self.rejected_counter + self.rejected_stale + \
+            self.rejected_range
+
+
+@dataclass(frozen=True)
+class FaultRecord:
+    """One entry of the fault memory: a fault seen at firmware time ``time_s``;
+    ``first`` when it is the cause the firmware latched."""
+
+    time_s: float
+    fault: Fault
+    first: bool
 
 
 @dataclass
@@ -146,6 +169,13 @@ class Firmware:
         #: The cycle number the last motor command carried (FW_MotorCommand.SyncCycle).
         self.cycle = 0
         self.steps = 0
+        #: Every fault seen, in order, the latched cause first (at most FAULT_MEMORY_SIZE).
+        self.fault_memory: list[FaultRecord] = []
+        #: Firmware time of the last control step, and the longest gap between two.
+        self._last_step_s: float | None = None
+        self.worst_step_gap_s = 0.0
+        #: Steps whose gap from the one before exceeded ``max_step_gap_s`` (stalls).
+        self.stalls = 0
         period = config.control_period_s
         self._init_controller()
         self._in = _Inputs()
@@ -212,6 +242,9 @@ class Firmware:
             if "FW" not in m.senders))
         #: Why the last stale frame was refused (for logs and tests).
         self.last_stale: str | None = None
+        #: Two senders of one message (SECOND_SENDER), and why it was latched.
+        self.senders = SenderCheck()
+        self.second_sender: str | None = None
         #: Called with every frame that passed all checks and is about to be used ...
         self.on_accept: Callable[[can.Message], None] | None = None
         #: ... and with every frame meant for the firmware that a check refused.
@@ -251,6 +284,7 @@ class Firmware:
         bus traffic (babbling) and ignored."""
         self.now = now
         self.counters.received += 1
+        self._check_stalled(now)
         self.safety.on_frame()
         if msg.is_error_frame:
             self.counters.rejected_decode += 1
@@ -267,6 +301,10 @@ class Firmware:
         handler = self._handlers.get(decoded.name)
         if handler is None:
             self.counters.ignored += 1
+            return
+        if self.codec.out_of_range(decoded) is not None:
+            self.counters.rejected_range += 1
+            self._rejected(msg)
             return
         if decoded.counter is not None and not self._fresh_and_plausible(msg, decoded):
             self._rejected(msg)
@@ -293,6 +331,13 @@ class Firmware:
         assert d.counter is not None
         now, payload = self.now, bytes(msg.data)
         verdict = self._fresh.check(d.name, d.counter, payload, now, self._cycle_s[d.name])
+        second = self.senders.on_frame(d.name, now, self._cycle_s[d.name],
+                                       verdict is Verdict.LATE)
+        if second is not None:
+            self.second_sender = self.second_sender or second
+            self.counters.rejected_stale += 1
+            self.latch_fault(Fault.SECOND_SENDER)
+            return False
         if verdict is Verdict.FRESH:
             self._in.span_s = self._fresh.span_cycles * self._cycle_s[d.name]
             problem = self._implausible(d)
@@ -361,10 +406,7 @@ class Firmware:
         if self.state not in _ACTIVE:
             return
         self.latch_fault(fault)
-        self.speed_ref_mm_s = 0.0
-        self.duty = 0.0
-        self._integral_rad = 0.0
-        self.state = State.FAULT
+        self._brake_open_loop()
         self._send(self.codec.message("FW_MotorCommand", {
             "Mode": 0, "Duty": 0.0, "SyncCycle": self.cycle}, self.e2e))
 
@@ -400,18 +442,28 @@ class Firmware:
         """Latch ``fault`` until an explicit CLEAR and stop: a controlled stop (the
         reference ramps down under speed control), or, for a fault that says the speed
         measurement or the grip cannot be trusted (``BRAKE_AT_ONCE``), the brake at once
-        (the self-locking worm holds the robot)."""
-        if self.fault is Fault.NONE:
+        (the self-locking worm holds the robot). A latched fault keeps its first cause:
+        later ones go to the fault memory only."""
+        first = self.fault is Fault.NONE
+        if first:
             self.fault = fault
+        memory = self.fault_memory
+        if first or not memory or memory[-1].fault is not fault:
+            memory.append(FaultRecord(self.now, fault, first))
+            del memory[:-FAULT_MEMORY_SIZE]
         if fault in BRAKE_AT_ONCE and self.state in _ACTIVE:
-            self.state = State.FAULT
-            self.speed_ref_mm_s = 0.0
-            self._integral_rad = 0.0
-            self.duty = 0.0
+            self._brake_open_loop()
         elif self.state in (State.ARMED, State.RUNNING):
             self.state = State.STOPPING
         elif self.state in (State.BOOT, State.IDLE):
             self.state = State.FAULT
+
+    def _brake_open_loop(self) -> None:
+        """To FAULT with the brake applied now, whatever the speed loop would do."""
+        self.state = State.FAULT
+        self.speed_ref_mm_s = 0.0
+        self._integral_rad = 0.0
+        self.duty = 0.0
 
     def step(self, now: float, cycle: int | None = None) -> None:
         """One control period at firmware time ``now``: watchdogs, state machine, speed
@@ -424,6 +476,7 @@ class Firmware:
         dt = cfg.control_period_s
         if self.state is State.BOOT:
             self.state = State.IDLE
+        self._check_own_timing(now)
         self._apply_requests()
         self._watchdogs(now)
         if self.state is State.ARMED and self._in.host_target_mm_s != 0.0 and \
@@ -436,6 +489,32 @@ class Firmware:
             self.estimate = self.estimator.step(now)
         self._send_outputs()
         self.steps += 1
+
+    def _check_own_timing(self, now: float) -> None:
+        """The firmware's own stall: steps further apart than ``max_step_gap_s`` (a
+        stopped or starved process, a skipped control task) mean the power stage may
+        have braked on a silent command stream; while active that is OVERRUN, braked at
+        once, latched first (before the watchdogs blame the host or the sensors for the
+        silence the stall made)."""
+        last, self._last_step_s = self._last_step_s, now
+        if last is None:
+            return
+        gap = now - last
+        self.worst_step_gap_s = max(self.worst_step_gap_s, gap)
+        if gap > self.config.max_step_gap_s + _TIME_EPS_S:
+            self.stalls += 1
+            if self.state in _ACTIVE:
+                self.latch_fault(Fault.OVERRUN)
+
+    def _check_stalled(self, now: float) -> None:
+        """A frame received while the control step is overdue beyond ``max_step_gap_s``
+        (the control task starved while frames still come in): OVERRUN, before the frame
+        is judged; what the sensors show now (the power stage's brake) is the stall's
+        effect, not their fault."""
+        last = self._last_step_s
+        if last is not None and self.state in _ACTIVE and \
+                now - last > self.config.max_step_gap_s + _TIME_EPS_S:
+            self.latch_fault(Fault.OVERRUN)
 
     def _watchdogs(self, now: float) -> None:
         """Babbling, the physics checks and the host and sensor timeouts of this period."""
@@ -503,6 +582,12 @@ class Firmware:
             self._last_shaft_total = total
             self._shaft_periods = 0
             self._w_meas = 0.0
+            return
+        if self.state is State.STOPPING and self.now - self._in.shaft_time > \
+                _TRUSTED_SHAFT_PERIODS * dt + _TIME_EPS_S:
+            # a controlled stop on a measurement it no longer has: brake open-loop
+            self._brake_open_loop()
+            self._integral_rad = 0.0
             return
         turn = cal.drive.shaft_rad_per_count
         w_ref = cal.drive.shaft_rad_s_for(self.speed_ref_mm_s)

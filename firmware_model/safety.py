@@ -78,3 +78,65 @@ class SafetyMonitor:
         while self._error_times and now - self._error_times[0] > self.config.error_window_s:
             self._error_times.popleft()
         return len(self._error_times) >= self.config.error_frames_limit
+
+
+@dataclass(frozen=True)
+class SenderConfig:
+    """Thresholds of the second-sender check (docs/stalls.md)."""
+
+    #: More frames of one message over its last ``window_cycles`` cycle times than
+    #: ``rate_factor`` x the expected count + ``slack_frames``: two senders of it.
+    window_cycles: int = 25
+    rate_factor: float = 1.6
+    slack_frames: int = 3
+    #: At least ``conflict_limit`` of a message's last ``conflict_frames`` intact frames
+    #: behind the accepted counter sequence (late): two interleaved sequences.
+    conflict_frames: int = 10
+    conflict_limit: int = 5
+
+    def __post_init__(self) -> None:
+        if self.window_cycles < 1 or not self.rate_factor > 1.0 or self.slack_frames < 0:
+            raise ValueError("second-sender rate thresholds: window >= 1, factor > 1")
+        if not 1 <= self.conflict_limit <= self.conflict_frames:
+            raise ValueError("second-sender conflict limit must be in 1..conflict_frames")
+
+
+@dataclass
+class _Stream:
+    times: deque[float] = field(default_factory=deque)
+    behind: deque[bool] = field(default_factory=deque)
+
+
+@dataclass
+class SenderCheck:
+    """Two senders of one message: its frames (those intact by E2E) come faster than
+    its cycle time allows, or their alive counters interleave (many behind the accepted
+    sequence). A single sender that delays, duplicates or reorders a few frames does
+    neither; a second host, started by mistake or by someone else, does both."""
+
+    config: SenderConfig = field(default_factory=SenderConfig)
+    _streams: dict[str, _Stream] = field(default_factory=dict)
+
+    def on_frame(self, name: str, now: float, cycle_s: float, behind: bool) -> str | None:
+        """One intact frame of ``name`` received at ``now``; ``behind``: its counter
+        was behind the accepted sequence. Why it shows a second sender (None: it does
+        not)."""
+        cfg = self.config
+        stream = self._streams.setdefault(name, _Stream())
+        times, flags = stream.times, stream.behind
+        times.append(now)
+        window = cfg.window_cycles * cycle_s
+        while now - times[0] > window:
+            times.popleft()
+        flags.append(behind)
+        if len(flags) > cfg.conflict_frames:
+            flags.popleft()
+        limit = cfg.rate_factor * cfg.window_cycles + cfg.slack_frames
+        if len(times) > limit:
+            return (f"{name}: {len(times)} frames within {window:.2f} s "
+                    f"(cycle {cycle_s * 1000.0:g} ms: at most {limit:.0f})")
+        late = sum(flags)
+        if late >= cfg.conflict_limit:
+            return (f"{name}: {late} of its last {len(flags)} frames behind the accepted "
+                    "alive-counter sequence (two interleaved senders)")
+        return None

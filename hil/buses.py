@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import queue
 import time
+from collections import deque
 from typing import Any
 
 import can
@@ -100,22 +101,58 @@ def describe_bus(bus: can.BusABC, interface: str | None, channel: str | None) ->
     return f"{name} channel {where}" if where not in (None, "") else f"{name} (default channel)"
 
 class OwnFrameFilter(can.BusABC):
-    """A ``can.BusABC`` around a node's bus that drops received frames with an ID the
-    node itself sends (the DBC's senders): its own frames looped back by the interface.
-    udp_multicast delivers every frame to its own sender too, whatever
-    ``receive_own_messages`` says; on a correct bus no other node sends those IDs."""
+    """A ``can.BusABC`` around a node's bus that drops the node's own frames looped back
+    by the interface: udp_multicast delivers every frame to its own sender too, whatever
+    ``receive_own_messages`` says. A received frame with an ID the node sends (the DBC's
+    senders) is an echo only when it carries the bytes of a frame this node sent within
+    ``ECHO_S`` (each sent frame matches one echo); any other is another sender's, and is
+    passed on (``foreign`` counts them): a second host on the bus is seen, not hidden."""
+
+    #: A sent frame's echo is expected within this many seconds.
+    ECHO_S = 2.0
 
     def __init__(self, inner: can.BusABC, own_ids: frozenset[int], **kwargs: Any) -> None:
         self.inner = inner
         self.own_ids = own_ids
         #: Frames dropped as the node's own.
         self.dropped = 0
+        #: Frames with one of the node's IDs that it did not send.
+        self.foreign = 0
+        self._pending: dict[tuple[int, bytes], int] = {}
+        self._sent: deque[tuple[float, tuple[int, bytes]]] = deque()
         super().__init__(channel=str(getattr(inner, "channel", None) or "own-filter"),
                          **kwargs)
         self.channel_info = getattr(inner, "channel_info", "?")
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self.inner.send(msg, timeout)
+        if msg.arbitration_id in self.own_ids and not msg.is_extended_id:
+            key = (msg.arbitration_id, bytes(msg.data))
+            self._pending[key] = self._pending.get(key, 0) + 1
+            self._sent.append((time.monotonic(), key))
+            self._expire()
+
+    def _expire(self) -> None:
+        """Forget sent frames whose echo has not come within ``ECHO_S``."""
+        now, sent, pending = time.monotonic(), self._sent, self._pending
+        while sent and now - sent[0][0] > self.ECHO_S:
+            key = sent.popleft()[1]
+            left = pending.get(key, 0) - 1
+            if left > 0:
+                pending[key] = left
+            else:
+                pending.pop(key, None)
+
+    def _is_echo(self, msg: can.Message) -> bool:
+        key = (msg.arbitration_id, bytes(msg.data))
+        left = self._pending.get(key, 0)
+        if left == 0:
+            return False
+        if left > 1:
+            self._pending[key] = left - 1
+        else:
+            del self._pending[key]
+        return True
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         end = None if timeout is None else time.monotonic() + timeout
@@ -124,6 +161,9 @@ class OwnFrameFilter(can.BusABC):
             msg = self.inner.recv(left)
             if msg is None or msg.is_error_frame or msg.is_extended_id or \
                     msg.arbitration_id not in self.own_ids:
+                return msg, False
+            if not self._is_echo(msg):
+                self.foreign += 1
                 return msg, False
             self.dropped += 1
 

@@ -37,6 +37,12 @@ class PlantNode:
         self.rejected = 0
         #: Motor commands whose Mode the power stage does not know (it brakes on them).
         self.unknown_modes = 0
+        #: The power stage's latched enable: once it has braked for a lost command
+        #: stream (:meth:`trip`) it stays braked until a BRAKE command re-enables it; the
+        #: DRIVE commands it refused meanwhile are counted.
+        self.tripped = False
+        self.trips = 0
+        self.drive_refused = 0
         #: E2E alive-counter freshness of the motor commands (rejections add to
         #: ``rejected``), judged on the plant's clock.
         self.freshness = FreshnessCheck()
@@ -179,10 +185,25 @@ class PlantNode:
         if mode != self._drive_mode and mode not in self.codec.choices("FW_MotorCommand",
                                                                        "Mode"):
             self.unknown_modes += 1
+        if self.tripped:
+            if mode == self._drive_mode:  # no drive out of a watchdog brake
+                self.drive_refused += 1
+                return True
+            self.tripped = False  # a BRAKE command: the enable is given back
         # the power stage drives only on DRIVE: BRAKE and any mode it does not know brake
         self.drive = DriveInput(brake=mode != self._drive_mode,
                                 duty=float(d.signals["Duty"]) / 100.0)
         return True
+
+    def trip(self) -> None:
+        """The power stage's command watchdog fired (no valid motor command for its
+        timeout): brake, and keep braking until a BRAKE command comes (a latched driver
+        enable, as real motor drivers have), so a firmware that wakes from a stall
+        cannot drive on where it left off; only its BRAKE and then DRIVE can."""
+        if not self.tripped:
+            self.trips += 1
+        self.tripped = True
+        self.drive = DriveInput(brake=True)
 
     def _refuse(self, msg: can.Message) -> bool:
         self.rejected += 1
@@ -232,8 +253,14 @@ class HostNode:
         self._states = codec.choices("FW_Heartbeat", "State")
         self._acks = codec.choices("FW_Heartbeat", "AckRequest")
         self._requests = {v: k for k, v in codec.choices("HOST_Command", "Request").items()}
+        self._command_id = codec.info("HOST_Command").frame_id
         self._wanted = frozenset(codec.info(name).frame_id for name in
-                                 ("PLANT_MotorEncoder", "FW_Heartbeat", "SIM_Sync"))
+                                 ("PLANT_MotorEncoder", "FW_Heartbeat", "SIM_Sync",
+                                  "HOST_Command"))
+        #: Another host's command frame seen on the bus (its bus never hands this node
+        #: its own frames: :class:`hil.buses.OwnFrameFilter`): the host stops sending
+        #: and says why. None: no other host seen.
+        self.conflict: str | None = None
 
     def poll(self) -> None:
         while (msg := self.bus.recv(timeout=0.0)) is not None:
@@ -242,6 +269,12 @@ class HostNode:
     def handle(self, msg: can.Message) -> None:
         if msg.arbitration_id not in self._wanted:
             return  # the acceptance filter: only what the operator's station reads
+        if msg.arbitration_id == self._command_id and not msg.is_extended_id:
+            if self.conflict is None:
+                self.conflict = (f"another host is sending HOST_Command (0x"
+                                 f"{self._command_id:03X}) on this bus: two operators "
+                                 f"would drive one robot; stop the other host first")
+            return
         try:
             d = self.codec.decode(msg)
         except FrameError:
@@ -256,8 +289,8 @@ class HostNode:
             self.on_time(float(d.signals["SimTime"]))
 
     def on_time(self, now_s: float) -> None:
-        if now_s + 1e-9 < self._next_s:
-            return
+        if self.conflict is not None or now_s + 1e-9 < self._next_s:
+            return  # never a command beside another host's
         self._next_s += self._period
         disarmed = self.disarm_at_s is not None and now_s + 1e-9 >= self.disarm_at_s
         target = 0.0 if disarmed else self.target_mm_s

@@ -56,7 +56,8 @@ def firmware_config_from(params: RobotParams, codec: Codec, differential: str = 
     track speed (the speed the host commands) is beyond the firmware's speed limit, which
     would clamp every command."""
     config = FirmwareConfig(calibration=calibration_from(params, differential, odometer),
-                            control_period_s=control_period_s(codec), **overrides)
+                            control_period_s=control_period_s(codec),
+                            power_stage_timeout_s=params.power_stage_timeout_s, **overrides)
     nominal = params.nominal_track_speed_mm_s
     if not nominal <= config.max_speed_mm_s:
         raise ConfigError(

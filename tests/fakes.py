@@ -151,3 +151,19 @@ def sample_frames(n: int, codec: Codec | None = None) -> list[can.Message]:
         msg.timestamp = k * 1e-3
         out.append(msg)
     return out
+
+
+def running_driver(codec: Codec, **config: Any) -> Driver:
+    """A :class:`Driver` with every sensor frame (``tracks``), armed and RUNNING at about
+    49 mm/s (160 shaft counts a cycle) after 40 cycles, no fault."""
+    from firmware_model import Fault, State
+
+    d = Driver(codec, **config)
+    d.tracks = True
+    d.host("ARM", 50.0)
+    for k in range(40):
+        if k % 2 == 0:
+            d.host("NONE", 50.0)
+        d.cycle_frames(160)
+    assert d.fw.state is State.RUNNING and d.fw.fault is Fault.NONE
+    return d

@@ -8,21 +8,13 @@ import pytest
 
 from firmware_model import Fault, State
 from firmware_model.plausibility import PlausibilityConfig
-from tests.fakes import Driver
+from tests.fakes import Driver, running_driver
 
 STEP = 160  # shaft counts per cycle: about 49 mm/s
 
 
 def running(codec, **config):
-    d = Driver(codec, **config)
-    d.tracks = True
-    d.host("ARM", 50.0)
-    for k in range(40):
-        if k % 2 == 0:
-            d.host("NONE", 50.0)
-        d.cycle_frames(STEP)
-    assert d.fw.state is State.RUNNING and d.fw.fault is Fault.NONE
-    return d
+    return running_driver(codec, **config)
 
 
 @pytest.fixture
@@ -82,12 +74,13 @@ def test_replayed_old_encoder_frame_is_refused_and_latches(drv, codec, age, mess
         drv.host("NONE", 50.0)
         drv.cycle_frames(STEP)
     sent = [m for m in drv.history if m.arbitration_id == frame_id]
-    duty_before = drv.fw.duty
     drv.host("NONE", 50.0)
     drv.cycle_frames(STEP, extra=[sent[-age]])  # the frame of ``age`` cycles ago
     assert drv.fw.fault is Fault.STALE_DATA
     assert drv.fw.counters.rejected_stale == 1
-    assert abs(drv.fw.duty - duty_before) < 0.1  # the PI was not kicked (stop begins)
+    # a stream with a stale frame in it is no measurement to stop on: braked open-loop
+    assert drv.fw.state is State.FAULT and drv.fw.duty == 0.0
+    assert drv.decoded(drv.bus.sent, "FW_MotorCommand")[-1]["Mode"] == 0
 
 
 def test_overcurrent(drv):

@@ -46,15 +46,16 @@ def test_map_keys_sit_between_the_distance_error_and_the_naive_distance():
 
 def test_wall_clock_section_opens_with_the_clock_and_leaves_out_absent_loops():
     loop = LoopFigures(periods=3, period_ms=20.0, period_jitter_ms=NONE3, overruns=1,
-                       skipped=0)
+                       skipped=0, worst_late_ms=21.0)
     rt = WallClockFigures(
         commands=CommandTimingFigures(NONE3, NONE3, missed_commands=0, commands=3,
-                                      power_stage_brakes=()),
+                                      drive_commands_refused=0, power_stage_brakes=()),
         overruns=1, realtime_scheduling=False, scheduling=("not requested",),
         sim_sync_frames=0, plant_loop=loop, t0_monotonic_s=12.5)
     out = as_json(rt)
     assert list(out) == ["clock", "command_period_jitter_ms", "command_latency_ms",
-                         "missed_commands", "commands", "power_stage_brakes", "overruns",
+                         "missed_commands", "commands", "drive_commands_refused",
+                         "power_stage_brakes", "overruns",
                          "realtime_scheduling", "scheduling", "sim_sync_frames",
                          "plant_loop", "t0_monotonic_s"]
     assert out["clock"] == "wall" and out["power_stage_brakes"] == []

@@ -79,6 +79,31 @@ def test_own_frames_are_dropped(codec):
         other.shutdown()
 
 
+def test_another_senders_frame_with_an_own_id_is_passed_on(codec):
+    """Only the bytes this node sent are its echo: another host's HOST_Command (here
+    the same bytes again, then a different one) reaches the node."""
+    channel = fresh_virtual_channel()
+    inner = open_bus("virtual", channel, receive_own_messages=True)
+    other = open_bus("virtual", channel)
+    bus = OwnFrameFilter(inner, own_ids(codec, "HOST"))
+    mine = codec.message("HOST_Command", {"Request": 0, "TargetSpeed": 0.0,
+                                          "ArmToken": 0}, E2EState())
+    theirs = codec.message("HOST_Command", {"Request": 0, "TargetSpeed": 50.0,
+                                            "ArmToken": 0}, E2EState())
+    try:
+        bus.send(mine)
+        other.send(mine)  # a second host that happens to send the same bytes
+        other.send(theirs)
+        got = [bus.recv(timeout=1.0), bus.recv(timeout=1.0)]
+        assert [bytes(m.data) for m in got if m is not None] == [bytes(mine.data),
+                                                                 bytes(theirs.data)]
+        assert bus.recv(timeout=0.05) is None
+        assert bus.dropped == 1 and bus.foreign == 2
+    finally:
+        bus.shutdown()
+        other.shutdown()
+
+
 def test_command_timing_latency_and_missed_periods():
     timing = CommandTiming(0.02)
     timing.sensors_sent(0.0)

@@ -118,6 +118,9 @@ class FaultFigures:
     max_true_speed_mm_s: float
     max_reverse_mm: float
     drove_without_arm: bool
+    #: DRIVE commands the power stage refused after its watchdog braked (a firmware
+    #: driving on out of a brake, without a BRAKE and a fresh ARM).
+    drive_after_brake: int
     left_running_s: float | None
     fault_at_stop: str
     time_to_safe_state_s: float | None
@@ -272,6 +275,8 @@ class LoopFigures:
     overruns: int
     #: Deadlines skipped because the loop was more than a period late.
     skipped: int
+    #: The worst overrun: how late, after its deadline, a period's work began.
+    worst_late_ms: float
 
 
 @dataclass(frozen=True)
@@ -303,6 +308,9 @@ class CommandTimingFigures:
     #: Sensor periods (after the first command) in which no new command arrived.
     missed_commands: int
     commands: int
+    #: DRIVE commands the power stage refused after its watchdog had braked (before a
+    #: BRAKE command re-enabled it): drive out of a brake without an ARM, refused.
+    drive_commands_refused: int
     power_stage_brakes: tuple[PowerStageBrake, ...]
 
 

@@ -51,6 +51,9 @@ def add_subparser(subparsers: Any) -> None:
     parser.add_argument("--firmware-timeout", type=positive_seconds, default=2.0, metavar="S",
                         help="wall seconds to wait for the firmware's motor command of a "
                              "cycle before braking and ending the run (default 2)")
+    parser.add_argument("--start-timeout", type=positive_seconds, default=30.0, metavar="S",
+                        help="--clock wall: wall seconds to wait for the firmware's first "
+                             "motor command (nodes started together; default 30)")
     parser.add_argument("--host-timeout", type=positive_seconds, default=2.0, metavar="S",
                         help="wall seconds to wait for a due host command before going on "
                              "without the host (default 2)")
@@ -93,6 +96,7 @@ def _do_plant(args: argparse.Namespace) -> int:
 
             report = run_plant_wall(scenario, bus, log_path=args.log,
                                     firmware_timeout_s=args.firmware_timeout,
+                                    start_timeout_s=args.start_timeout,
                                     progress=None if args.quiet else progress)
         else:
             report = run_plant(scenario, bus, log_path=args.log,

@@ -65,7 +65,8 @@ def row_for(plan: FaultPlan, result: RunResult, scenario: Scenario) -> CampaignR
         raise ValueError("row_for: the run had no fault plan")
     stopped = report.outcome == "safe_stop"
     if f.corrupted_accepted > 0 or report.outcome not in ("completed", "safe_stop") \
-            or (plan.stop_due and not stopped) or f.drove_without_arm:
+            or (plan.stop_due and not stopped) or f.drove_without_arm or \
+            f.drive_after_brake > 0:
         outcome = "failed"
     else:
         outcome = "safe_stop" if stopped else "completed"

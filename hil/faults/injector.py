@@ -24,7 +24,7 @@ import can
 import numpy as np
 
 from dbc import Codec
-from hil.faults.plan import FaultPlan, FaultSpec
+from hil.faults.plan import NON_FRAME_KINDS, FaultPlan, FaultSpec
 from inpipe.errors import FrameError
 
 
@@ -108,6 +108,16 @@ class FaultInjector:
         if msg is not None and math.isfinite(msg.timestamp):
             self._now = max(self._now, msg.timestamp)
         return self._now
+
+    def stalled(self, now: float) -> bool:
+        """Whether the firmware's control task is stalled at plan time ``now`` (a
+        ``stall`` fault active); each stalled step is counted as injected."""
+        if not any(f.kind == "stall" and f.active(now) for f in self.plan.faults):
+            return False
+        self.stats.count("stall")
+        if self.first_injection_s is None:
+            self.first_injection_s = now
+        return True
 
     def is_corrupted(self, msg: can.Message) -> bool:
         return (msg.arbitration_id, bytes(msg.data)) in self.stats.corrupted
@@ -206,7 +216,7 @@ class FaultInjector:
             if f.store_match and f.matches(msg.arbitration_id, self._sim_ids) and \
                     self._matches_store(f, msg):
                 chan.stored[(k, msg.arbitration_id)] = _copy(msg)
-            if f.kind == "babble" or not f.active(now) or \
+            if f.kind in NON_FRAME_KINDS or not f.active(now) or \
                     not f.matches(msg.arbitration_id, self._sim_ids):
                 continue
             always = _ALWAYS.get(f.kind)

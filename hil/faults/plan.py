@@ -18,16 +18,21 @@ from firmware_model.config import FirmwareConfig
 from inpipe.errors import ConfigError
 
 KINDS = ("drop", "delay", "duplicate", "reorder", "bitflip", "freeze_counter",
-         "freeze_value", "replay", "silence", "babble", "fd")
+         "freeze_value", "replay", "silence", "babble", "fd", "stall")
 #: Kinds after which the firmware is expected to stop (the campaign's "stop due").
-STOPPING_KINDS = ("silence", "babble")
+STOPPING_KINDS = ("silence", "babble", "stall")
+#: Kinds that act on no frame (the injector leaves every frame alone for them).
+NON_FRAME_KINDS = ("babble", "stall")
 
 
 @dataclass(frozen=True)
 class FaultSpec:
     """One fault. It applies to frames whose ID is in ``ids``, sent or received between
     ``start_s`` and ``end_s`` of plan time, each with ``probability`` (silence and babble
-    ignore the probability). Empty ``ids`` means all frames of the robot's wire format:
+    ignore the probability). ``stall`` is no frame fault: the firmware's control task
+    does not run from ``start_s`` to ``end_s`` (a stopped or starved process; its
+    frames are still received), as the lockstep driver models it. Empty ``ids`` means
+    all frames of the robot's wire format:
     the simulation-only frames (DBC attribute ``SimOnly``: SIM_Sync, truth) are left
     alone unless ``sim_only`` is set, as they do not exist on the real robot's bus (a
     dropped SYNC stops the simulated clock itself, not a node)."""
@@ -270,6 +275,14 @@ def builtin_plan(name: str, codec: Codec, start_s: float = FAULT_START_S) -> Fau
             expect_stop=True),
         "can-fd": FaultPlan("can-fd", (
             FaultSpec("fd", start_s=t, ids=ids("HOST_Command")),), expect_stop=True),
+        "stall-firmware": FaultPlan("stall-firmware", (
+            FaultSpec("stall", start_s=t, end_s=t + 0.3),), expect_stop=True),
+        "stall-firmware-2s": FaultPlan("stall-firmware-2s", (
+            FaultSpec("stall", start_s=t, end_s=t + 2.0),), expect_stop=True),
+        # a second host's frames: each host command again, 2 ms later, one counter behind
+        "second-host": FaultPlan("second-host", (
+            FaultSpec("replay", start_s=t, replay_age=1, ids=ids("HOST_Command")),),
+            expect_stop=True),
     }
     try:
         return plans[name]
@@ -282,7 +295,8 @@ def builtin_plan(name: str, codec: Codec, start_s: float = FAULT_START_S) -> Fau
 BUILTIN_PLANS = ("none", "drop5-flip1", "host-silence", "sensor-silence", "babbling",
                  "jitter", "replay-host", "frozen-encoder", "frozen-shaft-value",
                  "frozen-track-value", "replay-encoder-old", "replay-host-arm", "lost-disarm",
-                 "babbling-intermittent", "babbling-40", "can-fd")
+                 "babbling-intermittent", "babbling-40", "can-fd", "stall-firmware",
+                 "stall-firmware-2s", "second-host")
 
 
 def with_start(plan: FaultPlan, start_s: float) -> FaultPlan:

@@ -113,6 +113,9 @@ class LockstepDriver:
         self._sync_id = self.codec.info("SIM_Sync").frame_id
         #: Simulated time of the last plausible SYNC (every frame is handled at it).
         self.now = 0.0
+        #: Given the SYNC's time, whether the firmware's control task is stalled then
+        #: (fault injection): the SYNC is taken as the clock, no step runs.
+        self.stalled: Callable[[float], bool] | None = None
 
     def poll(self) -> int:
         """Handle every frame already waiting on the bus; returns how many."""
@@ -139,6 +142,8 @@ class LockstepDriver:
             fw.on_accept(msg)
         self.sync.seen(None if self.watch_clock is None else self.watch_clock.now())
         self.now = sim_time
+        if self.stalled is not None and self.stalled(sim_time):
+            return
         fw.step(sim_time, cycle)
 
     def check_timeouts(self, wall_now: float) -> None:
@@ -169,6 +174,8 @@ class PeriodStats:
     overruns: int = 0
     #: Deadlines skipped because the loop was more than a period late.
     skipped: int = 0
+    #: The worst lateness of a period's start after its deadline, seconds.
+    worst_late_s: float = 0.0
 
     def jitter_s(self) -> list[float]:
         return [abs(b - a - self.period_s) for a, b in zip(self.starts, self.starts[1:],
@@ -177,7 +184,8 @@ class PeriodStats:
     def summary(self) -> LoopFigures:
         return LoopFigures(periods=len(self.starts), period_ms=round(self.period_s * 1000.0, 3),
                            period_jitter_ms=percentiles_ms(self.jitter_s()),
-                           overruns=self.overruns, skipped=self.skipped)
+                           overruns=self.overruns, skipped=self.skipped,
+                           worst_late_ms=round(self.worst_late_s * 1000.0, 3))
 
 
 class Deadlines:
@@ -227,6 +235,7 @@ class Deadlines:
             if left <= 0.0:
                 if first and self.k > 0:
                     self.stats.overruns += 1
+                    self.stats.worst_late_s = max(self.stats.worst_late_s, -left)
                     if not self.catch_up:  # start at the latest deadline passed
                         skip = math.floor(-left / self.period_s)
                         self.k += skip
@@ -245,6 +254,23 @@ class Deadlines:
         due = self.deadline
         self.k += 1
         return due
+
+
+#: At most this many queued frames are discarded at a loop's start (a bus that keeps
+#: delivering faster than they can be read is not a backlog but traffic).
+MAX_BACKLOG_FRAMES = 100_000
+
+
+def discard_backlog(bus: BusPort) -> int:
+    """Read and drop every frame already queued on ``bus``; returns how many. A node
+    calls it as its loop starts: frames that queued while it was starting up (imports,
+    real-time set-up, a loaded machine) are history, not live traffic, and judging them
+    as live (a burst, old ARM tokens, counters far behind their time) would latch
+    faults that nobody caused."""
+    dropped = 0
+    while dropped < MAX_BACKLOG_FRAMES and bus.recv(timeout=0.0) is not None:
+        dropped += 1
+    return dropped
 
 
 class ReceiveTime:
@@ -356,20 +382,56 @@ class WallClockDriver:
         """Serve the bus until the next deadline, then run one control step. The step's
         time is its deadline (the task's release time), so the steps are exactly a
         period apart, as the sensor samples they use are; scheduling jitter delays
-        the step, it does not stretch the period the speeds are computed over."""
+        the step, it does not stretch the period the speeds are computed over. A
+        deadline that has passed always gets its step, even when ``stop()`` holds: a
+        loop that wakes from a stall steps first (and finds its own overrun) before
+        anything else judges the bus."""
         deadline = self.deadlines.serve(self.bus, self._on_frame, stop)
-        if stop is not None and stop():
-            return
+        if deadline > self.clock.now():
+            return  # stopped before the deadline
+        self._catch_up()
         host_before = self.firmware.last_host_command_s
+        stalls = self.firmware.stalls
         self.firmware.step(deadline)
+        if self.firmware.stalls > stalls:
+            # woken from a stall: what queued meanwhile is history, not live traffic
+            self.firmware.counters.backlog += discard_backlog(self.bus)
         if self.fault_latched_s is None and self.firmware.fault_latched:
             self.fault_latched_s = self.clock.now()
             self.host_before_fault_s = host_before
 
     def run(self, stop: Callable[[], bool]) -> None:
-        """Run periods until ``stop()``."""
-        while not stop():
+        """Run periods until ``stop()``, from a fresh deadline grid, the frames that
+        queued before the loop discarded (``Firmware.counters.backlog``). Before it
+        believes ``stop()`` (the bus gone silent) it reads what is already queued: a
+        loop that wakes from a stall has the bus's last frames still to read."""
+        self.firmware.counters.backlog += discard_backlog(self.bus)
+        self.deadlines.restart()
+        while True:
             self.run_once(stop)
+            if stop() and not self._read_queued():
+                return
+
+    def _catch_up(self) -> None:
+        """Handle what queued while the loop was late, before the step judges the
+        timeouts (a loop late by less than a stall must not blame the host for frames it
+        has not read). When that shows the firmware's own overrun (a frame handled past
+        the step's bound latches OVERRUN), the rest of the queue is history: discarded."""
+        fw = self.firmware
+        overrun = fw.fault is Fault.OVERRUN
+        while (msg := self.bus.recv(timeout=0.0)) is not None:
+            self._on_frame(msg, self.clock.now())
+            if not overrun and fw.fault is Fault.OVERRUN:
+                fw.counters.backlog += discard_backlog(self.bus)
+                return
+
+    def _read_queued(self) -> bool:
+        """Handle the frames already queued; whether there were any."""
+        got = False
+        while (msg := self.bus.recv(timeout=0.0)) is not None:
+            self._on_frame(msg, self.clock.now())
+            got = True
+        return got
 
     def summary(self) -> FirmwareLoopFigures:
         loop = self.stats.summary()

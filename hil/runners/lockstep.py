@@ -36,7 +36,6 @@ from hil.scenario import (
     prepare_run,
 )
 from inpipe.errors import WaitTimeoutError
-from sim_plant import DriveInput
 
 
 def run_lockstep(
@@ -103,8 +102,10 @@ def _open_nodes(scenario: Scenario, setup: RunSetup, interface: str, channel: st
         for bus in buses:
             bus.shutdown()
         raise
-    return _Nodes(buses, plant_node, host, firmware, LockstepDriver(firmware, fw_bus),
-                  injector)
+    driver = LockstepDriver(firmware, fw_bus)
+    if injector is not None:
+        driver.stalled = injector.stalled
+    return _Nodes(buses, plant_node, host, firmware, driver, injector)
 
 
 def _cycles(nodes: _Nodes, setup: RunSetup, ends: CycleEnd, watch: FaultWatch,
@@ -131,7 +132,7 @@ def _cycles(nodes: _Nodes, setup: RunSetup, ends: CycleEnd, watch: FaultWatch,
                 raise
             missed += 1  # the power stage holds the last command, then brakes
             if missed * setup.period > setup.params.power_stage_timeout_s:
-                plant_node.drive = DriveInput(brake=True)
+                plant_node.trip()
         end = ends.close(plant_node, safe_stopped)
         if end is not None:
             return end

@@ -24,7 +24,8 @@ Ends and exit statuses:
   latches SYNC_TIMEOUT and sends a BRAKE motor command in both cases. Exit status 0 then
   (the plant's status tells how the run went), except the firmware exits 4 if it had
   latched any other fault (e.g. HOST_TIMEOUT after the host died). Both exit 1 with an
-  error line if no SIM_Sync arrives within ``--start-timeout``.
+  error line if no SIM_Sync arrives within ``--start-timeout``. A host that sees another
+  host's HOST_Command on the bus sends nothing more and exits 5 with one error line.
 """
 
 from __future__ import annotations
@@ -216,6 +217,9 @@ def serve_host(host: HostNode, bus: can.BusABC, *, timeouts: ServeTimeouts = Ser
             host.handle(msg)
             if msg.arbitration_id == sync_id:
                 last, syncs = now, syncs + 1
+        if host.conflict is not None:
+            say(f"error: {host.conflict}; stopped after {syncs} SYNCs")
+            return 5
         if last is None:
             if now - started > timeouts.start_s:
                 raise _no_sync(timeouts.start_s)

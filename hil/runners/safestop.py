@@ -155,6 +155,7 @@ class FaultWatch:
             max_true_speed_mm_s=safety.max_true_speed_mm_s,
             max_reverse_mm=safety.max_reverse_mm,
             drove_without_arm=self.drove_without_arm,
+            drive_after_brake=plant_node.drive_refused,
             left_running_s=left,
             fault_at_stop=self.fault,
             time_to_safe_state_s=None if left is None or not self.plan.stop_due

@@ -51,6 +51,7 @@ from hil.runners.drivers import (
     ReceiveTime,
     Scheduling,
     WallClockDriver,
+    discard_backlog,
     percentiles_ms,
     realtime_scheduling,
 )
@@ -99,7 +100,8 @@ class CommandTiming:
             self.latencies_s.append(stamp_s - self._sensors_s)
             self._answered = True
 
-    def summary(self) -> CommandTimingFigures:
+    def summary(self, drive_refused: int = 0) -> CommandTimingFigures:
+        """The figures; ``drive_refused``: the power stage's refused DRIVE commands."""
         periods = [b - a for a, b in zip(self.stamps, self.stamps[1:], strict=False)]
         return CommandTimingFigures(
             command_period_jitter_ms=percentiles_ms(
@@ -107,6 +109,7 @@ class CommandTiming:
             command_latency_ms=percentiles_ms(self.latencies_s),
             missed_commands=self.missed,
             commands=len(self.stamps),
+            drive_commands_refused=drive_refused,
             power_stage_brakes=tuple(
                 PowerStageBrake(last_command_s=round(a, 4), braked_s=round(b, 4),
                                 after_ms=round((b - a) * 1000.0, 2))
@@ -138,6 +141,8 @@ class FreeRunningPlant:
         self.last_command_s: float | None = None
         #: Stamp of the last frame received from another node.
         self.last_frame_s: float | None = None
+        #: Frames that had queued before the loop started (discarded).
+        self.backlog = 0
         self._timed_out = False
         node.sync = False
         node.wall_stamp = self.stamp
@@ -157,26 +162,40 @@ class FreeRunningPlant:
             self.last_command_s = t
             self.timing.command(t)
 
+    def _silent(self, now_s: float, silence_s: float, first_s: float | None) -> bool:
+        """No valid motor command for ``silence_s`` (before the first one: for
+        ``first_s`` when given)."""
+        last = self.last_command_s
+        if last is None:
+            return now_s > (silence_s if first_s is None else first_s)
+        return now_s - last > silence_s
+
     def _power_stage(self, now_s: float) -> DriveInput:
         """The drive for the next tick: the last valid command, or the brake once it is
         older than the power stage's timeout."""
         last = self.last_command_s
         if last is not None and now_s - last <= self.power_stage_timeout_s:
             self._timed_out = False
-            return self.node.drive
+            return self.node.drive  # braked while tripped, until a BRAKE command
         if last is not None and not self._timed_out:
             self._timed_out = True
             self.timing.brakes.append((last, now_s))
+            self.node.trip()
         return DriveInput(brake=True)
 
     def run(self, ends: CycleEnd, safe_stopped: Callable[[float], bool], max_cycles: int,
-            silence_s: float | None = None, stop: Callable[[], bool] | None = None) -> str:
+            silence_s: float | None = None, stop: Callable[[], bool] | None = None,
+            first_command_s: float | None = None) -> str:
         """Run until the traverse ends; returns the outcome. ``silence_s``: end as
-        ``failed`` once no valid motor command has come for this long (the firmware is
-        gone; the power stage braked long before)."""
+        ``failed`` once no valid motor command has come for this long after the first
+        (the firmware is gone; the power stage braked long before), or, with
+        ``first_command_s``, when the first has not come within that (a firmware
+        started at the same moment may take seconds to load on a busy machine)."""
         node, plant = self.node, self.node.plant
         pending: list[DriveInput] = []  # ticks to integrate, each with its drive
         tick = 0
+        # frames that queued while the node started are not live commands
+        self.backlog += discard_backlog(node.bus)
         # the grid from the loop's start, not from set-up (a thread's start and its
         # real-time set-up take tens of milliseconds: no burst of catch-up periods)
         self.deadlines.restart()
@@ -196,7 +215,7 @@ class FreeRunningPlant:
                 if outcome is None and cycle >= max_cycles:
                     outcome = "timeout"
                 if outcome is None and silence_s is not None and \
-                        now - (self.last_command_s or 0.0) > silence_s:
+                        self._silent(now, silence_s, first_command_s):
                     outcome = "failed"
                 if outcome is not None:
                     return outcome
@@ -214,6 +233,7 @@ class FreeRunningPlant:
 def run_host(host: HostNode, bus: BusPort, clock: Clock, t0: float,
              stop: Callable[[], bool]) -> PeriodStats:
     """The host on its own command period from ``t0``, until ``stop()``."""
+    discard_backlog(bus)  # old heartbeats carry old ARM tokens
     deadlines = Deadlines(host.period_s, clock)
     deadlines.t0 = t0
 
@@ -279,7 +299,7 @@ def realtime_report(plant: FreeRunningPlant, scheduling: list[Scheduling | None]
     plant_loop = plant.deadlines.stats.summary()
     loops = [loop for loop in (plant_loop, firmware_loop, host_loop) if loop is not None]
     return WallClockFigures(
-        commands=plant.timing.summary(),
+        commands=plant.timing.summary(plant.node.drive_refused),
         overruns=sum(loop.overruns for loop in loops),
         realtime_scheduling=bool(granted) and len(granted) == len(scheduling) and
         all(s.realtime for s in granted),
@@ -417,24 +437,68 @@ def serve_firmware_wall(firmware: Firmware, bus: BusPort, *, start_s: float, idl
     say(f"sensor frames silent for {idle_s:g} s; state {firmware.state.value}, fault "
         f"{firmware.fault.value}, {firmware.steps} steps; period jitter median "
         f"{jitter.median} p99 {jitter.p99} max {jitter.max} ms, "
-        f"{loop.overruns} overruns; "
+        f"{loop.overruns} overruns (worst {loop.worst_late_ms:g} ms late, longest step gap "
+        f"{firmware.worst_step_gap_s * 1000.0:.1f} ms), {firmware.counters.backlog} frames "
+        f"queued before the loop discarded; "
         f"{'SCHED_FIFO' if sched is not None and sched.realtime else 'normal scheduling'}")
     latched, host_before = driver.fault_latched_s, driver.host_before_fault_s
     if latched is not None and host_before is not None and \
             firmware.fault is Fault.HOST_TIMEOUT:
         say(f"HOST_TIMEOUT latched {latched - host_before:.3f} s after the last host "
             f"command (monotonic {latched:.4f})")
-    return 0 if driver.fault_at_last_frame is Fault.NONE else 4
+    return _firmware_exit(firmware, driver, say)
+
+
+def _firmware_exit(firmware: Firmware, driver: WallClockDriver,
+                   say: Callable[[str], None]) -> int:
+    """The serving firmware's exit status, with its last line: 4 when a fault was latched
+    while the robot was still on the bus or the firmware's own loop stalled while
+    active (OVERRUN), else 0 (the robot's frames stopping at a run's end latches
+    SENSOR_TIMEOUT in an active firmware: that is the end, not a fault)."""
+    if driver.fault_at_last_frame is Fault.NONE and firmware.fault is not Fault.OVERRUN:
+        return 0
+    later = [r.fault.value for r in firmware.fault_memory if not r.first]
+    say(f"exit 4: fault {firmware.fault.value} latched during the run"
+        + (f" (then {', '.join(later)})" if later else "")
+        + (f"; the firmware's own loop stalled {firmware.stalls} times, longest step gap "
+           f"{firmware.worst_step_gap_s * 1000.0:.0f} ms" if firmware.stalls else ""))
+    return 4
+
+
+#: The exit status of a host that found another host on the bus.
+EXIT_SECOND_HOST = 5
+
+
+def _listen(host: HostNode, bus: BusPort, clock: Clock, seconds: float) -> None:
+    """Receive (and hand to the host) for ``seconds`` before its first command: another
+    host already on the bus is seen before this one sends anything."""
+    discard_backlog(bus)
+    end = clock.now() + seconds
+    while (left := end - clock.now()) > 0.0 and host.conflict is None:
+        msg = bus.recv(timeout=left)
+        if msg is not None:
+            host.handle(msg)
 
 
 def serve_host_wall(host: HostNode, bus: BusPort, *, start_s: float, idle_s: float,
                     say: Callable[[str], None], realtime: bool = True) -> int:
-    """Serve the host on its own command period until the bus has been silent."""
+    """Serve the host on its own command period until the bus has been silent; it
+    listens for two of its periods first and refuses to start, or stops, when another
+    host's commands are on the bus (exit status 5)."""
     if realtime:
         realtime_scheduling()
     clock = MonotonicClock()
     watch = ActivityWatch(bus, clock, start_s, idle_s, own_ids(host.codec, "PLANT"))
-    stats = run_host(host, watch, clock, clock.now(), watch.idle)
+    _listen(host, watch, clock, 2.0 * host.period_s)
+    stats = PeriodStats(host.period_s)
+    if host.conflict is None:
+        stats = run_host(host, watch, clock, clock.now(),
+                         lambda: host.conflict is not None or watch.idle())
+    if host.conflict is not None:
+        say(f"error: {host.conflict}; "
+            f"{'refused to start' if not host.actions and not stats.starts else 'stopped'}"
+            f" after {len(stats.starts)} periods")
+        return EXIT_SECOND_HOST
     say(f"sensor frames silent for {idle_s:g} s after {len(stats.starts)} periods; firmware last "
         f"seen {host.fw_state or 'never'}; exiting")
     return 0
@@ -442,10 +506,12 @@ def serve_host_wall(host: HostNode, bus: BusPort, *, start_s: float, idle_s: flo
 
 def run_plant_wall(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = None,
                    codec: Codec | None = None, firmware_timeout_s: float = 2.0,
-                   progress: Progress | None = None, realtime: bool = True) -> RunReport:
+                   start_timeout_s: float = 30.0, progress: Progress | None = None,
+                   realtime: bool = True) -> RunReport:
     """The free-running plant node of a multi-process run; returns the report. With no
     valid motor command for ``firmware_timeout_s`` the run ends ``failed`` (the power
-    stage braked 100 ms after the last one)."""
+    stage braked 100 ms after the last one); the first one may take
+    ``start_timeout_s`` (nodes started together: the firmware's start-up)."""
     sched = realtime_scheduling() if realtime else None
     setup = prepare_run(scenario, codec, log_path)
     watch = FirmwareWatch(setup.codec)
@@ -459,15 +525,18 @@ def run_plant_wall(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None
         free = FreeRunningPlant(node, MonotonicClock(),
                                 power_stage_timeout_s=setup.params.power_stage_timeout_s)
         outcome = free.run(CycleEnd(plant, travel, progress), watch.safe_stopped, max_cycles,
-                           silence_s=firmware_timeout_s)
+                           silence_s=firmware_timeout_s, first_command_s=start_timeout_s)
     except BaseException:
         setup.recorder.abort()
         raise
     setup.recorder.close()
     wall = time.perf_counter() - wall0
-    error = None if outcome != "failed" else (
-        f"no valid FW_MotorCommand for {firmware_timeout_s:g} s (the power stage braked "
-        "100 ms after the last one); ended the run")
+    error = None
+    if outcome == "failed":
+        error = (f"no valid FW_MotorCommand within {start_timeout_s:g} s of the start; is "
+                 "the firmware running?") if free.last_command_s is None else (
+            f"no valid FW_MotorCommand for {firmware_timeout_s:g} s (the power stage braked "
+            "100 ms after the last one); ended the run")
     timing = realtime_report(free, [sched], setup.collector.by_name.get("SIM_Sync", 0),
                              t0_monotonic_s=round(free.t0, 6))
     return build_report(scenario, setup, outcome, watch.first_command_s, watch, wall,
