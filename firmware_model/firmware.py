@@ -97,8 +97,6 @@ _MAX_STEP_PERIODS = 5
 #: A controlled stop keeps speed control only while the last accepted input-shaft sample
 #: is at most this many control periods old; beyond, it brakes open-loop.
 _TRUSTED_SHAFT_PERIODS = 3
-#: Entries kept in the fault memory (the first cause stays in ``Firmware.fault``).
-FAULT_MEMORY_SIZE = 32
 
 
 @dataclass
@@ -122,14 +120,17 @@ class Counters:
             self.rejected_range
 
 
-@dataclass(frozen=True)
+@dataclass
 class FaultRecord:
-    """One entry of the fault memory: a fault seen at firmware time ``time_s``;
-    ``first`` when it is the cause the firmware latched."""
+    """The fault memory's entry of one fault kind: when it was first and last seen
+    (firmware time), how often, and whether it was ever the cause the firmware
+    latched (the first fault after a CLEAR)."""
 
-    time_s: float
     fault: Fault
-    first: bool
+    first_s: float
+    last_s: float
+    count: int = 1
+    latched: bool = False
 
 
 @dataclass
@@ -169,8 +170,10 @@ class Firmware:
         #: The cycle number the last motor command carried (FW_MotorCommand.SyncCycle).
         self.cycle = 0
         self.steps = 0
-        #: Every fault seen, in order, the latched cause first (at most FAULT_MEMORY_SIZE).
-        self.fault_memory: list[FaultRecord] = []
+        #: Every fault kind seen, in the order first seen (one entry per kind).
+        self.fault_memory: dict[Fault, FaultRecord] = {}
+        #: The cause latched first since boot (kept across CLEARs; None: none yet).
+        self.first_fault: Fault | None = None
         #: Firmware time of the last control step, and the longest gap between two.
         self._last_step_s: float | None = None
         self.worst_step_gap_s = 0.0
@@ -238,8 +241,8 @@ class Firmware:
         """Bus-level checks, and the hooks that see each frame's verdict."""
         #: Bus-level checks (babbling, error frames).
         self.safety = SafetyMonitor(expected_frames_per_period=sum(
-            period / (m.cycle_time_s or period) for m in self.codec.messages
-            if "FW" not in m.senders))
+            period / m.cycle_time_s for m in self.codec.messages
+            if "FW" not in m.senders and m.cycle_time_s))  # event frames: not periodic
         #: Why the last stale frame was refused (for logs and tests).
         self.last_stale: str | None = None
         #: Two senders of one message (SECOND_SENDER), and why it was latched.
@@ -447,10 +450,14 @@ class Firmware:
         first = self.fault is Fault.NONE
         if first:
             self.fault = fault
-        memory = self.fault_memory
-        if first or not memory or memory[-1].fault is not fault:
-            memory.append(FaultRecord(self.now, fault, first))
-            del memory[:-FAULT_MEMORY_SIZE]
+            self.first_fault = self.first_fault or fault
+        record = self.fault_memory.get(fault)
+        if record is None:
+            self.fault_memory[fault] = FaultRecord(fault, self.now, self.now, latched=first)
+        else:
+            record.last_s = self.now
+            record.count += 1
+            record.latched = record.latched or first
         if fault in BRAKE_AT_ONCE and self.state in _ACTIVE:
             self._brake_open_loop()
         elif self.state in (State.ARMED, State.RUNNING):

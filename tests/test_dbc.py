@@ -34,10 +34,15 @@ def test_nodes_and_required_messages(codec: Codec):
 
 
 def test_every_message_has_sender_receivers_cycle_time(codec: Codec):
+    """Every message has one sender and receivers; every cyclic one a cycle time, and
+    only the simulation's event frame (GenMsgSendType Event) none."""
     for info in codec.messages:
         assert len(info.senders) == 1, info.name
         assert info.receivers, info.name
-        assert info.cycle_time_s is not None and info.cycle_time_s > 0, info.name
+        if codec.db.get_message_by_name(info.name).send_type == "Event":
+            assert info.cycle_time_s is None and info.sim_only, info.name
+        else:
+            assert info.cycle_time_s is not None and info.cycle_time_s > 0, info.name
 
 
 def test_signals_fit_and_do_not_overlap(codec: Codec):

@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dbc import load_codec
-from firmware_model import State
+from firmware_model import Fault, State
 from hil.analysis.recorder import Recorder
 from hil.analysis.series import ReportCollector
 from hil.nodes import HostNode, PlantNode
@@ -41,10 +41,18 @@ def test_firmware_never_raises_never_overspeeds(codec, junk, schedule):
             drv.host("NONE", 1e4)  # beyond the limit: clamped
         for _ in range(min(len(junk), 3)):
             drv.bus.inbox.append(junk.pop())
+        ref_before, fault_before = drv.fw.speed_ref_mm_s, drv.fw.fault
         sent = drv.cycle_frames(160)
         assert abs(drv.fw.speed_ref_mm_s) <= cfg.max_speed_mm_s + 1e-9
         assert abs(drv.fw.duty) <= cfg.duty_limit + 1e-12
         assert math.isfinite(drv.fw.duty)
+        # the reference moves within its ramp, but to zero on a brake (FAULT)
+        ramp = max(cfg.accel_limit_mm_s2, cfg.stop_decel_mm_s2) * cfg.control_period_s
+        moved = abs(drv.fw.speed_ref_mm_s - ref_before)
+        assert moved <= ramp + 1e-9 or (drv.fw.speed_ref_mm_s == 0.0 and
+                                        drv.fw.state in (State.FAULT, State.IDLE)), moved
+        # a latched fault keeps its first cause (only a CLEAR, to NONE, ends it)
+        assert fault_before is Fault.NONE or drv.fw.fault in (fault_before, Fault.NONE)
         for cmd in drv.decoded(sent, "FW_MotorCommand"):
             assert abs(cmd["Duty"]) <= cfg.duty_limit * 100.0 + 1e-9
             if drv.fw.state not in (State.RUNNING, State.STOPPING):

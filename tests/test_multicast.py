@@ -19,21 +19,17 @@ CAP_SYS_ADMIN), and the wall-clock test where SCHED_FIFO is not permitted.
 
 from __future__ import annotations
 
-import functools
-import importlib.util
 import json
 import os
 import shlex
-import shutil
-import subprocess
 import sys
-import threading
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from hil.runners.drivers import realtime_scheduling
+from devtools.busevents import in_namespace, multicast_unavailable
+from hil.runners.drivers import realtime_allowed
 from hil.runners.lockstep import run_lockstep
 from hil.scenario import Scenario
 
@@ -42,58 +38,9 @@ pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
 NETWORK = ROOT / "tests" / "data" / "one-bend.toml"
 GROUP = "239.74.163.2"
-#: Inside the new namespace: loopback up, multicast routed to it, then the command.
-NETNS = ("ip link set lo up && ip link set lo multicast on && "
-         'ip route add 224.0.0.0/4 dev lo && exec "$@"')
 WALL = {"wall_time_s", "real_time_factor"}
 SEED = 5
 RUN_TIMEOUT_S = 600.0
-
-PROBE = f"""
-import can
-a = can.Bus(interface="udp_multicast", channel="{GROUP}")
-b = can.Bus(interface="udp_multicast", channel="{GROUP}")
-a.send(can.Message(arbitration_id=0x123, data=b"probe", is_extended_id=False))
-got = b.recv(5.0)
-a.shutdown()
-b.shutdown()
-raise SystemExit(0 if got is not None and bytes(got.data) == b"probe" else 1)
-"""
-
-
-def _in_namespace(argv: list[str], **kwargs: Any) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(["unshare", "-n", "sh", "-c", NETNS, "sh", *argv], text=True,
-                          capture_output=True, check=False, **kwargs)
-
-
-@functools.cache
-def multicast_unavailable() -> str | None:
-    """``None`` if udp_multicast works on a private namespace's loopback, else why not."""
-    if importlib.util.find_spec("msgpack") is None:  # python-can's udp_multicast needs it
-        return "python-can's udp_multicast needs msgpack: pip install -e '.[multicast]'"
-    for tool in ("unshare", "ip"):
-        if shutil.which(tool) is None:
-            return f"{tool} not found (util-linux, iproute2)"
-    try:
-        done = _in_namespace([sys.executable, "-c", PROBE], timeout=120)
-    except subprocess.TimeoutExpired:
-        return "the loopback multicast probe did not finish within 120 s"
-    if done.returncode != 0:
-        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
-        return ("no private network namespace with loopback multicast here (unshare -n "
-                f"needs root or CAP_SYS_ADMIN): exit {done.returncode}: {last}")
-    return None
-
-
-def _realtime_allowed() -> bool:
-    """Whether SCHED_FIFO is granted (probed on a throwaway thread): without it a loaded
-    machine stalls a node for longer than the firmware's host timeout."""
-    out: list[bool] = []
-    probe = threading.Thread(target=lambda: out.append(realtime_scheduling().realtime))
-    probe.start()
-    probe.join()
-    return out == [True]
-
 
 @pytest.fixture
 def multicast() -> None:
@@ -129,7 +76,7 @@ wait $host; echo $? >{out}/host.rc
 
 def _run_three(tmp: Path, node_args: list[str], plant_args: list[str]) -> dict[str, Any]:
     script = _three_nodes_script(tmp, node_args, plant_args)
-    done = _in_namespace(["sh", str(script)], cwd=ROOT, timeout=RUN_TIMEOUT_S,
+    done = in_namespace(["sh", str(script)], cwd=ROOT, timeout=RUN_TIMEOUT_S,
                          env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert done.returncode == 0, done.stderr
 
@@ -175,7 +122,7 @@ def test_lockstep_on_udp_multicast_equals_the_single_process_run(
 
 
 @pytest.mark.realtime
-@pytest.mark.skipif(not _realtime_allowed(), reason="SCHED_FIFO not permitted here")
+@pytest.mark.skipif(not realtime_allowed(), reason="SCHED_FIFO not permitted here")
 def test_wall_clock_on_udp_multicast_completes_and_reports_the_timing(
         multicast: None, tmp_path: Path, record_property: Any) -> None:
     scenario = ["--network", str(NETWORK), "--seed", str(SEED), "--clock", "wall"]
@@ -210,4 +157,6 @@ def test_wall_clock_on_udp_multicast_completes_and_reports_the_timing(
     record_property("realtime_scheduling", rt["realtime_scheduling"])
     # the firmware's own account at its end: its loop, jitter and scheduling
     assert "SCHED_FIFO" in run["stderr"]["fw"]
-    assert "sensor frames silent" in run["stderr"]["host"]
+    assert "the plant ended the run (completed" in run["stderr"]["host"].lower()
+    assert "the plant ended the run (completed" in run["stderr"]["fw"].lower()
+    assert run["rc"]["fw"] == 0  # no fault: the run's end is announced, not a silence

@@ -48,7 +48,7 @@ def test_steps_a_power_stage_timeout_apart_are_the_firmwares_own_overrun(codec):
     # the host's silence over the stall is the stall's effect: OVERRUN stays the cause
     fw.step(fw.now + 0.02)
     assert fw.fault is Fault.OVERRUN
-    assert fw.fault_memory[0].fault is Fault.OVERRUN and fw.fault_memory[0].first
+    assert fw.first_fault is Fault.OVERRUN and fw.fault_memory[Fault.OVERRUN].latched
 
 
 def test_a_frame_while_the_step_is_overdue_is_judged_after_the_overrun(codec):
@@ -77,8 +77,8 @@ def test_a_latched_fault_keeps_its_first_cause(codec):
     fw.latch_fault(Fault.SLIDING)
     fw.latch_fault(Fault.HOST_TIMEOUT)
     assert fw.fault is Fault.STALE_DATA
-    assert [(r.fault, r.first) for r in fw.fault_memory] == [
-        (Fault.STALE_DATA, True), (Fault.SLIDING, False), (Fault.HOST_TIMEOUT, False)]
+    assert [(r.fault, r.count, r.latched) for r in fw.fault_memory.values()] == [
+        (Fault.STALE_DATA, 1, True), (Fault.SLIDING, 2, False), (Fault.HOST_TIMEOUT, 1, False)]
 
 
 def test_a_stop_without_a_fresh_shaft_sample_brakes_open_loop(codec):
@@ -182,3 +182,17 @@ def test_lockstep_stall_and_second_host_plans(codec, plan, fault):
     assert f.time_to_safe_state_s is not None and f.time_to_safe_state_s <= 0.2
     assert f.max_true_speed_mm_s <= result.firmware.config.max_speed_mm_s
     assert math.isfinite(f.max_reverse_mm)
+
+
+def test_a_shaft_count_jump_brakes_open_loop_instead_of_a_speed_controlled_stop(codec):
+    """One shaft frame with its count 30000 ahead (valid CRC and counter) latches
+    STALE_DATA; the measurement is then not to be believed, so no speed-controlled
+    ramp-down winds up on it: the brake at once, and it stays braked."""
+    d = running(codec)
+    d.shaft += 30000
+    d.cycle_frames(STEP)
+    d.shaft -= 30000
+    assert d.fw.fault is Fault.STALE_DATA and d.fw.state is State.FAULT
+    for _ in range(10):
+        d.cycle_frames(STEP)
+        assert last_command(d)["Mode"] == 0 and d.fw.duty == 0.0

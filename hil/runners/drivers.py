@@ -233,7 +233,9 @@ class Deadlines:
             now = clock.now()
             left = self.deadline - now
             if left <= 0.0:
-                if first and self.k > 0:
+                # late on entry, or more than a period late after a wait (the process
+                # was stopped inside it): an overrun
+                if (first or -left >= self.period_s) and self.k > 0:
                     self.stats.overruns += 1
                     self.stats.worst_late_s = max(self.stats.worst_late_s, -left)
                     if not self.catch_up:  # start at the latest deadline passed
@@ -349,7 +351,13 @@ class WallClockDriver:
     def _on_frame(self, msg: can.Message, arrival: float) -> None:
         now = self.rx_time(msg, arrival)
         self.last_frame_s = arrival
-        self.firmware.handle(msg, now)
+        fw = self.firmware
+        overruns = self._overruns()
+        fw.handle(msg, now)
+        if self._overruns() > overruns:
+            # the frame showed the firmware's own stall: what else queued meanwhile is
+            # history, not live traffic (a burst, stamps too old to trust)
+            fw.counters.backlog += discard_backlog(self.bus)
         if msg.arbitration_id in self._robot_ids:
             self.fault_at_last_frame = self.firmware.fault
         if msg.arbitration_id == self._phase_id and not msg.is_error_frame:
@@ -412,18 +420,17 @@ class WallClockDriver:
             if stop() and not self._read_queued():
                 return
 
+    def _overruns(self) -> int:
+        record = self.firmware.fault_memory.get(Fault.OVERRUN)
+        return 0 if record is None else record.count
+
     def _catch_up(self) -> None:
         """Handle what queued while the loop was late, before the step judges the
         timeouts (a loop late by less than a stall must not blame the host for frames it
-        has not read). When that shows the firmware's own overrun (a frame handled past
-        the step's bound latches OVERRUN), the rest of the queue is history: discarded."""
-        fw = self.firmware
-        overrun = fw.fault is Fault.OVERRUN
+        has not read). A frame handled past the step's bound latches OVERRUN, and the
+        rest of the queue is discarded (:meth:`_on_frame`)."""
         while (msg := self.bus.recv(timeout=0.0)) is not None:
             self._on_frame(msg, self.clock.now())
-            if not overrun and fw.fault is Fault.OVERRUN:
-                fw.counters.backlog += discard_backlog(self.bus)
-                return
 
     def _read_queued(self) -> bool:
         """Handle the frames already queued; whether there were any."""
@@ -454,6 +461,18 @@ class Scheduling:
     @property
     def realtime(self) -> bool:
         return self.fifo
+
+
+def realtime_allowed() -> bool:
+    """Whether SCHED_FIFO is granted here (probed on a throwaway thread, so the caller's
+    own scheduling is left alone)."""
+    import threading
+
+    out: list[bool] = []
+    probe = threading.Thread(target=lambda: out.append(realtime_scheduling().realtime))
+    probe.start()
+    probe.join()
+    return out == [True]
 
 
 def realtime_scheduling(priority: int = 10) -> Scheduling:

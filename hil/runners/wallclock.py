@@ -143,6 +143,8 @@ class FreeRunningPlant:
         self.last_frame_s: float | None = None
         #: Frames that had queued before the loop started (discarded).
         self.backlog = 0
+        #: A queued frame read ahead of its tick (see :meth:`_take_queued`).
+        self._early: tuple[can.Message, float, float] | None = None
         self._timed_out = False
         node.sync = False
         node.wall_stamp = self.stamp
@@ -161,6 +163,40 @@ class FreeRunningPlant:
         if node.take_command(msg, t):
             self.last_command_s = t
             self.timing.command(t)
+
+    def _take_queued(self, until_s: float) -> None:
+        """Handle the frames that queued while the loop was late (a stalled plant
+        process), up to this tick's time by their receive stamps, the rest kept for
+        later ticks: the catch-up replays what a power stage that never stopped would
+        have seen, commands arriving on time, instead of a watchdog brake at every
+        stall of the simulator."""
+        while True:
+            if self._early is None:
+                msg = self.node.bus.recv(timeout=0.0)
+                if msg is None:
+                    return
+                arrival = self.clock.now()
+                self._early = (msg, arrival, self.rx_time(msg, arrival) - self.t0)
+            msg, arrival, stamp = self._early
+            if stamp > until_s:
+                return
+            self._early = None
+            self._on_frame(msg, arrival)
+
+    def announce_end(self, outcome: str, repeats: int = 3, gap_s: float = 0.01) -> None:
+        """SIM_RunEnd with ``outcome``, ``repeats`` times ``gap_s`` apart (a lost frame
+        loses nothing), each recorded: the other nodes end at once and know the run
+        ended rather than the robot going silent."""
+        node = self.node
+        codes = {v: k for k, v in node.codec.choices("SIM_RunEnd", "Outcome").items()}
+        code = codes.get(outcome.upper(), codes["FAILED"])
+        for k in range(repeats):
+            if k:
+                time.sleep(gap_s)
+            msg = node.codec.message("SIM_RunEnd", {"Outcome": code})
+            msg.timestamp = self.stamp()
+            node.bus.send(msg)
+            node.recorder.record(msg)
 
     def _silent(self, now_s: float, silence_s: float, first_s: float | None) -> bool:
         """No valid motor command for ``silence_s`` (before the first one: for
@@ -206,6 +242,7 @@ class FreeRunningPlant:
             if stop is not None and stop():
                 return "stopped"
             now = start - self.t0
+            self._take_queued(now)
             # the drive from now to the next tick: zero-order hold of the last command
             pending.append(self._power_stage(now))
             if tick % self.ticks == 0:  # the state at this tick was integrated ahead
@@ -391,18 +428,23 @@ def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec |
 class ActivityWatch:
     """A bus port that notes when the robot's (the plant's) frames arrive; ``idle()``
     ends a serving node once they have been silent for ``idle_s`` (after a first one,
-    which must come within ``start_s``). Firmware and host keep each other's frames
-    coming, so only the robot's count."""
+    which must come within ``start_s``), or at once when the simulated plant has said
+    its run ended (SIM_RunEnd: ``run_end`` holds its outcome). Firmware and host keep
+    each other's frames coming, so only the robot's count."""
 
     def __init__(self, bus: BusPort, clock: Clock, start_s: float, idle_s: float,
-                 robot_ids: frozenset[int]) -> None:
+                 codec: Codec) -> None:
         self.bus = bus
-        self.robot_ids = robot_ids
+        self.robot_ids = own_ids(codec, "PLANT")
         self.clock = clock
         self.start_s = start_s
         self.idle_s = idle_s
         self.started = clock.now()
         self.last_frame: float | None = None
+        self._run_end_id = codec.info("SIM_RunEnd").frame_id
+        self._outcomes = codec.choices("SIM_RunEnd", "Outcome")
+        #: The plant's outcome from SIM_RunEnd (None: not seen).
+        self.run_end: str | None = None
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self.bus.send(msg, timeout)
@@ -411,9 +453,20 @@ class ActivityWatch:
         msg = self.bus.recv(timeout)
         if msg is not None and msg.arbitration_id in self.robot_ids:
             self.last_frame = self.clock.now()
+            if msg.arbitration_id == self._run_end_id and len(msg.data) >= 1 and \
+                    not msg.is_extended_id:
+                self.run_end = self._outcomes.get(msg.data[0], f"code {msg.data[0]}")
         return msg
 
+    def ended_text(self) -> str:
+        """How the bus's run ended, for a serving node's last line."""
+        if self.run_end is not None:
+            return f"the plant ended the run ({self.run_end})"
+        return f"sensor frames silent for {self.idle_s:g} s"
+
     def idle(self) -> bool:
+        if self.run_end is not None:
+            return True
         now = self.clock.now()
         if self.last_frame is None:
             if now - self.started > self.start_s:
@@ -429,12 +482,12 @@ def serve_firmware_wall(firmware: Firmware, bus: BusPort, *, start_s: float, idl
     returns the exit status (4 when a fault was latched while the bus was alive)."""
     sched = realtime_scheduling() if realtime else None
     clock = MonotonicClock()
-    watch = ActivityWatch(bus, clock, start_s, idle_s, own_ids(firmware.codec, "PLANT"))
+    watch = ActivityWatch(bus, clock, start_s, idle_s, firmware.codec)
     driver = WallClockDriver(firmware, watch, clock=clock)
     driver.run(watch.idle)
     loop = driver.summary()
     jitter = loop.period_jitter_ms
-    say(f"sensor frames silent for {idle_s:g} s; state {firmware.state.value}, fault "
+    say(f"{watch.ended_text()}; state {firmware.state.value}, fault "
         f"{firmware.fault.value}, {firmware.steps} steps; period jitter median "
         f"{jitter.median} p99 {jitter.p99} max {jitter.max} ms, "
         f"{loop.overruns} overruns (worst {loop.worst_late_ms:g} ms late, longest step gap "
@@ -451,15 +504,19 @@ def serve_firmware_wall(firmware: Firmware, bus: BusPort, *, start_s: float, idl
 
 def _firmware_exit(firmware: Firmware, driver: WallClockDriver,
                    say: Callable[[str], None]) -> int:
-    """The serving firmware's exit status, with its last line: 4 when a fault was latched
-    while the robot was still on the bus or the firmware's own loop stalled while
-    active (OVERRUN), else 0 (the robot's frames stopping at a run's end latches
-    SENSOR_TIMEOUT in an active firmware: that is the end, not a fault)."""
-    if driver.fault_at_last_frame is Fault.NONE and firmware.fault is not Fault.OVERRUN:
+    """The serving firmware's exit status, with its last line: 4 when any fault was
+    latched (while the robot was on the bus, by the firmware's own stall, or because
+    the robot went silent while the firmware was active: a simulated run's end is
+    announced by SIM_RunEnd, a real robot never stops sending), else 0."""
+    if firmware.first_fault is None:
         return 0
-    later = [r.fault.value for r in firmware.fault_memory if not r.first]
-    say(f"exit 4: fault {firmware.fault.value} latched during the run"
-        + (f" (then {', '.join(later)})" if later else "")
+    later = [f"{r.fault.value} x{r.count}" for r in firmware.fault_memory.values()
+             if r.fault is not firmware.first_fault]
+    why = firmware.second_sender if firmware.first_fault is Fault.SECOND_SENDER else \
+        firmware.last_stale if firmware.first_fault is Fault.STALE_DATA else None
+    say(f"exit 4: fault {firmware.first_fault.value} latched during the run"
+        + (f" ({why})" if why else "")
+        + (f"; later in the fault memory: {', '.join(later)}" if later else "")
         + (f"; the firmware's own loop stalled {firmware.stalls} times, longest step gap "
            f"{firmware.worst_step_gap_s * 1000.0:.0f} ms" if firmware.stalls else ""))
     return 4
@@ -488,7 +545,7 @@ def serve_host_wall(host: HostNode, bus: BusPort, *, start_s: float, idle_s: flo
     if realtime:
         realtime_scheduling()
     clock = MonotonicClock()
-    watch = ActivityWatch(bus, clock, start_s, idle_s, own_ids(host.codec, "PLANT"))
+    watch = ActivityWatch(bus, clock, start_s, idle_s, host.codec)
     _listen(host, watch, clock, 2.0 * host.period_s)
     stats = PeriodStats(host.period_s)
     if host.conflict is None:
@@ -499,7 +556,7 @@ def serve_host_wall(host: HostNode, bus: BusPort, *, start_s: float, idle_s: flo
             f"{'refused to start' if not host.actions and not stats.starts else 'stopped'}"
             f" after {len(stats.starts)} periods")
         return EXIT_SECOND_HOST
-    say(f"sensor frames silent for {idle_s:g} s after {len(stats.starts)} periods; firmware last "
+    say(f"{watch.ended_text()} after {len(stats.starts)} periods; firmware last "
         f"seen {host.fw_state or 'never'}; exiting")
     return 0
 
@@ -526,6 +583,8 @@ def run_plant_wall(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None
                                 power_stage_timeout_s=setup.params.power_stage_timeout_s)
         outcome = free.run(CycleEnd(plant, travel, progress), watch.safe_stopped, max_cycles,
                            silence_s=firmware_timeout_s, first_command_s=start_timeout_s)
+        if not scenario.robot_frames_only:
+            free.announce_end(outcome)
     except BaseException:
         setup.recorder.abort()
         raise

@@ -384,7 +384,9 @@ def test_wall_clock_three_processes_report_the_timing(
     # firmware and host end once the plant's frames are silent, one line each
     assert run["host_rc"] == 0, hs.stderr()
     assert run["fw_rc"] in (0, 4), fw.stderr()  # 4: a fault latched while the plant ran
-    assert "sensor frames silent" in fw.stderr() and "sensor frames silent" in hs.stderr()
+    # both end on the plant's SIM_RunEnd, one line each
+    assert "the plant ended the run" in fw.stderr() and \
+        "the plant ended the run" in hs.stderr()
     assert "Traceback" not in fw.stderr() + hs.stderr() + plant.stderr()
 
 

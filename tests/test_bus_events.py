@@ -1,0 +1,104 @@
+"""The moments of a real bus's life on the three nodes as processes (``inpipe firmware``,
+``host``, ``plant`` with ``--clock wall`` on udp_multicast in a private network
+namespace, started at the same moment; ``devtools/busevents.py``): a node stopped for
+0.3 s and 2 s, killed, a second host, a rogue sender. In every case no DRIVE command
+reaches the power stage after its watchdog braked (without a fresh ARM), the true speed
+stays under the clamp, the fault named is the true cause and no node that latched a
+fault exits 0.
+
+The cases run three at a time (each in its own namespace); skipped where udp_multicast
+in a namespace or SCHED_FIFO is not available.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from devtools.busevents import CASES, EventResult, multicast_unavailable, run_case
+from hil.runners.drivers import realtime_allowed
+
+pytestmark = [pytest.mark.slow, pytest.mark.realtime]
+
+#: The firmware's speed clamp (FirmwareConfig.max_speed_mm_s).
+CLAMP_MM_S = 100.0
+#: The first fault each case must show (None: none; a tuple: one of them).
+FIRST_FAULT: dict[str, str | tuple[str, ...] | None] = {
+    "start-together": None,
+    "stop-firmware-0.3": "OVERRUN",
+    "stop-firmware-2": "OVERRUN",
+    "stop-plant-0.3": "SENSOR_TIMEOUT",
+    "stop-plant-2": "SENSOR_TIMEOUT",
+    "stop-host-0.3": "HOST_TIMEOUT",
+    "stop-host-2": "HOST_TIMEOUT",
+    "kill-firmware": None,
+    "kill-plant": "SENSOR_TIMEOUT",
+    "kill-host": "HOST_TIMEOUT",
+    "second-host": None,
+    # a rogue's counters either interleave (SECOND_SENDER) or jump (STALE_DATA) first
+    "rogue-host": ("SECOND_SENDER", "STALE_DATA"),
+}
+
+
+@pytest.fixture(scope="module")
+def events(tmp_path_factory: pytest.TempPathFactory) -> dict[str, EventResult]:
+    reason = multicast_unavailable()
+    if reason is not None:
+        pytest.skip(reason)
+    if not realtime_allowed():
+        pytest.skip("SCHED_FIFO not permitted here")
+    root = tmp_path_factory.mktemp("bus-events")
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        futures = {c.name: pool.submit(run_case, c, root / c.name) for c in CASES}
+        return {name: f.result() for name, f in futures.items()}
+
+
+def _stderr(folder: Path) -> str:
+    return "".join(p.read_text(errors="replace") for p in folder.glob("*.err"))
+
+
+@pytest.mark.parametrize("name", [c.name for c in CASES])
+def test_no_drive_out_of_a_brake_and_the_true_cause(events: dict[str, EventResult],
+                                                    tmp_path_factory: pytest.TempPathFactory,
+                                                    name: str) -> None:
+    r = events[name]
+    assert r.reached_running, r
+    assert r.drive_after_brake == 0, r
+    assert r.drive_refused_by_plant in (0, None), r
+    assert r.max_true_speed_mm_s is not None and r.max_true_speed_mm_s <= CLAMP_MM_S, r
+    expected = FIRST_FAULT[name]
+    first = r.faults[0] if r.faults else None
+    if isinstance(expected, tuple):
+        assert first in expected, r
+    else:
+        assert first == expected, r
+    fw = r.exit_status["firmware"]
+    if first is not None and name != "kill-firmware":
+        assert fw == 4, r  # a fault latched: never exit 0
+        assert "exit 4: fault " + first in r.last_lines["firmware"], r
+
+
+def test_the_cases_end_as_each_node_should(events: dict[str, EventResult]) -> None:
+    e = events
+    assert e["start-together"].exit_status == {"firmware": 0, "host": 0, "plant": 0}
+    assert e["start-together"].plant_outcome == "completed"
+    for name in ("stop-firmware-0.3", "stop-firmware-2", "stop-host-0.3", "stop-host-2",
+                 "kill-host", "rogue-host"):
+        assert e[name].plant_outcome == "safe_stop", e[name]
+    # a stalled firmware: the power stage braked ~100 ms after the last command, before
+    # the firmware woke (0.3 s) and latched OVERRUN
+    for name in ("stop-firmware-0.3", "stop-firmware-2"):
+        brakes = e[name].power_stage_brakes_s
+        assert brakes and 0.05 <= brakes[0] <= 0.2, e[name]
+    kill = e["kill-firmware"]
+    assert kill.exit_status["firmware"] == -9 and kill.plant_outcome == "failed"
+    assert kill.power_stage_brakes_s and kill.power_stage_brakes_s[0] <= 0.2, kill
+    assert e["kill-plant"].exit_status["plant"] == -9
+    second = e["second-host"]
+    assert second.exit_status["host2"] == 5 and "refused to start" in \
+        second.last_lines["host2"], second
+    assert second.plant_outcome == "completed" and second.exit_status["firmware"] == 0
+    rogue = e["rogue-host"]
+    assert rogue.exit_status["host"] == 5 and "another host" in rogue.last_lines["host"]
