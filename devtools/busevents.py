@@ -97,7 +97,8 @@ CASES = (
     EventCase("second-host", "second-host",
               expect="the second host refuses to start (exit 5); the run completes"),
     EventCase("rogue-host", "rogue", duration_s=1.0,
-              expect="SECOND_SENDER, braked; the host stops (exit 5)"),
+              expect="SECOND_SENDER or STALE_DATA, braked; the host sends DISARM, stops "
+                     "(exit 5)"),
 )
 CASE_NAMES = tuple(c.name for c in CASES)
 
@@ -192,8 +193,8 @@ def _start(node: str, case: EventCase, out: Path, tag: str = "") -> subprocess.P
 
 
 def _rogue(bus: can.BusABC, seconds: float) -> int:
-    """Another host's commands for ``seconds``: valid CRC and counter, 50 mm/s, every
-    40 ms; how many were sent."""
+    """Another host's commands for ``seconds``: valid CRC and counter, 50 mm/s, at the
+    host's cycle time (a second host left running); how many were sent."""
     codec = load_codec()
     e2e = E2EState()
     end = time.monotonic() + seconds
@@ -202,7 +203,7 @@ def _rogue(bus: can.BusABC, seconds: float) -> int:
         bus.send(codec.message("HOST_Command", {"Request": 0, "TargetSpeed": 50.0,
                                                 "ArmToken": 0}, e2e))
         sent += 1
-        time.sleep(0.04)
+        time.sleep(codec.info("HOST_Command").cycle_time_s or 0.02)
     return sent
 
 

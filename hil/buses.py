@@ -108,8 +108,10 @@ class OwnFrameFilter(can.BusABC):
     ``ECHO_S`` (each sent frame matches one echo); any other is another sender's, and is
     passed on (``foreign`` counts them): a second host on the bus is seen, not hidden."""
 
-    #: A sent frame's echo is expected within this many seconds.
-    ECHO_S = 2.0
+    #: A sent frame's echo is expected within this many seconds (on loopback it comes
+    #: within a millisecond; this is longer than any stall of the node a run survives,
+    #: so a node that wakes from one still knows its own echoes in the backlog).
+    ECHO_S = 30.0
 
     def __init__(self, inner: can.BusABC, own_ids: frozenset[int], **kwargs: Any) -> None:
         self.inner = inner
@@ -118,8 +120,8 @@ class OwnFrameFilter(can.BusABC):
         self.dropped = 0
         #: Frames with one of the node's IDs that it did not send.
         self.foreign = 0
-        self._pending: dict[tuple[int, bytes], int] = {}
-        self._sent: deque[tuple[float, tuple[int, bytes]]] = deque()
+        #: The send times of the frames whose echo has not come yet, by ID and bytes.
+        self._pending: dict[tuple[int, bytes], deque[float]] = {}
         super().__init__(channel=str(getattr(inner, "channel", None) or "own-filter"),
                          **kwargs)
         self.channel_info = getattr(inner, "channel_info", "?")
@@ -127,32 +129,41 @@ class OwnFrameFilter(can.BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self.inner.send(msg, timeout)
         if msg.arbitration_id in self.own_ids and not msg.is_extended_id:
-            key = (msg.arbitration_id, bytes(msg.data))
-            self._pending[key] = self._pending.get(key, 0) + 1
-            self._sent.append((time.monotonic(), key))
-            self._expire()
+            now = time.monotonic()
+            self._pending.setdefault((msg.arbitration_id, bytes(msg.data)),
+                                     deque()).append(now)
+            if len(self._pending) > self.MAX_PENDING:
+                self._expire(now)
 
-    def _expire(self) -> None:
-        """Forget sent frames whose echo has not come within ``ECHO_S``."""
-        now, sent, pending = time.monotonic(), self._sent, self._pending
-        while sent and now - sent[0][0] > self.ECHO_S:
-            key = sent.popleft()[1]
-            left = pending.get(key, 0) - 1
-            if left > 0:
-                pending[key] = left
-            else:
-                pending.pop(key, None)
+    #: Distinct frames awaiting their echo beyond which the stale ones are forgotten.
+    MAX_PENDING = 1024
+
+    def _expire(self, now: float) -> None:
+        """Forget sent frames whose echo has not come within ``ECHO_S`` (an interface
+        that does not loop frames back)."""
+        for key in list(self._pending):
+            times = self._pending[key]
+            while times and now - times[0] > self.ECHO_S:
+                times.popleft()
+            if not times:
+                del self._pending[key]
 
     def _is_echo(self, msg: can.Message) -> bool:
+        """Whether ``msg`` is the echo of a frame this node sent (each send matches one
+        echo, the oldest first, within ``ECHO_S``)."""
         key = (msg.arbitration_id, bytes(msg.data))
-        left = self._pending.get(key, 0)
-        if left == 0:
+        times = self._pending.get(key)
+        if times is None:
             return False
-        if left > 1:
-            self._pending[key] = left - 1
-        else:
+        now = time.monotonic()
+        while times and now - times[0] > self.ECHO_S:
+            times.popleft()
+        echo = bool(times)
+        if echo:
+            times.popleft()
+        if not times:
             del self._pending[key]
-        return True
+        return echo
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         end = None if timeout is None else time.monotonic() + timeout

@@ -261,6 +261,10 @@ class HostNode:
         #: its own frames: :class:`hil.buses.OwnFrameFilter`): the host stops sending
         #: and says why. None: no other host seen.
         self.conflict: str | None = None
+        #: When this host began its DISARMs after the conflict, and whether they are
+        #: over (the host has stopped: it sends nothing more).
+        self._conflict_s: float | None = None
+        self.done = False
 
     def poll(self) -> None:
         while (msg := self.bus.recv(timeout=0.0)) is not None:
@@ -288,11 +292,23 @@ class HostNode:
         elif d.name == "SIM_Sync":
             self.on_time(float(d.signals["SimTime"]))
 
+    #: After another host is seen: DISARM for this long, then silence (:attr:`done`).
+    CONFLICT_DISARM_S = 1.0
+
+
     def on_time(self, now_s: float) -> None:
-        if self.conflict is not None or now_s + 1e-9 < self._next_s:
-            return  # never a command beside another host's
+        if now_s + 1e-9 < self._next_s or self.done:
+            return
         self._next_s += self._period
-        disarmed = self.disarm_at_s is not None and now_s + 1e-9 >= self.disarm_at_s
+        if self.conflict is not None:
+            # never drive beside another host: DISARM (levels) for a while, then stop
+            if self._conflict_s is None:
+                self._conflict_s = now_s
+            if now_s - self._conflict_s >= self.CONFLICT_DISARM_S:
+                self.done = True
+                return
+        disarmed = self.conflict is not None or (
+            self.disarm_at_s is not None and now_s + 1e-9 >= self.disarm_at_s)
         target = 0.0 if disarmed else self.target_mm_s
         if disarmed:
             request = "DISARM"

@@ -196,3 +196,28 @@ def test_a_shaft_count_jump_brakes_open_loop_instead_of_a_speed_controlled_stop(
     for _ in range(10):
         d.cycle_frames(STEP)
         assert last_command(d)["Mode"] == 0 and d.fw.duty == 0.0
+
+
+def test_a_host_that_sees_another_hosts_command_disarms_then_stops(codec):
+    from hil.nodes import HostNode
+
+    bus = ListBus()
+    host = HostNode(bus, codec, 50.0)  # type: ignore[arg-type]
+    host.on_time(0.0)
+    assert host.conflict is None and len(bus.sent) == 1
+    other = codec.message("HOST_Command", {"Request": 0, "TargetSpeed": 80.0, "ArmToken": 0},
+                          E2EState())
+    host.handle(other)
+    assert host.conflict is not None and "another host" in host.conflict
+    t = 0.0
+    while not host.done and t < 5.0:
+        t += host.period_s
+        host.on_time(t)
+    assert host.done and t == pytest.approx(host.CONFLICT_DISARM_S + host.period_s, abs=0.05)
+    commands = [d for d in (codec.decode(m) for m in bus.sent[1:])]
+    disarm = {v: k for k, v in codec.choices("HOST_Command", "Request").items()}["DISARM"]
+    assert commands and all(int(c.signals["Request"]) == disarm and
+                            c.signals["TargetSpeed"] == 0.0 for c in commands)
+    sent = len(bus.sent)
+    host.on_time(t + 1.0)
+    assert len(bus.sent) == sent  # stopped: nothing more

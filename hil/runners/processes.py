@@ -217,8 +217,9 @@ def serve_host(host: HostNode, bus: can.BusABC, *, timeouts: ServeTimeouts = Ser
             host.handle(msg)
             if msg.arbitration_id == sync_id:
                 last, syncs = now, syncs + 1
-        if host.conflict is not None:
-            say(f"error: {host.conflict}; stopped after {syncs} SYNCs")
+        if host.done:
+            say(f"error: {host.conflict}; sent DISARM for 1 s and stopped after {syncs} "
+                "SYNCs")
             return 5
         if last is None:
             if now - started > timeouts.start_s:

@@ -549,11 +549,10 @@ def serve_host_wall(host: HostNode, bus: BusPort, *, start_s: float, idle_s: flo
     _listen(host, watch, clock, 2.0 * host.period_s)
     stats = PeriodStats(host.period_s)
     if host.conflict is None:
-        stats = run_host(host, watch, clock, clock.now(),
-                         lambda: host.conflict is not None or watch.idle())
+        stats = run_host(host, watch, clock, clock.now(), lambda: host.done or watch.idle())
     if host.conflict is not None:
         say(f"error: {host.conflict}; "
-            f"{'refused to start' if not host.actions and not stats.starts else 'stopped'}"
+            f"{'refused to start' if not stats.starts else 'sent DISARM for 1 s and stopped'}"
             f" after {len(stats.starts)} periods")
         return EXIT_SECOND_HOST
     say(f"{watch.ended_text()} after {len(stats.starts)} periods; firmware last "
