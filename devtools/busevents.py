@@ -279,7 +279,7 @@ class EventResult:
     plant_outcome: str | None
     #: Non-NONE faults the heartbeat showed, in order.
     faults: tuple[str, ...]
-    #: The power stage's watchdog brakes, from the event.
+    #: When the power stage's watchdog brakes took effect, from the event.
     power_stage_brakes_s: tuple[float, ...]
     #: DRIVE commands on the bus after a watchdog brake and before a fresh ARM.
     drive_after_brake: int
@@ -364,7 +364,7 @@ def judge(case: EventCase, out: Path) -> EventResult:
     if (out / "plant.json").exists():
         plant = json.loads((out / "plant.json").read_text())
     rt = plant.get("realtime") if plant is not None else None
-    brakes = [] if not rt else [float(rt["t0_monotonic_s"]) - t0 + b["braked_s"]
+    brakes = [] if not rt else [float(rt["t0_monotonic_s"]) - t0 + b["applied_s"]
                                 for b in rt["power_stage_brakes"]]
     scan = _scan(out / "bus.log", brakes)
     plant_log = out / "plant.log"

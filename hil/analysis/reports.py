@@ -296,6 +296,9 @@ class PowerStageBrake:
     last_command_s: float
     braked_s: float
     after_ms: float
+    #: When the brake took effect: ``braked_s``, or later when the plant found the
+    #: timeout only on catching up after a stall of its own.
+    applied_s: float
 
 
 @dataclass(frozen=True)

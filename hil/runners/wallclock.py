@@ -84,8 +84,8 @@ class CommandTiming:
     latencies_s: list[float] = field(default_factory=list)
     #: Sensor periods (after the first command) in which no new command arrived.
     missed: int = 0
-    #: Power-stage timeouts: (last valid command, brake applied).
-    brakes: list[tuple[float, float]] = field(default_factory=list)
+    #: Power-stage timeouts: (last valid command, brake due, brake applied).
+    brakes: list[tuple[float, float, float]] = field(default_factory=list)
     _sensors_s: float | None = None
     _answered = False
 
@@ -112,8 +112,8 @@ class CommandTiming:
             drive_commands_refused=drive_refused,
             power_stage_brakes=tuple(
                 PowerStageBrake(last_command_s=round(a, 4), braked_s=round(b, 4),
-                                after_ms=round((b - a) * 1000.0, 2))
-                for a, b in self.brakes),
+                                after_ms=round((b - a) * 1000.0, 2), applied_s=round(c, 4))
+                for a, b, c in self.brakes),
         )
 
 
@@ -215,7 +215,7 @@ class FreeRunningPlant:
             return self.node.drive  # braked while tripped, until a BRAKE command
         if last is not None and not self._timed_out:
             self._timed_out = True
-            self.timing.brakes.append((last, now_s))
+            self.timing.brakes.append((last, now_s, max(now_s, self.stamp())))
             self.node.trip()
         return DriveInput(brake=True)
 
