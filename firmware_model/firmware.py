@@ -368,6 +368,16 @@ class Firmware:
         self._send(self.codec.message("FW_MotorCommand", {
             "Mode": 0, "Duty": 0.0, "SyncCycle": self.cycle}, self.e2e))
 
+    def brake_for_exit(self) -> bool:
+        """The node is being shut down (SIGINT/SIGTERM): when active, the BRAKE motor
+        command of :meth:`brake_now` now, latching nothing (no fault was seen), and IDLE
+        (driving again needs a fresh ARM). Returns whether it was active."""
+        if self.state not in _ACTIVE:
+            return False
+        self.brake_now(Fault.NONE)
+        self.state = State.IDLE
+        return True
+
     def _on_motor_encoder(self, d: Decoded) -> None:
         self._in.shaft_total = self._shaft.update(int(d.signals["ShaftCount"]))
         self._in.shaft_time = self.now

@@ -10,6 +10,8 @@ get here, so a log written here is the same bytes for the same seed (hil.analysi
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Protocol
 
@@ -81,6 +83,8 @@ class Recorder:
         for msg in held[:due]:
             self.record(msg)
         self._held = held[due:]
+        if self.log is not None:
+            self.log.flush_due()  # the partial file stays fresh through a quiet spell
 
     def record(self, msg: can.Message) -> None:
         if self._held is not None:
@@ -94,13 +98,28 @@ class Recorder:
             sink.on_frame(msg, decoded)
 
     def close(self) -> None:
-        """Finish the log: it replaces the file at its path."""
+        """Finish the log (of a run that ended, or was interrupted): it replaces the file
+        at its path."""
         if self._held is not None:
             self.flush()
             self._held = None
         if self.log is not None:
             log, self.log = self.log, None
             log.stop()
+
+    @contextmanager
+    def recording(self) -> Iterator[None]:
+        """The block that runs a recorded run: an error drops the log (:meth:`abort`); an
+        interrupt that arrives as an exception (a second Ctrl-C, see
+        hil.runners.interrupt) keeps what was recorded (:meth:`close`)."""
+        try:
+            yield
+        except KeyboardInterrupt:
+            self.close()
+            raise
+        except BaseException:
+            self.abort()
+            raise
 
     def abort(self) -> None:
         """Drop the log of a failed run: an existing file at its path stays as it was."""

@@ -5,11 +5,13 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import signal
 import sys
 from collections.abc import Sequence
 from importlib import import_module
 from typing import NoReturn
 
+from hil.runners.interrupt import exit_status, interrupted_line
 from inpipe.errors import InpipeError
 
 #: Command modules under hil.cli, in the order ``inpipe --help`` lists them.
@@ -60,9 +62,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         where = f"{err.filename}: " if err.filename else ""
         print(f"inpipe {args.command}: error: {where}{err.strerror or err}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print(f"inpipe {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as err:  # before a command's own handling, or a second signal
+        signum = getattr(err, "signum", signal.SIGINT)
+        print(interrupted_line(f"inpipe {args.command}", signum, "stopped"), file=sys.stderr)
+        return exit_status(signum)
 
 
 def _quiet_stdout() -> None:

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from typing import Any
 
 from dbc import load_codec
 from hil.analysis.reports import as_json
-from hil.cli.options import output_path, write_json_atomic
+from hil.cli.options import interruptible, output_path, write_json_atomic
 from hil.faults.campaign import format_campaign, run_campaign
 from hil.faults.plan import BUILTIN_PLANS, load_plan
 from hil.outputs import check_writable
@@ -50,6 +51,10 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def _do_faults(args: argparse.Namespace) -> int:
+    return interruptible(args, "inpipe faults", _faults)
+
+
+def _faults(args: argparse.Namespace, interrupt: Callable[[], bool]) -> int:
     if args.json is not None:
         check_writable(args.json)
     if args.seed < 0:
@@ -58,6 +63,8 @@ def _do_faults(args: argparse.Namespace) -> int:
     plans = [load_plan(p, codec) for p in (args.plans or BUILTIN_PLANS)]
     rows = []
     for seed in args.seeds or [args.seed]:
+        if interrupt():
+            break
         base = Scenario(network=args.network, seed=seed)
         base.validate()
 
@@ -65,7 +72,7 @@ def _do_faults(args: argparse.Namespace) -> int:
             print(f"  running plan {name} (seed {seed}) ...", file=sys.stderr, flush=True)
 
         rows += run_campaign(plans, base, start_s=args.start, codec=codec,
-                             progress=None if args.quiet else progress)
+                             progress=None if args.quiet else progress, stop=interrupt)
     print(format_campaign(rows))
     if args.json is not None:
         write_json_atomic(args.json, as_json(rows))

@@ -13,6 +13,9 @@ import argparse
 import sys
 from typing import Any
 
+import can
+
+from firmware_model import Firmware
 from hil.buses import describe_bus, open_node_bus
 from hil.cli.options import (
     add_clock_option,
@@ -25,6 +28,7 @@ from hil.cli.options import (
     say_stderr,
     scenario_from_args,
 )
+from hil.runners.interrupt import Interrupted, handle_signals, interrupted_line
 from hil.runners.processes import ServeTimeouts, serve_firmware
 from hil.scenario import make_firmware, prepare_run
 
@@ -51,15 +55,29 @@ def _do_firmware(args: argparse.Namespace) -> int:
                         **node_bus_kwargs(args))
     try:
         firmware = make_firmware(scenario, setup.params, setup.network, setup.codec, bus)
-        print(f"inpipe firmware: listening on "
-              f"{describe_bus(bus, args.interface, args.channel)}", file=sys.stderr, flush=True)
-        if scenario.clock == "wall":
-            from hil.runners.wallclock import serve_firmware_wall
-
-            return serve_firmware_wall(firmware, bus, start_s=args.start_timeout,
-                                       idle_s=args.idle_timeout,
-                                       say=say_stderr("inpipe firmware"))
-        return serve_firmware(firmware, bus, timeouts=ServeTimeouts(args.start_timeout,
-                                                                    args.idle_timeout))
+        with handle_signals(polled=False):
+            try:
+                return _serve(args, scenario.clock, firmware, bus)
+            except Interrupted as err:
+                braked = firmware.brake_for_exit()
+                print(interrupted_line(
+                    "inpipe firmware", err.signum,
+                    f"{'sent BRAKE, ' if braked else ''}state {firmware.state.value}, fault "
+                    f"{firmware.fault.value}, {firmware.steps} steps"), file=sys.stderr,
+                    flush=True)
+                return err.exit_status
     finally:
         bus.shutdown()
+
+
+def _serve(args: argparse.Namespace, clock: str, firmware: Firmware, bus: can.BusABC) -> int:
+    print(f"inpipe firmware: listening on "
+          f"{describe_bus(bus, args.interface, args.channel)}", file=sys.stderr, flush=True)
+    if clock == "wall":
+        from hil.runners.wallclock import serve_firmware_wall
+
+        return serve_firmware_wall(firmware, bus, start_s=args.start_timeout,
+                                   idle_s=args.idle_timeout,
+                                   say=say_stderr("inpipe firmware"))
+    return serve_firmware(firmware, bus, timeouts=ServeTimeouts(args.start_timeout,
+                                                                args.idle_timeout))

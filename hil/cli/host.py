@@ -8,6 +8,8 @@ import argparse
 import sys
 from typing import Any
 
+import can
+
 from dbc import load_codec
 from hil.buses import describe_bus, open_node_bus
 from hil.cli.options import (
@@ -21,6 +23,7 @@ from hil.cli.options import (
     scenario_from_args,
 )
 from hil.nodes import HostNode
+from hil.runners.interrupt import Interrupted, handle_signals, interrupted_line
 from hil.runners.processes import ServeTimeouts, serve_host
 
 
@@ -46,14 +49,25 @@ def _do_host(args: argparse.Namespace) -> int:
                         **node_bus_kwargs(args))
     try:
         host = HostNode(bus, codec, scenario.target)
-        print(f"inpipe host: listening on "
-              f"{describe_bus(bus, args.interface, args.channel)}", file=sys.stderr, flush=True)
-        if scenario.clock == "wall":
-            from hil.runners.wallclock import serve_host_wall
-
-            return serve_host_wall(host, bus, start_s=args.start_timeout,
-                                   idle_s=args.idle_timeout, say=say_stderr("inpipe host"))
-        return serve_host(host, bus, timeouts=ServeTimeouts(args.start_timeout,
-                                                            args.idle_timeout))
+        with handle_signals(polled=False):
+            try:
+                return _serve(args, scenario.clock, host, bus)
+            except Interrupted as err:
+                print(interrupted_line("inpipe host", err.signum,
+                                       f"firmware last seen {host.fw_state or 'never'}"),
+                      file=sys.stderr, flush=True)
+                return err.exit_status
     finally:
         bus.shutdown()
+
+
+def _serve(args: argparse.Namespace, clock: str, host: HostNode, bus: can.BusABC) -> int:
+    print(f"inpipe host: listening on "
+          f"{describe_bus(bus, args.interface, args.channel)}", file=sys.stderr, flush=True)
+    if clock == "wall":
+        from hil.runners.wallclock import serve_host_wall
+
+        return serve_host_wall(host, bus, start_s=args.start_timeout,
+                               idle_s=args.idle_timeout, say=say_stderr("inpipe host"))
+    return serve_host(host, bus, timeouts=ServeTimeouts(args.start_timeout,
+                                                        args.idle_timeout))

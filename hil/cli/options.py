@@ -17,6 +17,7 @@ from hil.analysis.logfiles import log_format
 from hil.buses import DEFAULT_INTERFACE
 from hil.faults.plan import BUILTIN_PLANS, load_plan
 from hil.outputs import check_writable, write_text_atomic
+from hil.runners.interrupt import StopRequest, handle_signals, interrupted_line
 from hil.scenario import CLOCKS, Scenario
 from inpipe.errors import ConfigError
 from sim_plant import DIFFERENTIALS, PAPER_ROBOT
@@ -212,6 +213,24 @@ def check_outputs(args: argparse.Namespace) -> None:
         log_format(args.log)
     if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
         raise ConfigError(f"{plot}: plot suffix must be .png, .svg or .pdf")
+
+
+def interruptible(args: argparse.Namespace, prog: str,
+                  body: Callable[[argparse.Namespace, StopRequest], int]) -> int:
+    """``body(args, stop)`` of a command that records, with SIGINT/SIGTERM setting
+    ``stop`` (hil.runners.interrupt): the runner then ends the run as ``interrupted``,
+    the command writes its outputs of what was recorded, and this adds the one stderr
+    line and returns the exit status 128 + signal."""
+    with handle_signals() as stop:
+        status = body(args, stop)
+        if stop.signum is None:
+            return status
+        written = [str(p) for p in (getattr(args, "log", None), getattr(args, "json", None))
+                   if p is not None]
+        what = f"wrote {' and '.join(written)}" if written else "stopped"
+        print(interrupted_line(prog, stop.signum, f"{what} (outcome interrupted)"),
+              file=sys.stderr, flush=True)
+        return stop.exit_status
 
 
 def say_stderr(prog: str) -> Callable[[str], None]:

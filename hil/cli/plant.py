@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from typing import Any
 
 from dbc import load_codec
@@ -22,6 +23,7 @@ from hil.cli.options import (
     add_scenario_options,
     check_outputs,
     check_transmit,
+    interruptible,
     node_bus_kwargs,
     output_path,
     positive_seconds,
@@ -70,6 +72,10 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def _do_plant(args: argparse.Namespace) -> int:
+    return interruptible(args, "inpipe plant", _plant)
+
+
+def _plant(args: argparse.Namespace, interrupt: Callable[[], bool]) -> int:
     check_transmit(args.interface, args.allow_transmit)
     check_outputs(args)
     scenario = scenario_from_args(args)
@@ -93,14 +99,15 @@ def _do_plant(args: argparse.Namespace) -> int:
 
             report = run_plant_wall(scenario, bus, log_path=args.log,
                                     firmware_timeout_s=args.firmware_timeout,
-                                    progress=None if args.quiet else progress)
+                                    progress=None if args.quiet else progress,
+                                    stop=interrupt)
         else:
             report = run_plant(scenario, bus, log_path=args.log,
                                timeouts=PlantTimeouts(args.firmware_timeout,
                                                       args.host_timeout),
                                realtime=args.realtime,
                                progress=None if args.quiet else progress,
-                               say=say_stderr("inpipe plant"))
+                               say=say_stderr("inpipe plant"), stop=interrupt)
     finally:
         bus.shutdown()
     print(format_table(report, "inpipe plant"))
@@ -108,7 +115,7 @@ def _do_plant(args: argparse.Namespace) -> int:
         print(format_realtime(report.realtime))
     if args.json is not None:
         write_json_atomic(args.json, report.to_json())
-    if report.error is not None:
+    if report.error is not None and not interrupt():
         print(f"inpipe plant: error: {report.error}", file=sys.stderr)
         return 1
     return 0 if report.completed else 3

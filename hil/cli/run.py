@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from typing import Any
 
 from hil.analysis.estimation import format_estimation
@@ -20,6 +21,7 @@ from hil.cli.options import (
     add_scenario_options,
     apply_safety_options,
     check_outputs,
+    interruptible,
     output_path,
     scenario_from_args,
     write_json_atomic,
@@ -50,6 +52,10 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def _do_run(args: argparse.Namespace) -> int:
+    return interruptible(args, "inpipe run", _run)
+
+
+def _run(args: argparse.Namespace, interrupt: Callable[[], bool]) -> int:
     check_outputs(args)
     if args.plot is not None:
         require_matplotlib()
@@ -68,12 +74,12 @@ def _do_run(args: argparse.Namespace) -> int:
 
         result = run_wall(scenario, log_path=args.log,
                           progress=None if args.quiet else progress,
-                          keep_series=args.plot is not None)
+                          keep_series=args.plot is not None, stop=interrupt)
     else:
         result = run_lockstep(scenario, interface=args.interface, channel=args.channel,
                               log_path=args.log, bitrate=args.bitrate,
                               progress=None if args.quiet else progress,
-                              keep_series=args.plot is not None)
+                              keep_series=args.plot is not None, stop=interrupt)
     print(format_table(result.report))
     print(format_estimation(result.report.estimation))
     if isinstance(result.report.realtime, WallClockFigures):

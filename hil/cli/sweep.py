@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli.options import int_at_least, output_path
+from hil.runners.interrupt import Interrupted, handle_signals, interrupted_line
 from inpipe.errors import ConfigError
 
 
@@ -78,13 +79,21 @@ def _do_sweep(args: argparse.Namespace) -> int:
         return 0
     out: Path = args.out if args.out is not None else Path(f"sweep-{study.name}")
     bar = None if args.quiet else _ProgressBar()
-    try:
-        run = run_study(study, out, workers=args.workers, scheduler=args.scheduler,
-                        retry_failed=args.retry_failed,
-                        progress=None if bar is None else bar.update)
-    finally:
-        if bar is not None:
-            bar.close()
+    with handle_signals(polled=False):  # the finished cases' rows are stored as they come
+        try:
+            run = run_study(study, out, workers=args.workers, scheduler=args.scheduler,
+                            retry_failed=args.retry_failed,
+                            progress=None if bar is None else bar.update)
+        except Interrupted as err:
+            if bar is not None:
+                bar.close()
+            print(interrupted_line("inpipe sweep", err.signum,
+                                   f"the finished cases' rows are in {out}; run again to "
+                                   "compute the rest"), file=sys.stderr, flush=True)
+            return err.exit_status
+        finally:
+            if bar is not None:
+                bar.close()
     from hil.sweep.store import ResultStore
 
     summary = write_summary(study, run, ResultStore(out).frame(), out)

@@ -64,7 +64,9 @@ def row_for(plan: FaultPlan, result: RunResult, scenario: Scenario) -> CampaignR
     if f is None:
         raise ValueError("row_for: the run had no fault plan")
     stopped = report.outcome == "safe_stop"
-    if f.corrupted_accepted > 0 or report.outcome not in ("completed", "safe_stop") \
+    if report.outcome == "interrupted":  # SIGINT/SIGTERM: judged on nothing
+        outcome = "interrupted"
+    elif f.corrupted_accepted > 0 or report.outcome not in ("completed", "safe_stop") \
             or (plan.stop_due and not stopped) or f.drove_without_arm:
         outcome = "failed"
     else:
@@ -100,16 +102,21 @@ def row_for(plan: FaultPlan, result: RunResult, scenario: Scenario) -> CampaignR
 
 def run_campaign(plans: Sequence[FaultPlan], base: Scenario, start_s: float | None = None,
                  codec: Codec | None = None,
-                 progress: Callable[[str], None] | None = None) -> list[CampaignRow]:
+                 progress: Callable[[str], None] | None = None,
+                 stop: Callable[[], bool] | None = None) -> list[CampaignRow]:
+    """A row per plan; ``stop()`` true (SIGINT/SIGTERM) ends the run in hand with outcome
+    ``interrupted`` and the campaign after its row."""
     codec = codec or load_codec()
     rows = []
     for plan in plans:
+        if stop is not None and stop():
+            break
         if progress is not None:
             progress(plan.name)
         if start_s is not None:
             plan = with_start(plan, start_s)
         scenario = replace(base, faults=plan)
-        rows.append(row_for(plan, run_lockstep(scenario, codec=codec), scenario))
+        rows.append(row_for(plan, run_lockstep(scenario, codec=codec, stop=stop), scenario))
     return rows
 
 

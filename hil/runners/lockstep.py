@@ -10,6 +10,7 @@ only: the same seed gives the same frames, byte for byte.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,17 +50,17 @@ def run_lockstep(
     progress: Progress | None = None,
     bitrate: int | None = None,
     keep_series: bool = False,
+    stop: Callable[[], bool] | None = None,
 ) -> RunResult:
     """Run ``scenario`` to its end in lockstep and return the report (``bitrate`` goes
     to the interfaces that set one; ``keep_series``: the collectors keep every cycle,
-    for a plot). The log replaces ``log_path`` only when the run ends; a run that
-    raises leaves an existing file there as it was."""
+    for a plot). ``stop()`` true before a cycle ends the run there with outcome
+    ``interrupted`` (hil.runners.interrupt). The log replaces ``log_path`` only when
+    the run ends (or is interrupted); a run that raises leaves an existing file there
+    as it was."""
     setup = prepare_run(scenario, codec, log_path, keep_series=keep_series)
-    try:
-        return _run_lockstep(scenario, setup, interface, channel, progress, bitrate)
-    except BaseException:
-        setup.recorder.abort()
-        raise
+    with setup.recorder.recording():
+        return _run_lockstep(scenario, setup, interface, channel, progress, bitrate, stop)
 
 
 @dataclass
@@ -108,7 +109,7 @@ def _open_nodes(scenario: Scenario, setup: RunSetup, interface: str, channel: st
 
 
 def _cycles(nodes: _Nodes, setup: RunSetup, ends: CycleEnd, watch: FaultWatch,
-            wait_s: float, faulted: bool) -> str:
+            wait_s: float, faulted: bool, stop: Callable[[], bool] | None) -> str:
     """Run the cycles to the run's end; its outcome."""
     plant_node, host, firmware, injector = nodes.plant, nodes.host, nodes.firmware, \
         nodes.injector
@@ -118,6 +119,8 @@ def _cycles(nodes: _Nodes, setup: RunSetup, ends: CycleEnd, watch: FaultWatch,
 
     missed = 0
     for _ in range(setup.limits.max_cycles):
+        if stop is not None and stop():
+            return "interrupted"
         plant_node.send_cycle()
         host.poll()
         if injector is not None:
@@ -139,7 +142,8 @@ def _cycles(nodes: _Nodes, setup: RunSetup, ends: CycleEnd, watch: FaultWatch,
 
 
 def _run_lockstep(scenario: Scenario, setup: RunSetup, interface: str, channel: str | None,
-                  progress: Progress | None, bitrate: int | None) -> RunResult:
+                  progress: Progress | None, bitrate: int | None,
+                  stop: Callable[[], bool] | None) -> RunResult:
     nodes = _open_nodes(scenario, setup, interface, channel, bitrate)
     #: The safe-stop rule and the truth-side safety figures, in every run.
     watch = FaultWatch(scenario.faults or FaultPlan("none"))
@@ -147,7 +151,8 @@ def _run_lockstep(scenario: Scenario, setup: RunSetup, interface: str, channel: 
     wall0 = time.perf_counter()
     try:
         outcome = _cycles(nodes, setup, ends, watch,
-                          0.0 if interface == "virtual" else 1.0, scenario.faults is not None)
+                          0.0 if interface == "virtual" else 1.0, scenario.faults is not None,
+                          stop)
     finally:
         for bus in nodes.buses:
             bus.shutdown()

@@ -109,8 +109,9 @@ class _Pacer:
 def run_plant(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = None,
               codec: Codec | None = None, timeouts: PlantTimeouts = PlantTimeouts(),
               realtime: bool = False, progress: Progress | None = None,
-              say: Say | None = None) -> RunReport:
-    """The plant node of a multi-process run on ``bus``; returns the report."""
+              say: Say | None = None, stop: Callable[[], bool] | None = None) -> RunReport:
+    """The plant node of a multi-process run on ``bus``; returns the report. ``stop()``
+    true before a cycle ends the run there with outcome ``interrupted``."""
     say = say or _log.warning
     setup = prepare_run(scenario, codec, log_path)
     watch = FirmwareWatch(setup.codec)
@@ -122,9 +123,12 @@ def run_plant(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = No
     outcome, error = "timeout", None
     host_alive = True
     wall0 = time.perf_counter()
-    try:
+    with setup.recorder.recording():
         node = make_plant_node(setup, scenario, bus)
         for _ in range(max_cycles):
+            if stop is not None and stop():
+                outcome = "interrupted"
+                break
             cycle = node.cycle
             watch.cycle_time_s = node.time_s
             if pacer is not None:
@@ -146,9 +150,6 @@ def run_plant(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = No
             if end is not None:
                 outcome = end
                 break
-    except BaseException:
-        setup.recorder.abort()
-        raise
     setup.recorder.close()
     wall = time.perf_counter() - wall0
     firmware: FirmwareOutcome = watch

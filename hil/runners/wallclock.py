@@ -173,7 +173,8 @@ class FreeRunningPlant:
             silence_s: float | None = None, stop: Callable[[], bool] | None = None) -> str:
         """Run until the traverse ends; returns the outcome. ``silence_s``: end as
         ``failed`` once no valid motor command has come for this long (the firmware is
-        gone; the power stage braked long before)."""
+        gone; the power stage braked long before). ``stop()`` true ends the run as
+        ``interrupted`` (SIGINT/SIGTERM, or the other nodes' end in one process)."""
         node, plant = self.node, self.node.plant
         pending: list[DriveInput] = []  # ticks to integrate, each with its drive
         tick = 0
@@ -185,7 +186,7 @@ class FreeRunningPlant:
         while True:
             start = self.deadlines.serve(node.bus, self._on_frame, stop)
             if stop is not None and stop():
-                return "stopped"
+                return "interrupted"
             now = start - self.t0
             # the drive from now to the next tick: zero-order hold of the last command
             pending.append(self._power_stage(now))
@@ -309,9 +310,10 @@ def _run_threads(threads: list[_Node], done: threading.Event) -> None:
 
 def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec | None = None,
              progress: Progress | None = None, realtime: bool = True,
-             keep_series: bool = False) -> RunResult:
+             keep_series: bool = False, stop: Callable[[], bool] | None = None) -> RunResult:
     """Run ``scenario`` with the three nodes free-running on the wall clock, each on its
-    own thread, on a fresh virtual bus; returns the report (with ``realtime``)."""
+    own thread, on a fresh virtual bus; returns the report (with ``realtime``).
+    ``stop()`` true ends the run with outcome ``interrupted``."""
     setup = prepare_run(scenario, codec, log_path, keep_series=keep_series)
     codec, plant = setup.codec, setup.plant
     channel = fresh_virtual_channel()
@@ -324,35 +326,41 @@ def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec |
     watch = FaultWatch(FaultPlan("none"))  # the safe-stop rule and the truth figures
     done = threading.Event()
     wall0 = time.perf_counter()
-    try:
-        node = make_plant_node(setup, scenario, plant_bus)
-        node.truth_frames = not scenario.robot_frames_only
-        host = HostNode(host_bus, codec, scenario.target)
-        firmware = make_firmware(scenario, setup.params, setup.network, codec, fw_bus)
-        driver = WallClockDriver(firmware, fw_bus, clock=clock)
-        free = FreeRunningPlant(node, clock,
-                                power_stage_timeout_s=setup.params.power_stage_timeout_s)
-        travel, max_cycles = setup.limits.travel_mm, setup.limits.max_cycles
-        ends = CycleEnd(plant, travel, progress)
+    threads: list[_Node] = []
 
-        def safe_stopped(now: float) -> bool:
-            return watch.update(firmware, now, host)
+    def plant_stop() -> bool:
+        return done.is_set() or (stop is not None and stop())
 
-        threads = [
-            _Node("firmware", lambda: driver.run(done.is_set), realtime),
-            _Node("host", lambda: _host_after_plant(host, host_bus, clock, free, done.is_set),
-                  realtime),
-            _Node("plant", lambda: free.run(ends, safe_stopped, max_cycles, stop=done.is_set),
-                  realtime),
-        ]
-        _run_threads(threads, done)
-    except BaseException:
-        setup.recorder.abort()
-        raise
-    finally:
-        done.set()
-        for bus in buses:
-            bus.shutdown()
+    with setup.recorder.recording():
+        try:
+            node = make_plant_node(setup, scenario, plant_bus)
+            node.truth_frames = not scenario.robot_frames_only
+            host = HostNode(host_bus, codec, scenario.target)
+            firmware = make_firmware(scenario, setup.params, setup.network, codec, fw_bus)
+            driver = WallClockDriver(firmware, fw_bus, clock=clock)
+            free = FreeRunningPlant(node, clock,
+                                    power_stage_timeout_s=setup.params.power_stage_timeout_s)
+            travel, max_cycles = setup.limits.travel_mm, setup.limits.max_cycles
+            ends = CycleEnd(plant, travel, progress)
+
+            def safe_stopped(now: float) -> bool:
+                return watch.update(firmware, now, host)
+
+            threads = [
+                _Node("firmware", lambda: driver.run(done.is_set), realtime),
+                _Node("host", lambda: _host_after_plant(host, host_bus, clock, free,
+                                                        done.is_set), realtime),
+                _Node("plant", lambda: free.run(ends, safe_stopped, max_cycles,
+                                                stop=plant_stop), realtime),
+            ]
+            _run_threads(threads, done)
+        finally:
+            done.set()
+            for t in threads:  # no node records while the log is finished or dropped
+                if t.is_alive():
+                    t.join(timeout=10.0)
+            for bus in buses:
+                bus.shutdown()
     setup.recorder.close()
     wall = time.perf_counter() - wall0
     outcome = str(threads[2].result)
@@ -442,10 +450,11 @@ def serve_host_wall(host: HostNode, bus: BusPort, *, start_s: float, idle_s: flo
 
 def run_plant_wall(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = None,
                    codec: Codec | None = None, firmware_timeout_s: float = 2.0,
-                   progress: Progress | None = None, realtime: bool = True) -> RunReport:
+                   progress: Progress | None = None, realtime: bool = True,
+                   stop: Callable[[], bool] | None = None) -> RunReport:
     """The free-running plant node of a multi-process run; returns the report. With no
     valid motor command for ``firmware_timeout_s`` the run ends ``failed`` (the power
-    stage braked 100 ms after the last one)."""
+    stage braked 100 ms after the last one); ``stop()`` true ends it ``interrupted``."""
     sched = realtime_scheduling() if realtime else None
     setup = prepare_run(scenario, codec, log_path)
     watch = FirmwareWatch(setup.codec)
@@ -453,16 +462,13 @@ def run_plant_wall(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None
     plant = setup.plant
     travel, max_cycles = setup.limits.travel_mm, setup.limits.max_cycles
     wall0 = time.perf_counter()
-    try:
+    with setup.recorder.recording():
         node = make_plant_node(setup, scenario, bus)
         node.truth_frames = not scenario.robot_frames_only
         free = FreeRunningPlant(node, MonotonicClock(),
                                 power_stage_timeout_s=setup.params.power_stage_timeout_s)
         outcome = free.run(CycleEnd(plant, travel, progress), watch.safe_stopped, max_cycles,
-                           silence_s=firmware_timeout_s)
-    except BaseException:
-        setup.recorder.abort()
-        raise
+                           silence_s=firmware_timeout_s, stop=stop)
     setup.recorder.close()
     wall = time.perf_counter() - wall0
     error = None if outcome != "failed" else (
