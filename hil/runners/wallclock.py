@@ -2,7 +2,8 @@
 
 - :class:`FreeRunningPlant`: integrates the physics in real time, in ticks of a quarter
   control period (absolute deadlines; a late tick is caught up, so simulated time stays
-  wall time), sends each sensor frame at its DBC cycle time and no SIM_Sync, applies the
+  wall time; the frames of a cycle caught up more than a period late are lost, not sent
+  in a burst), sends each sensor frame at its DBC cycle time and no SIM_Sync, applies the
   latest valid motor command (zero-order hold) and brakes once the last one is older than
   the power stage's 100 ms. It measures its own loop, the motor commands' period, their
   latency (from the period's first sensor frame to the command that follows it) and the
@@ -32,6 +33,7 @@ from dbc import Codec
 from firmware_model import Firmware
 from firmware_model.firmware import Fault
 from firmware_model.ports import BusPort, Clock
+from hil.analysis.recorder import Recorder
 from hil.analysis.report import build_report
 from hil.analysis.reports import (
     CommandTimingFigures,
@@ -139,6 +141,11 @@ class FreeRunningPlant:
         #: Stamp of the last frame received from another node.
         self.last_frame_s: float | None = None
         self._timed_out = False
+        #: Cycles whose frames were not sent: caught up more than ``late_send_s`` late.
+        self.lost_cycles = 0
+        #: A cycle's frames go out only this close to their time; later they are lost.
+        self.late_send_s = node.period_s
+        self._nowhere: can.BusABC | None = None
         node.sync = False
         node.wall_stamp = self.stamp
         node.recorder.hold()
@@ -169,12 +176,37 @@ class FreeRunningPlant:
             self.timing.brakes.append((last, now_s))
         return DriveInput(brake=True)
 
+    def _lose_cycle(self) -> None:
+        """The cycle's frames, too late to be sent at their time after a stall, are lost:
+        made (the alive counters step, so the receivers see lost frames and the time that
+        passed) but neither sent nor recorded. Sent late, a burst of old samples arriving
+        at once, they drove the firmware's speed control off (docs/interrupted-runs.md)."""
+        node = self.node
+        if self._nowhere is None:  # a virtual channel of its own: frames sent go nowhere
+            self._nowhere = can.Bus(interface="virtual", channel=fresh_virtual_channel())
+        bus, recorder = node.bus, node.recorder
+        node.bus, node.recorder = self._nowhere, Recorder([], None, node.codec)
+        try:
+            node.send_cycle()
+        finally:
+            node.bus, node.recorder = bus, recorder
+        self.lost_cycles += 1
+
     def run(self, ends: CycleEnd, safe_stopped: Callable[[float], bool], max_cycles: int,
             silence_s: float | None = None, stop: Callable[[], bool] | None = None) -> str:
         """Run until the traverse ends; returns the outcome. ``silence_s``: end as
         ``failed`` once no valid motor command has come for this long (the firmware is
         gone; the power stage braked long before). ``stop()`` true ends the run as
         ``interrupted`` (SIGINT/SIGTERM, or the other nodes' end in one process)."""
+        try:
+            return self._loop(ends, safe_stopped, max_cycles, silence_s, stop)
+        finally:
+            if self._nowhere is not None:
+                self._nowhere.shutdown()
+                self._nowhere = None
+
+    def _loop(self, ends: CycleEnd, safe_stopped: Callable[[float], bool], max_cycles: int,
+              silence_s: float | None, stop: Callable[[], bool] | None) -> str:
         node, plant = self.node, self.node.plant
         pending: list[DriveInput] = []  # ticks to integrate, each with its drive
         tick = 0
@@ -202,8 +234,11 @@ class FreeRunningPlant:
                 if outcome is not None:
                     return outcome
                 node.cycle = cycle
-                node.send_cycle()
-                self.timing.sensors_sent(node.encoder_sent_s)
+                if self.clock.now() - start > self.late_send_s:
+                    self._lose_cycle()
+                else:
+                    node.send_cycle()
+                    self.timing.sensors_sent(node.encoder_sent_s)
             else:  # the firmware's step is past: integrate up to the next tick, record
                 for drive in pending:
                     plant.step(self.tick_s, drive, self.substeps)
