@@ -47,10 +47,30 @@ import numpy as np
 from numpy.typing import NDArray
 
 from inpipe.errors import NetworkFileError
-from sim_plant.params import RobotParams
+from sim_plant.params import MAX_FRICTION, PARAM_RANGES, RobotParams
 
 NETWORKS_DIR = Path(__file__).with_name("networks")
 Vector = NDArray[np.float64]
+
+# -- bounds of a network file (the reasons: docs/input-bounds.md) ------------------------
+#: Longest network [mm]: the reach of a tethered pipe crawler (cable reels of 1-2 km);
+#: the built-in 1 km pipeline fits.
+MAX_LENGTH_MM = 2_000_000.0
+#: Shortest segment [mm]: no pipe fitting is shorter; the estimator's position is good
+#: to about a millimetre, so a shorter segment is below anything the run can tell.
+MIN_SEGMENT_MM = 1.0
+#: Most segments: a 2 km network of fittings 1 m long on average.
+MAX_SEGMENTS = 2_000
+#: Most wall patches (each is looked at for every track in every substep).
+MAX_PATCHES = 200
+#: Largest file: ten times what MAX_SEGMENTS segments and MAX_PATCHES patches take.
+MAX_FILE_BYTES = 1_000_000
+#: Largest pipe inner radius [mm]: a 2 m bore is a tunnel, no pipe for a robot whose
+#: modules reach the wall on springs of a few centimetres' travel.
+MAX_PIPE_RADIUS_MM = 1_000.0
+#: Largest bend radius [mm]: a pipeline's field bend of 40 pipe diameters in the largest
+#: pipe; a larger radius is a straight to within the encoders' resolution.
+MAX_BEND_RADIUS_MM = 80_000.0
 
 
 @dataclass(frozen=True)
@@ -212,7 +232,9 @@ class Network:
         at ``s_mm``; beyond the network's ends the pipe counts as straight."""
         lo, hi = s_mm - window_mm / 2.0, s_mm + window_mm / 2.0
         k1 = k2 = 0.0
-        for seg in self.segments:
+        first = bisect.bisect_right(self._ends, lo)  # the segments the window overlaps
+        last = bisect.bisect_left(self._ends, hi)
+        for seg in self.segments[first:last + 1]:
             if seg.radius_mm is None or seg.s_end_mm <= lo or seg.s_start_mm >= hi:
                 continue
             overlap = min(hi, seg.s_end_mm) - max(lo, seg.s_start_mm)
@@ -248,7 +270,7 @@ class _Reader:
         return NetworkFileError(f"{self.path}: {self.where}: field {field!r}: {problem}")
 
     def number(self, field: str, *, default: float | None = None, positive: bool = False,
-               minimum: float | None = None) -> float:
+               minimum: float | None = None, maximum: float | None = None) -> float:
         if field not in self.table:
             if default is not None:
                 return default
@@ -262,7 +284,9 @@ class _Reader:
         if positive and value <= 0.0:
             raise self.fail(field, f"must be positive, got {value:g}")
         if minimum is not None and value < minimum:
-            raise self.fail(field, f"must be at least {minimum:g}, got {value:g}")
+            raise self.fail(field, f"must be at least {minimum:.10g}, got {value:g}")
+        if maximum is not None and value > maximum:
+            raise self.fail(field, f"must be at most {maximum:.10g}, got {value:g}")
         return value
 
     def text(self, field: str, default: str | None = None) -> str:
@@ -302,7 +326,8 @@ _INTEGER_PARAMS = {f.name for f in dataclasses.fields(RobotParams) if f.type in 
 
 def _robot_value(reader: _Reader, key: str) -> float | int:
     """A ``[robot]`` value; integral for the integer parameters (counts per rev...)."""
-    value = reader.number(key, minimum=0.0)
+    low, high = PARAM_RANGES[key]
+    value = reader.number(key, minimum=low, maximum=high)
     if key not in _INTEGER_PARAMS:
         return value
     if not value.is_integer():
@@ -326,20 +351,30 @@ def load_network(name_or_path: str | Path) -> Network:
     raw = _read_toml(path)
     top = _Reader(path, "top level", raw)
     top.check_keys(_TOP)
-    radius = top.number("pipe_inner_radius_mm", positive=True)
+    radius = top.number("pipe_inner_radius_mm", positive=True, maximum=MAX_PIPE_RADIUS_MM)
     direction, normal = _start_frame(top)
     tables = raw.get("segment")
     if not isinstance(tables, list) or not tables:
         raise top.fail("segment", "need at least one [[segment]] table")
+    if len(tables) > MAX_SEGMENTS:
+        raise top.fail("segment", f"{len(tables)} segments, more than the {MAX_SEGMENTS} a "
+                       "network may have")
     segments: list[Segment] = []
+    names: set[str] = set()
     s = 0.0
     for index, table in enumerate(tables):
         seg = _segment(path, top, index, table, s, radius)
-        if any(other.name == seg.name for other in segments):
+        if seg.name in names:
             raise _Reader(path, f"segment {index + 1} ({seg.name})", table).fail(
                 "name", f"duplicate segment name {seg.name!r}")
+        names.add(seg.name)
         segments.append(seg)
         s = seg.s_end_mm
+        if s > MAX_LENGTH_MM:
+            raise _Reader(path, f"segment {index + 1} ({seg.name})", table).fail(
+                "length_mm" if seg.kind == "straight" else "angle_deg",
+                f"the network is {s:.6g} mm long up to here, more than the "
+                f"{MAX_LENGTH_MM:g} mm a network may be")
     patches = _patches(path, top, raw.get("patch", []), segments)
     robot = raw.get("robot", {})
     if not isinstance(robot, dict):
@@ -357,6 +392,10 @@ def load_network(name_or_path: str | Path) -> Network:
 
 def _read_toml(path: Path) -> dict[str, Any]:
     try:
+        size = path.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise NetworkFileError(f"{path}: {size} bytes, more than the {MAX_FILE_BYTES} "
+                                   "a network file may have")
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise NetworkFileError(f"{path}: network file not found") from None
@@ -388,12 +427,12 @@ def _segment(path: Path, top: _Reader, index: int, table: Any, s: float,
     kind = reader.text("kind")
     if kind == "straight":
         reader.check_keys(_STRAIGHT)
-        return Segment(name, kind, s, reader.number("length_mm", positive=True))
+        return Segment(name, kind, s, reader.number("length_mm", minimum=MIN_SEGMENT_MM))
     if kind != "bend":
         raise reader.fail("kind", f"expected 'straight' or 'bend', got {kind!r}")
     reader.check_keys(_BEND)
     angle = reader.number("angle_deg", positive=True)
-    bend_radius = reader.number("radius_mm", positive=True)
+    bend_radius = reader.number("radius_mm", positive=True, maximum=MAX_BEND_RADIUS_MM)
     if bend_radius <= radius:
         raise reader.fail("radius_mm", f"bend radius {bend_radius:g} mm must exceed "
                           f"the pipe inner radius {radius:g} mm")
@@ -405,8 +444,12 @@ def _segment(path: Path, top: _Reader, index: int, table: Any, s: float,
         raise reader.fail("angle_deg", f"a {angle:g} degree bend of radius "
                           f"{bend_radius:g} mm runs into its own pipe (radius "
                           f"{radius:g} mm): it must be below {most:.1f} degrees")
-    return Segment(name, kind, s, math.radians(angle) * bend_radius, bend_radius, angle,
-                   plane)
+    length = math.radians(angle) * bend_radius
+    if length < MIN_SEGMENT_MM:
+        raise reader.fail("angle_deg", f"a {angle:g} degree bend of radius {bend_radius:g} "
+                          f"mm is {length:.3g} mm long, shorter than the {MIN_SEGMENT_MM:g} "
+                          "mm a segment must be")
+    return Segment(name, kind, s, length, bend_radius, angle, plane)
 
 
 def _patches(path: Path, top: _Reader, patch_tables: Any,
@@ -414,6 +457,9 @@ def _patches(path: Path, top: _Reader, patch_tables: Any,
     """The ``[[patch]]`` tables: wall patches of other friction on named segments."""
     if not isinstance(patch_tables, list):
         raise top.fail("patch", "expected [[patch]] tables")
+    if len(patch_tables) > MAX_PATCHES:
+        raise top.fail("patch", f"{len(patch_tables)} patches, more than the {MAX_PATCHES} a "
+                       "network may have")
     by_name = {seg.name: seg for seg in segments}
     patches: list[WallPatch] = []
     for index, table in enumerate(patch_tables):
@@ -434,8 +480,9 @@ def _patches(path: Path, top: _Reader, patch_tables: Any,
             segment=seg_name,
             s_start_mm=seg.s_start_mm + start,
             s_end_mm=seg.s_start_mm + start + length,
-            center_deg=reader.number("center_deg", default=0.0),
-            width_deg=reader.number("width_deg", positive=True),
-            friction=reader.number("friction", minimum=0.0),
+            center_deg=reader.number("center_deg", default=0.0, minimum=-360.0,
+                                     maximum=360.0),
+            width_deg=reader.number("width_deg", positive=True, maximum=360.0),
+            friction=reader.number("friction", minimum=0.0, maximum=MAX_FRICTION),
         ))
     return patches

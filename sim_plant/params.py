@@ -22,6 +22,11 @@ from inpipe.errors import ConfigError
 GRAVITY_M_S2 = 9.80665
 #: Number of tracked modules, 120 degrees apart; tracks are named in this order.
 TRACKS = ("A", "B", "C")
+#: Highest friction coefficient of a track on a pipe wall (parameter and wall patches):
+#: soft rubber on clean dry steel reaches about 1.2; 2 leaves room (docs/input-bounds.md).
+MAX_FRICTION = 2.0
+#: Largest encoder resolution, counts per revolution (a 20-bit optical encoder).
+MAX_CPR = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -126,21 +131,10 @@ class RobotParams:
             value = getattr(self, f.name)
             if not isinstance(value, int | float) or not math.isfinite(value):
                 raise ConfigError(f"parameter {f.name}: not a finite number")
-            if value < 0:
-                raise ConfigError(f"parameter {f.name}: must not be negative (got {value})")
-        positive = (
-            "robot_length_mm", "sprocket_diameter_mm", "differential_ratio", "mass_kg",
-            "module_stiffness_n_per_mm", "motor_resistance_ohm", "motor_inductance_h",
-            "worm_ratio", "shaft_encoder_cpr", "supply_voltage_v", "input_speed_rpm",
-            "motor_torque_constant_nm_per_a", "sprocket_encoder_cpr", "substeps_per_period",
-            "transient_refinement", "transient_slip_change",
-            "contact_length_mm", "traction_slip_scale", "slip_reference_speed_mm_s",
-            "rolling_reference_speed_mm_s", "worm_friction_speed_rad_s",
-            "odometer_wheel_diameter_mm", "odometer_encoder_cpr", "power_stage_timeout_s",
-        )
-        for name in positive:
-            if getattr(self, name) <= 0:
-                raise ConfigError(f"parameter {name}: must be positive")
+            low, high = PARAM_RANGES[f.name]
+            if not low <= value <= high:
+                raise ConfigError(f"parameter {f.name}: {value:g} is outside its physical "
+                                  f"range {low:.10g}..{high:.10g} (docs/input-bounds.md)")
         if self.spring_preload_mm > self.spring_max_mm:
             raise ConfigError(
                 f"parameter spring_preload_mm: {self.spring_preload_mm:g} mm is beyond the "
@@ -177,6 +171,60 @@ class RobotParams:
             else:
                 changes[name] = value
         return dataclasses.replace(self, **changes).validate()
+
+
+#: The range every parameter must lie in (inclusive), from physics: what a tracked robot
+#: for pipes of a few centimetres to two metres bore can be. The reasons, per parameter:
+#: docs/input-bounds.md. Cross-checks between parameters (preload within the linkage's
+#: travel, the input speed below the motor's no-load speed) and against the network
+#: (sim_plant/fit.py) come on top.
+PARAM_RANGES: dict[str, tuple[float, float]] = {
+    "robot_length_mm": (50.0, 2000.0),
+    "sprocket_diameter_mm": (10.0, 500.0),
+    "differential_ratio": (1.0, 100.0),
+    "spring_preload_mm": (0.0, 100.0),
+    "spring_max_mm": (0.5, 100.0),
+    "input_speed_rpm": (1.0, 1000.0),
+    "mass_kg": (0.1, 100.0),
+    "module_stiffness_n_per_mm": (1.0, 10_000.0),
+    "end_stop_stiffness_n_per_mm": (10.0, 1.0e6),
+    "contact_length_mm": (1.0, 2000.0),
+    "wall_friction": (0.0, MAX_FRICTION),
+    "traction_slip_scale": (1.0e-5, 1.0),
+    "slip_reference_speed_mm_s": (0.01, 100.0),
+    "rolling_resistance": (0.0, 0.5),
+    "rolling_reference_speed_mm_s": (0.01, 100.0),
+    "supply_voltage_v": (1.0, 100.0),
+    "motor_resistance_ohm": (0.01, 1000.0),
+    "motor_inductance_h": (1.0e-6, 1.0),
+    "motor_torque_constant_nm_per_a": (1.0e-4, 10.0),
+    "motor_inertia_kg_m2": (1.0e-9, 1.0e-2),
+    "motor_viscous_nm_s": (0.0, 1.0e-2),
+    "worm_ratio": (0.1, 1000.0),
+    "worm_friction_nm": (0.0, 100.0),
+    "worm_friction_speed_rad_s": (1.0e-6, 10.0),
+    "input_shaft_inertia_kg_m2": (1.0e-8, 1.0),
+    "output_inertia_kg_m2": (1.0e-8, 1.0),
+    "output_viscous_nm_s": (0.0, 10.0),
+    "shaft_encoder_cpr": (1, MAX_CPR),
+    "sprocket_encoder_cpr": (1, MAX_CPR),
+    "gyro_noise_rad_s": (0.0, 1.0),
+    "gyro_bias_rad_s": (0.0, 1.0),
+    "accel_noise_m_s2": (0.0, 10.0),
+    "accel_bias_m_s2": (0.0, 10.0),
+    "spring_sensor_noise_mm": (0.0, 10.0),
+    "current_sensor_noise_a": (0.0, 10.0),
+    "odometer_wheel_diameter_mm": (5.0, 500.0),
+    "odometer_encoder_cpr": (1, MAX_CPR),
+    "odometer_roll_deg": (0.0, 360.0),
+    "odometer_scale_error": (0.0, 0.5),
+    "odometer_slip": (0.0, 0.5),
+    "odometer_slip_noise": (0.0, 0.5),
+    "power_stage_timeout_s": (0.001, 10.0),
+    "substeps_per_period": (1, 400),
+    "transient_refinement": (1, 100),
+    "transient_slip_change": (0.001, 100.0),
+}
 
 
 PAPER_ROBOT = RobotParams().validate()

@@ -68,7 +68,7 @@ def test_relative_network_is_taken_from_the_study_folder(tmp_path: Path) -> None
     ('name = "x"\n[sampling]\nmethod = "sobol"\nn = 8', "needs at least one axis"),
     ('name = "x"\n[sampling]\nmethod = "random"\n[axes]\nseed = {start = 1, stop = 2}',
      "needs n"),
-    ('name = "x"\n[axes]\n"param.mass_kg" = [5, -1]', "must not be negative"),
+    ('name = "x"\n[axes]\n"param.mass_kg" = [5, -1]', "mass_kg: -1 is outside its physical range"),
     ('name = "x"\ncolour = 1', "unknown key 'colour'"),
     ('name = "x"\n[axes\n', "not valid TOML"),
 ])

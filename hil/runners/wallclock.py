@@ -65,7 +65,7 @@ from hil.scenario import (
     make_plant_node,
     prepare_run,
 )
-from inpipe.errors import WaitTimeoutError
+from inpipe.errors import ConfigError, WaitTimeoutError
 from sim_plant import DriveInput
 
 #: The plant's integration ticks per control period.
@@ -123,7 +123,8 @@ class FreeRunningPlant:
                  ticks_per_period: int = TICKS_PER_PERIOD, spin_s: float = 0.001) -> None:
         substeps = node.plant.params.substeps_per_period
         if substeps % ticks_per_period:
-            raise ValueError("the substeps per period must divide into the ticks")
+            raise ConfigError(f"parameter substeps_per_period: {substeps} does not divide "
+                              f"into the wall clock's {ticks_per_period} ticks per period")
         self.node = node
         self.clock = clock
         self.ticks = ticks_per_period
