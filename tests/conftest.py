@@ -27,6 +27,7 @@ from hil.runners.lockstep import run_lockstep
 from hil.scenario import RunResult, Scenario
 from tests import background
 from tests.helpers import DATA, ROOT, SHORT, cli
+from tests.multicast import multicast_unavailable
 
 # tests/test_estimator*.py and tests/test_map_match.py still import these from here.
 __all__ = ["DATA", "ROOT"]
@@ -48,6 +49,15 @@ def codec() -> Codec:
 @pytest.fixture(scope="session")
 def short_network() -> Path:
     return SHORT
+
+
+@pytest.fixture
+def multicast() -> None:
+    """Skip, with the reason, where the nodes cannot run as processes on udp_multicast
+    in a private network namespace (tests/multicast.py)."""
+    reason = multicast_unavailable()
+    if reason is not None:
+        pytest.skip(reason)
 
 
 # -- fault injection ---------------------------------------------------------------------

@@ -19,14 +19,7 @@ CAP_SYS_ADMIN), and the wall-clock test where SCHED_FIFO is not permitted.
 
 from __future__ import annotations
 
-import functools
-import importlib.util
 import json
-import os
-import shlex
-import shutil
-import subprocess
-import sys
 import threading
 from pathlib import Path
 from typing import Any
@@ -36,53 +29,14 @@ import pytest
 from hil.runners.drivers import realtime_scheduling
 from hil.runners.lockstep import run_lockstep
 from hil.scenario import Scenario
+from tests.multicast import run_three
 
 pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parents[1]
 NETWORK = ROOT / "tests" / "data" / "one-bend.toml"
-GROUP = "239.74.163.2"
-#: Inside the new namespace: loopback up, multicast routed to it, then the command.
-NETNS = ("ip link set lo up && ip link set lo multicast on && "
-         'ip route add 224.0.0.0/4 dev lo && exec "$@"')
 WALL = {"wall_time_s", "real_time_factor"}
 SEED = 5
-RUN_TIMEOUT_S = 600.0
-
-PROBE = f"""
-import can
-a = can.Bus(interface="udp_multicast", channel="{GROUP}")
-b = can.Bus(interface="udp_multicast", channel="{GROUP}")
-a.send(can.Message(arbitration_id=0x123, data=b"probe", is_extended_id=False))
-got = b.recv(5.0)
-a.shutdown()
-b.shutdown()
-raise SystemExit(0 if got is not None and bytes(got.data) == b"probe" else 1)
-"""
-
-
-def _in_namespace(argv: list[str], **kwargs: Any) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(["unshare", "-n", "sh", "-c", NETNS, "sh", *argv], text=True,
-                          capture_output=True, check=False, **kwargs)
-
-
-@functools.cache
-def multicast_unavailable() -> str | None:
-    """``None`` if udp_multicast works on a private namespace's loopback, else why not."""
-    if importlib.util.find_spec("msgpack") is None:  # python-can's udp_multicast needs it
-        return "python-can's udp_multicast needs msgpack: pip install -e '.[multicast]'"
-    for tool in ("unshare", "ip"):
-        if shutil.which(tool) is None:
-            return f"{tool} not found (util-linux, iproute2)"
-    try:
-        done = _in_namespace([sys.executable, "-c", PROBE], timeout=120)
-    except subprocess.TimeoutExpired:
-        return "the loopback multicast probe did not finish within 120 s"
-    if done.returncode != 0:
-        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
-        return ("no private network namespace with loopback multicast here (unshare -n "
-                f"needs root or CAP_SYS_ADMIN): exit {done.returncode}: {last}")
-    return None
 
 
 def _realtime_allowed() -> bool:
@@ -93,53 +47,6 @@ def _realtime_allowed() -> bool:
     probe.start()
     probe.join()
     return out == [True]
-
-
-@pytest.fixture
-def multicast() -> None:
-    reason = multicast_unavailable()
-    if reason is not None:
-        pytest.skip(reason)
-
-
-def _three_nodes_script(tmp: Path, node_args: list[str], plant_args: list[str]) -> Path:
-    """The README's ``three-nodes.sh``, with this test's scenario and output paths: each
-    node's stderr and exit status go to files in ``tmp``."""
-    inpipe = shlex.join([sys.executable, "-m", "hil.cli"])
-    bus = shlex.join(["--interface", "udp_multicast", "--channel", GROUP,
-                      "--allow-transmit", *node_args])
-    out = shlex.quote(str(tmp))
-    script = tmp / "three-nodes.sh"
-    script.write_text(f"""\
-{inpipe} firmware {bus} --start-timeout 120 2>{out}/fw.err & fw=$!
-{inpipe} host {bus} --start-timeout 120 2>{out}/host.err & host=$!
-n=0
-until grep -qs "listening on" {out}/fw.err && grep -qs "listening on" {out}/host.err; do
-    n=$((n + 1))
-    if [ $n -gt 1200 ]; then echo "no 'listening on' within 120 s" >&2; kill $fw $host; exit 90; fi
-    sleep 0.1
-done
-{inpipe} plant {bus} {shlex.join(plant_args)} >{out}/plant.out 2>{out}/plant.err
-echo $? >{out}/plant.rc
-wait $fw; echo $? >{out}/fw.rc
-wait $host; echo $? >{out}/host.rc
-""")
-    return script
-
-
-def _run_three(tmp: Path, node_args: list[str], plant_args: list[str]) -> dict[str, Any]:
-    script = _three_nodes_script(tmp, node_args, plant_args)
-    done = _in_namespace(["sh", str(script)], cwd=ROOT, timeout=RUN_TIMEOUT_S,
-                         env={**os.environ, "PYTHONPATH": str(ROOT)})
-    assert done.returncode == 0, done.stderr
-
-    def text(name: str) -> str:
-        path = tmp / name
-        return path.read_text(errors="replace") if path.exists() else ""
-
-    status = {n: int(text(f"{n}.rc") or -1) for n in ("plant", "fw", "host")}
-    stderr = {n: text(f"{n}.err") for n in ("plant", "fw", "host")}
-    return {"rc": status, "stderr": stderr}
 
 
 def _command_stamps(log: Path) -> list[float]:
@@ -155,10 +62,10 @@ def _command_stamps(log: Path) -> list[float]:
 def test_lockstep_on_udp_multicast_equals_the_single_process_run(
         multicast: None, tmp_path: Path) -> None:
     scenario = ["--network", str(NETWORK), "--seed", str(SEED)]
-    run = _run_three(tmp_path, scenario,
-                     ["--log", str(tmp_path / "multi.log"), "--json",
-                      str(tmp_path / "multi.json"), "-q", "--firmware-timeout", "15",
-                      "--host-timeout", "15"])
+    run = run_three(tmp_path, scenario,
+                    ["--log", str(tmp_path / "multi.log"), "--json",
+                     str(tmp_path / "multi.json"), "-q", "--firmware-timeout", "15",
+                     "--host-timeout", "15"])
     assert run["rc"] == {"plant": 0, "fw": 0, "host": 0}, run["stderr"]
     single = run_lockstep(Scenario(network=NETWORK, seed=SEED),
                           log_path=tmp_path / "single.log")
@@ -179,9 +86,9 @@ def test_lockstep_on_udp_multicast_equals_the_single_process_run(
 def test_wall_clock_on_udp_multicast_completes_and_reports_the_timing(
         multicast: None, tmp_path: Path, record_property: Any) -> None:
     scenario = ["--network", str(NETWORK), "--seed", str(SEED), "--clock", "wall"]
-    run = _run_three(tmp_path, scenario,
-                     ["--log", str(tmp_path / "wall.log"), "--json",
-                      str(tmp_path / "wall.json"), "-q"])
+    run = run_three(tmp_path, scenario,
+                    ["--log", str(tmp_path / "wall.log"), "--json",
+                     str(tmp_path / "wall.json"), "-q"])
     assert run["rc"] == {"plant": 0, "fw": 0, "host": 0}, run["stderr"]
     report = json.loads((tmp_path / "wall.json").read_text())
     assert report["outcome"] == "completed"
