@@ -2,7 +2,8 @@
 
 - :class:`FreeRunningPlant`: integrates the physics in real time, in ticks of a quarter
   control period (absolute deadlines; a late tick is caught up, so simulated time stays
-  wall time), sends each sensor frame at its DBC cycle time and no SIM_Sync, applies the
+  wall time; the frames of a cycle caught up more than a period late are lost, not sent
+  in a burst), sends each sensor frame at its DBC cycle time and no SIM_Sync, applies the
   latest valid motor command (zero-order hold) and brakes once the last one is older than
   the power stage's 100 ms. It measures its own loop, the motor commands' period, their
   latency (from the period's first sensor frame to the command that follows it) and the
@@ -32,6 +33,7 @@ from dbc import Codec
 from firmware_model import Firmware
 from firmware_model.firmware import Fault
 from firmware_model.ports import BusPort, Clock
+from hil.analysis.recorder import Recorder
 from hil.analysis.report import build_report
 from hil.analysis.reports import (
     CommandTimingFigures,
@@ -64,7 +66,7 @@ from hil.scenario import (
     make_plant_node,
     prepare_run,
 )
-from inpipe.errors import WaitTimeoutError
+from inpipe.errors import ConfigError, WaitTimeoutError
 from sim_plant import DriveInput
 
 #: The plant's integration ticks per control period.
@@ -124,7 +126,8 @@ class FreeRunningPlant:
                  ticks_per_period: int = TICKS_PER_PERIOD, spin_s: float = 0.001) -> None:
         substeps = node.plant.params.substeps_per_period
         if substeps % ticks_per_period:
-            raise ValueError("the substeps per period must divide into the ticks")
+            raise ConfigError(f"parameter substeps_per_period: {substeps} does not divide "
+                              f"into the wall clock's {ticks_per_period} ticks per period")
         self.node = node
         self.clock = clock
         self.ticks = ticks_per_period
@@ -146,6 +149,11 @@ class FreeRunningPlant:
         #: A queued frame read ahead of its tick (see :meth:`_take_queued`).
         self._early: tuple[can.Message, float, float] | None = None
         self._timed_out = False
+        #: Cycles whose frames were not sent: caught up more than ``late_send_s`` late.
+        self.lost_cycles = 0
+        #: A cycle's frames go out only this close to their time; later they are lost.
+        self.late_send_s = node.period_s
+        self._nowhere: can.BusABC | None = None
         node.sync = False
         node.wall_stamp = self.stamp
         node.recorder.hold()
@@ -219,6 +227,22 @@ class FreeRunningPlant:
             self.node.trip()
         return DriveInput(brake=True)
 
+    def _lose_cycle(self) -> None:
+        """The cycle's frames, too late to be sent at their time after a stall, are lost:
+        made (the alive counters step, so the receivers see lost frames and the time that
+        passed) but neither sent nor recorded. Sent late, a burst of old samples arriving
+        at once, they drove the firmware's speed control off (docs/interrupted-runs.md)."""
+        node = self.node
+        if self._nowhere is None:  # a virtual channel of its own: frames sent go nowhere
+            self._nowhere = can.Bus(interface="virtual", channel=fresh_virtual_channel())
+        bus, recorder = node.bus, node.recorder
+        node.bus, node.recorder = self._nowhere, Recorder([], None, node.codec)
+        try:
+            node.send_cycle()
+        finally:
+            node.bus, node.recorder = bus, recorder
+        self.lost_cycles += 1
+
     def run(self, ends: CycleEnd, safe_stopped: Callable[[float], bool], max_cycles: int,
             silence_s: float | None = None, stop: Callable[[], bool] | None = None,
             first_command_s: float | None = None) -> str:
@@ -226,7 +250,20 @@ class FreeRunningPlant:
         ``failed`` once no valid motor command has come for this long after the first
         (the firmware is gone; the power stage braked long before), or, with
         ``first_command_s``, when the first has not come within that (a firmware
-        started at the same moment may take seconds to load on a busy machine)."""
+        started at the same moment may take seconds to load on a busy machine).
+        ``stop()`` true ends the run as ``interrupted`` (SIGINT/SIGTERM, or the other
+        nodes' end in one process)."""
+        try:
+            return self._loop(ends, safe_stopped, max_cycles, silence_s, stop,
+                              first_command_s)
+        finally:
+            if self._nowhere is not None:
+                self._nowhere.shutdown()
+                self._nowhere = None
+
+    def _loop(self, ends: CycleEnd, safe_stopped: Callable[[float], bool], max_cycles: int,
+              silence_s: float | None, stop: Callable[[], bool] | None,
+              first_command_s: float | None) -> str:
         node, plant = self.node, self.node.plant
         pending: list[DriveInput] = []  # ticks to integrate, each with its drive
         tick = 0
@@ -240,7 +277,7 @@ class FreeRunningPlant:
         while True:
             start = self.deadlines.serve(node.bus, self._on_frame, stop)
             if stop is not None and stop():
-                return "stopped"
+                return "interrupted"
             now = start - self.t0
             self._take_queued(now)
             # the drive from now to the next tick: zero-order hold of the last command
@@ -257,8 +294,11 @@ class FreeRunningPlant:
                 if outcome is not None:
                     return outcome
                 node.cycle = cycle
-                node.send_cycle()
-                self.timing.sensors_sent(node.encoder_sent_s)
+                if self.clock.now() - start > self.late_send_s:
+                    self._lose_cycle()
+                else:
+                    node.send_cycle()
+                    self.timing.sensors_sent(node.encoder_sent_s)
             else:  # the firmware's step is past: integrate up to the next tick, record
                 for drive in pending:
                     plant.step(self.tick_s, drive, self.substeps)
@@ -366,9 +406,10 @@ def _run_threads(threads: list[_Node], done: threading.Event) -> None:
 
 def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec | None = None,
              progress: Progress | None = None, realtime: bool = True,
-             keep_series: bool = False) -> RunResult:
+             keep_series: bool = False, stop: Callable[[], bool] | None = None) -> RunResult:
     """Run ``scenario`` with the three nodes free-running on the wall clock, each on its
-    own thread, on a fresh virtual bus; returns the report (with ``realtime``)."""
+    own thread, on a fresh virtual bus; returns the report (with ``realtime``).
+    ``stop()`` true ends the run with outcome ``interrupted``."""
     setup = prepare_run(scenario, codec, log_path, keep_series=keep_series)
     codec, plant = setup.codec, setup.plant
     channel = fresh_virtual_channel()
@@ -381,35 +422,41 @@ def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec |
     watch = FaultWatch(FaultPlan("none"))  # the safe-stop rule and the truth figures
     done = threading.Event()
     wall0 = time.perf_counter()
-    try:
-        node = make_plant_node(setup, scenario, plant_bus)
-        node.truth_frames = not scenario.robot_frames_only
-        host = HostNode(host_bus, codec, scenario.target)
-        firmware = make_firmware(scenario, setup.params, setup.network, codec, fw_bus)
-        driver = WallClockDriver(firmware, fw_bus, clock=clock)
-        free = FreeRunningPlant(node, clock,
-                                power_stage_timeout_s=setup.params.power_stage_timeout_s)
-        travel, max_cycles = setup.limits.travel_mm, setup.limits.max_cycles
-        ends = CycleEnd(plant, travel, progress)
+    threads: list[_Node] = []
 
-        def safe_stopped(now: float) -> bool:
-            return watch.update(firmware, now, host)
+    def plant_stop() -> bool:
+        return done.is_set() or (stop is not None and stop())
 
-        threads = [
-            _Node("firmware", lambda: driver.run(done.is_set), realtime),
-            _Node("host", lambda: _host_after_plant(host, host_bus, clock, free, done.is_set),
-                  realtime),
-            _Node("plant", lambda: free.run(ends, safe_stopped, max_cycles, stop=done.is_set),
-                  realtime),
-        ]
-        _run_threads(threads, done)
-    except BaseException:
-        setup.recorder.abort()
-        raise
-    finally:
-        done.set()
-        for bus in buses:
-            bus.shutdown()
+    with setup.recorder.recording():
+        try:
+            node = make_plant_node(setup, scenario, plant_bus)
+            node.truth_frames = not scenario.robot_frames_only
+            host = HostNode(host_bus, codec, scenario.target)
+            firmware = make_firmware(scenario, setup.params, setup.network, codec, fw_bus)
+            driver = WallClockDriver(firmware, fw_bus, clock=clock)
+            free = FreeRunningPlant(node, clock,
+                                    power_stage_timeout_s=setup.params.power_stage_timeout_s)
+            travel, max_cycles = setup.limits.travel_mm, setup.limits.max_cycles
+            ends = CycleEnd(plant, travel, progress)
+
+            def safe_stopped(now: float) -> bool:
+                return watch.update(firmware, now, host)
+
+            threads = [
+                _Node("firmware", lambda: driver.run(done.is_set), realtime),
+                _Node("host", lambda: _host_after_plant(host, host_bus, clock, free,
+                                                        done.is_set), realtime),
+                _Node("plant", lambda: free.run(ends, safe_stopped, max_cycles,
+                                                stop=plant_stop), realtime),
+            ]
+            _run_threads(threads, done)
+        finally:
+            done.set()
+            for t in threads:  # no node records while the log is finished or dropped
+                if t.is_alive():
+                    t.join(timeout=10.0)
+            for bus in buses:
+                bus.shutdown()
     setup.recorder.close()
     wall = time.perf_counter() - wall0
     outcome = str(threads[2].result)
@@ -563,11 +610,13 @@ def serve_host_wall(host: HostNode, bus: BusPort, *, start_s: float, idle_s: flo
 def run_plant_wall(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None = None,
                    codec: Codec | None = None, firmware_timeout_s: float = 2.0,
                    start_timeout_s: float = 30.0, progress: Progress | None = None,
-                   realtime: bool = True) -> RunReport:
+                   realtime: bool = True, stop: Callable[[], bool] | None = None
+                   ) -> RunReport:
     """The free-running plant node of a multi-process run; returns the report. With no
     valid motor command for ``firmware_timeout_s`` the run ends ``failed`` (the power
     stage braked 100 ms after the last one); the first one may take
-    ``start_timeout_s`` (nodes started together: the firmware's start-up)."""
+    ``start_timeout_s`` (nodes started together: the firmware's start-up); ``stop()``
+    true ends it ``interrupted``."""
     sched = realtime_scheduling() if realtime else None
     setup = prepare_run(scenario, codec, log_path)
     watch = FirmwareWatch(setup.codec)
@@ -575,18 +624,16 @@ def run_plant_wall(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None
     plant = setup.plant
     travel, max_cycles = setup.limits.travel_mm, setup.limits.max_cycles
     wall0 = time.perf_counter()
-    try:
+    with setup.recorder.recording():
         node = make_plant_node(setup, scenario, bus)
         node.truth_frames = not scenario.robot_frames_only
         free = FreeRunningPlant(node, MonotonicClock(),
                                 power_stage_timeout_s=setup.params.power_stage_timeout_s)
         outcome = free.run(CycleEnd(plant, travel, progress), watch.safe_stopped, max_cycles,
-                           silence_s=firmware_timeout_s, first_command_s=start_timeout_s)
+                           silence_s=firmware_timeout_s, stop=stop,
+                           first_command_s=start_timeout_s)
         if not scenario.robot_frames_only:
             free.announce_end(outcome)
-    except BaseException:
-        setup.recorder.abort()
-        raise
     setup.recorder.close()
     wall = time.perf_counter() - wall0
     error = None
