@@ -94,6 +94,8 @@ CASES = (
               expect="SENSOR_TIMEOUT, braked"),
     EventCase("kill-host", "kill", "host",
               expect="HOST_TIMEOUT, controlled stop"),
+    EventCase("term-plant", "term", "plant",
+              expect="the plant ends interrupted (exit 143), its log and report written"),
     EventCase("second-host", "second-host",
               expect="the second host refuses to start (exit 5); the run completes"),
     EventCase("rogue-host", "rogue", duration_s=1.0,
@@ -231,6 +233,8 @@ def _apply(case: EventCase, procs: dict[str, subprocess.Popen[bytes]], out: Path
         done["resumed_s"] = time.monotonic()
     elif case.event == "kill" and target is not None:
         target.send_signal(signal.SIGKILL)
+    elif case.event == "term" and target is not None:
+        target.send_signal(signal.SIGTERM)
     elif case.event == "second-host":
         procs["host2"] = _start("host", case, out, "host2")
     elif case.event == "rogue":
@@ -287,8 +291,12 @@ class EventResult:
     drive_refused_by_plant: int | None
     max_true_speed_mm_s: float | None
     frames_recorded: int
+    #: Frames in the plant's log (its partial file when it was killed), and the frames
+    #: the recorder saw up to one second before the event (what a log flushed at least
+    #: once a second must hold).
     plant_log_frames: int | None
-    notes: tuple[str, ...] = field(default=())
+    recorded_before_event_1s: int
+    plant_log: str
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -368,6 +376,9 @@ def judge(case: EventCase, out: Path) -> EventResult:
                                 for b in rt["power_stage_brakes"]]
     scan = _scan(out / "bus.log", brakes)
     plant_log = out / "plant.log"
+    if not plant_log.exists() and (out / "plant.log.partial").exists():
+        plant_log = out / "plant.log.partial"
+    before = sum(1 for m in can.LogReader(str(out / "bus.log")) if m.timestamp < event - 1.0)
     names = list(inside.get("rc", {}))
     return EventResult(
         case=case.name,
@@ -381,9 +392,19 @@ def judge(case: EventCase, out: Path) -> EventResult:
         drive_refused_by_plant=None if not rt else int(rt["drive_commands_refused"]),
         max_true_speed_mm_s=round(max(scan.speeds), 2) if scan.speeds else None,
         frames_recorded=scan.frames,
-        plant_log_frames=sum(1 for _ in can.LogReader(str(plant_log)))
-        if plant_log.exists() else None,
+        plant_log_frames=_complete_frames(plant_log) if plant_log.exists() else None,
+        recorded_before_event_1s=before,
+        plant_log=plant_log.name if plant_log.exists() else "",
     )
+
+
+def _complete_frames(log: Path) -> int:
+    """The frames of a candump log's complete lines (a killed writer's last line may be
+    cut)."""
+    if log.suffix == ".partial":
+        text = log.read_text(errors="replace")
+        return text[: text.rfind("\n") + 1].count("\n")
+    return sum(1 for _ in can.LogReader(str(log)))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

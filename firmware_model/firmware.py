@@ -410,6 +410,10 @@ class Firmware:
             return
         self.latch_fault(fault)
         self._brake_open_loop()
+        self._send_brake()
+
+    def _send_brake(self) -> None:
+        """A BRAKE motor command now."""
         self._send(self.codec.message("FW_MotorCommand", {
             "Mode": 0, "Duty": 0.0, "SyncCycle": self.cycle}, self.e2e))
 
@@ -419,8 +423,9 @@ class Firmware:
         (driving again needs a fresh ARM). Returns whether it was active."""
         if self.state not in _ACTIVE:
             return False
-        self.brake_now(Fault.NONE)
+        self._brake_open_loop()
         self.state = State.IDLE
+        self._send_brake()
         return True
 
     def _on_motor_encoder(self, d: Decoded) -> None:
@@ -457,6 +462,8 @@ class Firmware:
         measurement or the grip cannot be trusted (``BRAKE_AT_ONCE``), the brake at once
         (the self-locking worm holds the robot). A latched fault keeps its first cause:
         later ones go to the fault memory only."""
+        if fault is Fault.NONE:
+            raise ValueError("latch_fault: NONE is no fault")
         first = self.fault is Fault.NONE
         if first:
             self.fault = fault

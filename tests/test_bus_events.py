@@ -36,6 +36,7 @@ FIRST_FAULT: dict[str, str | tuple[str, ...] | None] = {
     "kill-firmware": None,
     "kill-plant": "SENSOR_TIMEOUT",
     "kill-host": "HOST_TIMEOUT",
+    "term-plant": "SENSOR_TIMEOUT",  # an interrupted plant's run is over; no SIM_RunEnd
     "second-host": None,
     # a rogue's counters either interleave (SECOND_SENDER) or jump (STALE_DATA) first
     "rogue-host": ("SECOND_SENDER", "STALE_DATA"),
@@ -95,7 +96,15 @@ def test_the_cases_end_as_each_node_should(events: dict[str, EventResult]) -> No
     kill = e["kill-firmware"]
     assert kill.exit_status["firmware"] == -9 and kill.plant_outcome == "failed"
     assert kill.power_stage_brakes_s and kill.power_stage_brakes_s[0] <= 0.2, kill
-    assert e["kill-plant"].exit_status["plant"] == -9
+    killed = e["kill-plant"]
+    assert killed.exit_status["plant"] == -9 and killed.plant_log == "plant.log.partial"
+    # the partial log holds every frame up to its last flush: at least all the bus
+    # carried until a second before the kill (the plant records what it sends and gets)
+    assert killed.plant_log_frames is not None and \
+        killed.plant_log_frames >= killed.recorded_before_event_1s * 0.95, killed
+    term = e["term-plant"]
+    assert term.exit_status["plant"] == 143 and term.plant_outcome == "interrupted", term
+    assert term.plant_log == "plant.log" and term.plant_log_frames is not None
     second = e["second-host"]
     assert second.exit_status["host2"] == 5 and "refused to start" in \
         second.last_lines["host2"], second

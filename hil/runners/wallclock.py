@@ -532,6 +532,8 @@ def serve_firmware_wall(firmware: Firmware, bus: BusPort, *, start_s: float, idl
     watch = ActivityWatch(bus, clock, start_s, idle_s, firmware.codec)
     driver = WallClockDriver(firmware, watch, clock=clock)
     driver.run(watch.idle)
+    if firmware.brake_for_exit():  # the run ended (or the robot went) while active
+        say("left while active: sent BRAKE")
     loop = driver.summary()
     jitter = loop.period_jitter_ms
     say(f"{watch.ended_text()}; state {firmware.state.value}, fault "
