@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing
+import os
 import sys
 import tempfile
 import time
@@ -62,6 +63,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="CPU-bound processes to run beside the cases")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument("--markdown", type=Path, default=None,
+                        help="also write the table, with the command and the machine's "
+                             "load, to this Markdown file (docs/bus-events.md)")
     args = parser.parse_args(argv)
     out = args.out or Path(tempfile.mkdtemp(prefix="inpipe-bus-events-"))
     burners = [multiprocessing.Process(target=_burn, daemon=True) for _ in range(args.load)]
@@ -82,10 +86,29 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         for b in burners:
             b.terminate()
-    print(f"{len(everything)} runs in {time.monotonic() - t0:.0f} s, {args.load} CPU-bound "
+    took = time.monotonic() - t0
+    print(f"{len(everything)} runs in {took:.0f} s, {args.load} CPU-bound "
           f"processes beside them; raw results in {out}", file=sys.stderr)
-    print(HEADER)
-    print("\n".join(rows))
+    table = HEADER + "\n" + "\n".join(rows)
+    print(table)
+    if args.markdown is not None:
+        load = os.getloadavg()
+        command = "python scripts/bus_events_table.py " + " ".join(
+            argv if argv is not None else sys.argv[1:])
+        args.markdown.write_text(
+            "# A real bus's life: stalls, kills, restarts and a second host\n\n"
+            "Made by `" + command.strip() + "` (root: each case in its own private network "
+            "namespace), " + time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()) + ", "
+            f"{len(everything)} runs in {took:.0f} s, {args.load} CPU-bound processes beside "
+            f"them, load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} "
+            f"on {os.cpu_count()} cores.\n\n"
+            "Each case starts `inpipe firmware`, `inpipe host` and `inpipe plant` "
+            "(`--clock wall`, `tests/data/short.toml`) at the same moment on udp_multicast "
+            "and acts 3 s after the heartbeat first shows RUNNING "
+            "(`devtools/busevents.py`; how each part works: docs/stalls.md). Times are "
+            "from the event; exit status -9 is a killed node, 3 the plant's safe stop, "
+            "4 a firmware that latched a fault, 5 a host that found another host.\n\n"
+            + table + "\n")
     if args.json is not None:
         args.json.write_text(json.dumps(everything, indent=1) + "\n")
     return 0

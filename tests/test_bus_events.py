@@ -6,7 +6,7 @@ reaches the power stage after its watchdog braked (without a fresh ARM), the tru
 stays under the clamp, the fault named is the true cause and no node that latched a
 fault exits 0.
 
-The cases run three at a time (each in its own namespace); skipped where udp_multicast
+The cases run two at a time (each in its own namespace); skipped where udp_multicast
 in a namespace or SCHED_FIFO is not available.
 """
 
@@ -51,7 +51,7 @@ def events(tmp_path_factory: pytest.TempPathFactory) -> dict[str, EventResult]:
     if not realtime_allowed():
         pytest.skip("SCHED_FIFO not permitted here")
     root = tmp_path_factory.mktemp("bus-events")
-    with ThreadPoolExecutor(max_workers=3) as pool:
+    with ThreadPoolExecutor(max_workers=2) as pool:
         futures = {c.name: pool.submit(run_case, c, root / c.name) for c in CASES}
         return {name: f.result() for name, f in futures.items()}
 
