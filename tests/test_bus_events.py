@@ -36,7 +36,9 @@ FIRST_FAULT: dict[str, str | tuple[str, ...] | None] = {
     "kill-firmware": None,
     "kill-plant": "SENSOR_TIMEOUT",
     "kill-host": "HOST_TIMEOUT",
-    "term-plant": "SENSOR_TIMEOUT",  # an interrupted plant's run is over; no SIM_RunEnd
+    # an interrupted plant says so (SIM_RunEnd INTERRUPTED): firmware and host end with
+    # it, the firmware sending BRAKE as it leaves; nothing is a fault
+    "term-plant": None,
     "second-host": None,
     # a rogue's counters either interleave (SECOND_SENDER) or jump (STALE_DATA) first
     "rogue-host": ("SECOND_SENDER", "STALE_DATA"),
@@ -105,6 +107,8 @@ def test_the_cases_end_as_each_node_should(events: dict[str, EventResult]) -> No
     term = e["term-plant"]
     assert term.exit_status["plant"] == 143 and term.plant_outcome == "interrupted", term
     assert term.plant_log == "plant.log" and term.plant_log_frames is not None
+    assert term.exit_status["firmware"] == 0
+    assert "the plant ended the run (INTERRUPTED)" in term.last_lines["firmware"]
     second = e["second-host"]
     assert second.exit_status["host2"] == 5 and "refused to start" in \
         second.last_lines["host2"], second
