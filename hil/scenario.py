@@ -3,14 +3,12 @@ its limits and its result. Every runner starts here."""
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
 import can
-import numpy as np
 
 from dbc import Codec, load_codec
 from firmware_model import Firmware
@@ -22,10 +20,10 @@ from hil.analysis.reports import RunReport
 from hil.analysis.series import ReportCollector, SeriesSetup
 from hil.faults.plan import FaultPlan
 from hil.nodes import PlantNode
-from hil.overrides import apply_network_overrides
+from hil.plant_setup import build_plant, check_plant_options
 from hil.wiring import control_period_s, estimator_config_for, firmware_config_from
 from inpipe.errors import ConfigError
-from sim_plant import DIFFERENTIALS, PAPER_ROBOT, Plant, RobotParams, load_network
+from sim_plant import PAPER_ROBOT, Plant, RobotParams, load_network
 from sim_plant.network import Network
 
 #: The run's clocks (``--clock``).
@@ -64,12 +62,7 @@ class Scenario:
                               "lockstep runs on SIM_Sync")
         if self.faults is not None and self.clock != "sim":
             raise ConfigError("fault plans run in lockstep only (--clock sim)")
-        if self.differential not in DIFFERENTIALS:
-            raise ConfigError(f"unknown differential {self.differential!r} "
-                              f"(choose from {', '.join(DIFFERENTIALS)})")
-        if not math.isfinite(self.orientation_deg):
-            raise ConfigError(f"orientation must be a finite angle in degrees, "
-                              f"got {self.orientation_deg}")
+        check_plant_options(self.orientation_deg, self.differential)
 
     @property
     def target(self) -> float:
@@ -128,10 +121,9 @@ def prepare_run(scenario: Scenario, codec: Codec | None, log_path: Path | None, 
     scenario.validate()
     codec = codec or load_codec()
     network = load_network(scenario.network)
-    params = apply_network_overrides(scenario.params, network).validate()
-    rng = np.random.default_rng(scenario.seed)
-    plant = Plant(params, network, scenario.orientation_deg % 360.0, scenario.differential,
-                  rng)
+    plant = build_plant(network, scenario.params, scenario.orientation_deg,
+                        scenario.differential, scenario.seed)
+    params = plant.params
     period = control_period_s(codec)
     log = open_log(log_path) if log_path is not None else None
     wall = scenario.clock == "wall"

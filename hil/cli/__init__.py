@@ -14,7 +14,7 @@ from inpipe.errors import InpipeError
 
 #: Command modules under hil.cli, in the order ``inpipe --help`` lists them.
 COMMANDS = ("run", "plant", "firmware", "host", "vm", "replay", "decode", "monitor", "faults",
-            "sweep")
+            "sweep", "export_fmu")
 
 
 class OneLineParser(argparse.ArgumentParser):

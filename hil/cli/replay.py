@@ -24,7 +24,7 @@ from hil.analysis.reports import as_json
 from hil.analysis.series import SeriesSetup
 from hil.cli.options import add_map_option, add_scenario_options, output_path, write_json_atomic
 from hil.outputs import check_writable
-from hil.overrides import apply_network_overrides
+from hil.plant_setup import plant_params
 from hil.wiring import estimator_config_for, firmware_config_from
 from inpipe.errors import ConfigError
 from sim_plant import PAPER_ROBOT, load_network
@@ -53,7 +53,7 @@ def _do_replay(args: argparse.Namespace) -> int:
     codec = load_codec()
     network = load_network(args.network)
     params = PAPER_ROBOT.with_overrides(dict(args.param)) if args.param else PAPER_ROBOT
-    params = apply_network_overrides(params, network).validate()
+    params = plant_params(params, network)
     estimator = estimator_config_for(params, network, args.differential,
                                      map_matching=not args.no_map)
     frames = _Counted(read_frames(args.log))
