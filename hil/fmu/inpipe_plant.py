@@ -88,6 +88,8 @@ class InpipePlant(Fmi2Slave):  # type: ignore[misc]
         self.plant: Plant | None = None
         self.sample: Sample | None = None
         self.start_time = 0.0
+        #: Substeps integrated since initialisation (the slave's clock).
+        self.substeps_done = 0
         self.default_experiment = DefaultExperiment(start_time=0.0,
                                                     step_size=self.config.control_period_s)
         self._register_inputs()
@@ -227,9 +229,10 @@ class InpipePlant(Fmi2Slave):  # type: ignore[misc]
         if n < 1 or abs(step_size - n * substep) > STEP_TOLERANCE * substep:
             return self._refuse(f"a step of {step_size:.9g} s is not a whole number of "
                                 f"{substep:.9g} s substeps")
-        if abs(current_time - self.start_time - plant.time_s) > STEP_TOLERANCE * substep:
+        now = self.start_time + self.substeps_done * substep
+        if abs(current_time - now) > STEP_TOLERANCE * substep + 1e-12 * abs(now):
             return self._refuse(f"the step starts at {current_time:.9g} s, the plant is at "
-                                f"{self.start_time + plant.time_s:.9g} s")
+                                f"{now:.9g} s")
         if not math.isfinite(self.duty):
             return self._refuse(f"duty {self.duty} is not a finite number")
         if plant.finished:
@@ -237,6 +240,7 @@ class InpipePlant(Fmi2Slave):  # type: ignore[misc]
         # a whole control period is the lockstep's step exactly (the same dt, bit for bit)
         dt = period if n == n_period else n * substep
         plant.step(dt, DriveInput(brake=self.brake, duty=self.duty), substeps=n)
+        self.substeps_done += n
         self.sample = self._sense(plant)
         return True
 
@@ -244,10 +248,12 @@ class InpipePlant(Fmi2Slave):  # type: ignore[misc]
     def _get_fmu_state(self) -> dict[str, Any]:
         return copy.deepcopy({"plant": self.plant, "sample": self.sample, "duty": self.duty,
                               "brake": self.brake, "values": self.values,
-                              "start_time": self.start_time})
+                              "start_time": self.start_time,
+                              "substeps_done": self.substeps_done})
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
         state = copy.deepcopy(state)  # the master may set the same state again
         self.plant, self.sample = state["plant"], state["sample"]
         self.duty, self.brake = state["duty"], state["brake"]
         self.values, self.start_time = state["values"], state["start_time"]
+        self.substeps_done = state["substeps_done"]
