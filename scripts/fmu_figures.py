@@ -22,8 +22,8 @@ from pathlib import Path
 
 import fmpy
 import numpy as np
-
 from fmu_speed_loop import speed_loop
+
 from hil.fmu.export import PlantSetup, export_fmu
 from hil.plant_setup import build_plant
 from sim_plant import PAPER_ROBOT, DriveInput, load_network

@@ -40,6 +40,7 @@ RELATIVE = 1e-9
 
 
 def _export(folder: Path, *argv: str) -> Path:
+    folder.mkdir(exist_ok=True)
     out = folder / "plant.fmu"
     assert cli(["export-fmu", *argv, "-o", str(out)]) == 0
     return out
@@ -96,6 +97,10 @@ def test_export_takes_the_scenario_options(tmp_path):
     by = {v.name: v for v in fmpy.read_model_description(str(fmu)).modelVariables}
     assert (by["mass_kg"].start, by["orientation_deg"].start, by["differential"].start,
             by["seed"].start) == ("6", "30", "cascade", "7")
+    # a network's [robot] table is in the start values, as a run applies it
+    weak = _export(tmp_path / "weak", "--network", "paper-weak-preload")
+    by = {v.name: v for v in fmpy.read_model_description(str(weak)).modelVariables}
+    assert float(by["spring_preload_mm"].start) == 0.68
 
 
 def test_bad_export_is_one_line_and_keeps_the_old_file(tmp_path, capsys):
@@ -130,7 +135,7 @@ def _recorded_run() -> tuple[list[DriveInput], dict[str, list[Mapping[str, Any]]
     drives: list[DriveInput] = []
     frames: dict[str, list[Mapping[str, Any]]] = {
         n: [] for n in ("PLANT_MotorEncoder", "PLANT_TrackEncoders", "PLANT_Odometer",
-                        "SIM_TruthBody")}
+                        "PLANT_ImuGyro", "PLANT_ImuAccel", "SIM_TruthBody", "SIM_TruthSlip")}
     for msg in read_frames(GOLDEN):
         d = codec.decode(msg)
         if d.name == "FW_MotorCommand":  # as the plant node takes it
@@ -188,8 +193,19 @@ def test_simulate_fmu_reproduces_a_recorded_lockstep_run(short_fmu):
         np.testing.assert_array_equal(result[name] % 65536, sent, err_msg=name)
     truth = frames["SIM_TruthBody"]
     np.testing.assert_array_equal(result["truth.segment"], [f["Segment"] for f in truth])
-    np.testing.assert_allclose(result["truth.position"], [f["Position"] for f in truth],
-                               atol=0.005 + 1e-9)  # the frame's 0.01 mm resolution
+    # the physical values as the frames carry them: within half the signal's resolution
+    db = load_codec().db
+    for name, frame, signal_name in (
+            ("motor.current", "PLANT_MotorEncoder", "MotorCurrent"),
+            *((f"imu.gyro.{a}", "PLANT_ImuGyro", f"Gyro{a.upper()}") for a in "xyz"),
+            *((f"imu.accel.{a}", "PLANT_ImuAccel", f"Accel{a.upper()}") for a in "xyz"),
+            ("truth.position", "SIM_TruthBody", "Position"),
+            ("truth.speed", "SIM_TruthBody", "Speed"),
+            *((f"truth.slip.{t}", "SIM_TruthSlip", f"Slip{t}") for t in "ABC")):
+        sig = db.get_message_by_name(frame).get_signal_by_name(signal_name)
+        sent = np.array([f[signal_name] for f in frames[frame]], dtype=float)
+        np.testing.assert_allclose(np.clip(result[name], sig.minimum, sig.maximum), sent,
+                                   rtol=0, atol=sig.scale / 2 + 1e-12, err_msg=name)
     assert result["truth.position"][-1] > 700.0  # the robot went through the bend
     # every output as the plant gives it in this process: counts exactly, the rest 1e-9
     for name, values in expected.items():
