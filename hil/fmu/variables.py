@@ -71,7 +71,8 @@ _DOC = re.compile(r"^    #: ?(.*)$")
 
 def param_descriptions() -> dict[str, str]:
     """Each robot parameter's description: its ``#:`` comment lines and its trailing
-    comment in sim_plant/params.py (the one place they are written), else its name."""
+    comment in sim_plant/params.py (the one place they are written), else its name in
+    words."""
     out: dict[str, str] = {}
     doc: list[str] = []
     for line in inspect.getsource(sim_plant.params.RobotParams).splitlines():
@@ -80,11 +81,21 @@ def param_descriptions() -> dict[str, str]:
             continue
         if (m := _FIELD.match(line)) is not None:
             text = " ".join([*doc, m.group(2) or ""]).strip()
-            out[m.group(1)] = text or f"robot parameter {m.group(1)}"
+            out[m.group(1)] = text or _spelled(m.group(1))
         doc = []
     for f in fields(RobotParams):
-        out.setdefault(f.name, f"robot parameter {f.name}")
+        out.setdefault(f.name, _spelled(f.name))
     return out
+
+
+def _spelled(name: str) -> str:
+    """A parameter without a comment: its name in words, the unit suffix left to the
+    variable's unit (``motor_inertia_kg_m2``: "motor inertia (sim_plant/params.py)")."""
+    for suffix, _unit in _SUFFIX_UNITS:
+        if name.endswith(suffix):
+            name = name[: -len(suffix)]
+            break
+    return f"{name.replace('_', ' ')} (sim_plant/params.py)"
 
 
 class Sample(NamedTuple):
