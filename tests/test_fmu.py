@@ -119,6 +119,13 @@ def test_bad_export_is_one_line_and_keeps_the_old_file(tmp_path, capsys):
                                                        str(tmp_path / "no" / "x.fmu")])
 
 
+def test_export_without_pythonfmu_says_what_to_install(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pythonfmu", None)  # as if not installed
+    err = one_line_error(capsys, ["export-fmu", "-o", str(tmp_path / "x.fmu")])
+    assert "pip install 'inpipe[fmu]'" in err
+    assert not (tmp_path / "x.fmu").exists()
+
+
 def test_the_slave_imports_no_can():
     probe = ("import sys, hil.fmu.inpipe_plant, hil.fmu.export; "
              "print(sorted(m for m in ('can', 'cantools', 'dbc') if m in sys.modules))")
@@ -370,3 +377,29 @@ def test_the_seed_parameter_decides_the_noise(slaves):
     one = slaves().run(20)
     assert slaves().run(20) == one
     assert slaves(seed=2).run(20) != one
+
+
+def test_bad_parameters_fail_initialisation_and_fixed_ones_stay_fixed(slaves, short_fmu,
+                                                                      tmp_path):
+    slave, same = slaves(), slaves()
+    slave.fmu.setReal([slave.vr["mass_kg"]], [6.0])  # fixed once initialised: ignored
+    assert slave.fmu.getReal([slave.vr["mass_kg"]]) == [PAPER_ROBOT.mass_kg]
+    assert slave.run(20) == same.run(20)
+    md = fmpy.read_model_description(str(short_fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    for name, value in (("differential", "bogus"), ("mass_kg", -1.0)):
+        folder = fmpy.extract(str(short_fmu), str(tmp_path / name))
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder,
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bad")
+        fmu.instantiate()
+        try:
+            if isinstance(value, str):
+                fmu.setString([vr[name]], [value])
+            else:
+                fmu.setReal([vr[name]], [value])
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+            with pytest.raises(FMICallException, match="fatal"):  # pythonfmu's only no
+                fmu.exitInitializationMode()
+        finally:
+            fmu.freeInstance()

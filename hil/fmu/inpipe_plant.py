@@ -152,8 +152,12 @@ class InpipePlant(Fmi2Slave):  # type: ignore[misc]
 
     def _setter(self, name: str) -> Any:
         def set_value(value: Any) -> None:
+            # pythonfmu turns an exception into fmi2Fatal and drops the instance: a
+            # master's mistake is logged and ignored instead
             if self.plant is not None:
-                raise ValueError(f"parameter {name} is fixed once initialised")
+                self.log(f"parameter {name} is fixed once initialised: {value!r} ignored",
+                         Fmi2Status.warning)
+                return
             self.values[name] = value
         return set_value
 
