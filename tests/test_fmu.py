@@ -344,6 +344,15 @@ def test_steps_it_cannot_take_are_refused_and_change_nothing(slaves):
     assert a.read() == b.read()
 
 
+def test_no_step_once_the_robot_has_backed_out_of_the_network(slaves):
+    slave = slaves()
+    position = slave.outputs.index("truth.position")
+    with pytest.raises(FMICallException, match="discard"):
+        for _ in range(500):
+            slave.run(1, duty=-1.0)
+    assert -5.0 < slave.read()[position] < 0.0  # refused at the first step past the entry
+
+
 def test_smaller_steps_are_substeps_of_the_period(slaves):
     whole, quarters = slaves(), slaves()
     whole.run(25)

@@ -11,8 +11,9 @@ Per communication step of ``n`` substeps (the substep is the control period over
 the slave integrates the plant with the duty and brake inputs held, then reads its
 sensors once: the same calls, in the same order, as the lockstep's plant node, so the same
 input sequence gives the same numbers. Steps it cannot take (not a whole number of
-substeps, not at the slave's time, a non-finite duty, past the network's end) are
-refused: ``doStep`` returns fmi2Discard and nothing changes.
+substeps, not at the slave's time, a non-finite duty, past the network's end or with
+the robot's centre backed out of its entry) are refused: ``doStep`` returns fmi2Discard
+and nothing changes.
 """
 
 from __future__ import annotations
@@ -241,6 +242,8 @@ class InpipePlant(Fmi2Slave):  # type: ignore[misc]
             return self._refuse(f"duty {self.duty} is not a finite number")
         if plant.finished:
             return self._refuse("the robot has reached the network's end")
+        if plant.state.position_mm < 0.0:
+            return self._refuse("the robot has backed out of the network's entry")
         # a whole control period is the lockstep's step exactly (the same dt, bit for bit)
         dt = period if n == n_period else n * substep
         plant.step(dt, DriveInput(brake=self.brake, duty=self.duty), substeps=n)
