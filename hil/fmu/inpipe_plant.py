@@ -41,7 +41,7 @@ from pythonfmu.enums import Fmi2Status
 from hil.fmu.config import NETWORK_NAME, FmuConfig
 from hil.fmu.variables import OUTPUTS, UNITS, Sample, param_descriptions, param_unit
 from hil.plant_setup import build_plant
-from sim_plant import DriveInput, Plant, RobotParams, load_network
+from sim_plant import DIFFERENTIALS, DriveInput, Plant, RobotParams, load_network
 
 #: A communication step within this fraction of a substep of a whole number of them is
 #: that number (masters add step sizes in floating point).
@@ -135,8 +135,8 @@ class InpipePlant(Fmi2Slave):  # type: ignore[misc]
             "bends' inner side", getter=self._getter("orientation_deg"),
             setter=self._setter("orientation_deg"), **fixed))
         self.register_variable(String(
-            "differential", description="drive train: three_output (the paper's), "
-            "cascade or locked", getter=self._getter("differential"),
+            "differential", description="drive train: " + ", ".join(DIFFERENTIALS) +
+            " (three_output: the paper's)", getter=self._getter("differential"),
             setter=self._setter("differential"), **fixed))
         self.register_variable(Integer(
             "seed", description="seed of the sensor noise (numpy default_rng); the same "
