@@ -394,21 +394,12 @@ def test_bad_parameters_fail_initialisation_and_fixed_ones_stay_fixed(slaves, sh
     slave.fmu.setReal([slave.vr["mass_kg"]], [6.0])  # fixed once initialised: ignored
     assert slave.fmu.getReal([slave.vr["mass_kg"]]) == [PAPER_ROBOT.mass_kg]
     assert slave.run(20) == same.run(20)
-    md = fmpy.read_model_description(str(short_fmu))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
     for name, value in (("differential", "bogus"), ("mass_kg", -1.0)):
-        folder = fmpy.extract(str(short_fmu), str(tmp_path / name))
-        fmu = FMU2Slave(guid=md.guid, unzipDirectory=folder,
-                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bad")
-        fmu.instantiate()
-        try:
-            if isinstance(value, str):
-                fmu.setString([vr[name]], [value])
-            else:
-                fmu.setReal([vr[name]], [value])
-            fmu.setupExperiment(startTime=0.0)
-            fmu.enterInitializationMode()
-            with pytest.raises(FMICallException, match="fatal"):  # pythonfmu's only no
-                fmu.exitInitializationMode()
-        finally:
-            fmu.freeInstance()
+        messages: list[bytes] = []
+        result = fmpy.simulate_fmu(str(short_fmu), stop_time=1.0, start_values={name: value},
+                                   debug_logging=True,
+                                   logger=lambda *args, into=messages: into.append(args[-1]))
+        # initialisation logs fmi2Error (pythonfmu cannot return it), the steps are refused
+        assert list(result["time"]) == [0.0, 0.0]
+        said = b"".join(messages)
+        assert b"did not start" in said and str(value).encode() in said, messages

@@ -41,6 +41,7 @@ from pythonfmu.enums import Fmi2Status
 from hil.fmu.config import NETWORK_NAME, FmuConfig
 from hil.fmu.variables import OUTPUTS, UNITS, Sample, param_descriptions, param_unit
 from hil.plant_setup import build_plant
+from inpipe.errors import InpipeError
 from sim_plant import DIFFERENTIALS, DriveInput, Plant, RobotParams, load_network
 
 #: A communication step within this fraction of a substep of a whole number of them is
@@ -91,6 +92,8 @@ class InpipePlant(Fmi2Slave):  # type: ignore[misc]
         self.start_time = 0.0
         #: Substeps integrated since initialisation (the slave's clock).
         self.substeps_done = 0
+        #: Why there is no plant to step (until initialisation builds it).
+        self.not_started = "not initialised"
         self.default_experiment = DefaultExperiment(start_time=0.0,
                                                     step_size=self.config.control_period_s)
         self._register_inputs()
@@ -208,11 +211,20 @@ class InpipePlant(Fmi2Slave):  # type: ignore[misc]
         self.start_time = start_time
 
     def exit_initialization_mode(self) -> None:
+        """Build the plant from the parameters. A set-up it refuses is logged (fmi2Error)
+        and every step then refused with the reason: raising here would be fmi2Fatal, and
+        pythonfmu 0.7 releases the slave's Python objects twice after that (once when the
+        exception passes, again in fmi2FreeInstance), corrupting the importer's heap."""
         v = self.values
-        params = RobotParams(**{f.name: v[f.name]
-                                for f in dataclasses.fields(RobotParams)}).validate()
-        self.plant = build_plant(self.network, params, float(v["orientation_deg"]),
-                                 str(v["differential"]), int(v["seed"]))
+        try:
+            params = RobotParams(**{f.name: v[f.name]
+                                    for f in dataclasses.fields(RobotParams)}).validate()
+            self.plant = build_plant(self.network, params, float(v["orientation_deg"]),
+                                     str(v["differential"]), int(v["seed"]))
+        except InpipeError as err:
+            self.not_started = f"the plant did not start: {err}"
+            self.log(self.not_started, Fmi2Status.error)
+            return
         self.sample = self._sense(self.plant)
 
     @staticmethod
@@ -226,7 +238,7 @@ class InpipePlant(Fmi2Slave):  # type: ignore[misc]
     def do_step(self, current_time: float, step_size: float) -> bool:
         plant = self.plant
         if plant is None:
-            return self._refuse("not initialised")
+            return self._refuse(self.not_started)
         period = float(self.values["control_period_s"])
         n_period = plant.params.substeps_per_period
         substep = period / n_period
