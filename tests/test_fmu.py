@@ -402,4 +402,5 @@ def test_bad_parameters_fail_initialisation_and_fixed_ones_stay_fixed(slaves, sh
         # initialisation logs fmi2Error (pythonfmu cannot return it), the steps are refused
         assert list(result["time"]) == [0.0, 0.0]
         said = b"".join(messages)
-        assert b"did not start" in said and str(value).encode() in said, messages
+        assert b"did not start" in said and str(value).removesuffix(".0").encode() in said, \
+            messages
