@@ -71,6 +71,11 @@ from sim_plant import DriveInput
 
 #: The plant's integration ticks per control period.
 TICKS_PER_PERIOD = 4
+#: SCHED_FIFO priorities of the nodes: the firmware above the plant above the host. On
+#: a busy machine the firmware's 20 ms deadline is the one that matters for safety (its
+#: own stall latches OVERRUN); the simulated plant catches up, and the host's commands
+#: are repeated levels (docs/stalls.md).
+PRIORITY = {"firmware": 30, "plant": 20, "host": 10}
 #: GIL switch interval while the nodes share one process (CPython's default is 5 ms,
 #: longer than a node may wait for its turn).
 SWITCH_INTERVAL_S = 0.0002
@@ -359,7 +364,7 @@ class _Node(threading.Thread):
 
     def run(self) -> None:
         if self.realtime:
-            self.scheduling = realtime_scheduling()
+            self.scheduling = realtime_scheduling(PRIORITY[self.name])
         try:
             self.result = self.body()
         except BaseException as err:  # re-raised by the caller
@@ -527,7 +532,7 @@ def serve_firmware_wall(firmware: Firmware, bus: BusPort, *, start_s: float, idl
                         say: Callable[[str], None], realtime: bool = True) -> int:
     """Serve the firmware on its own clock until the bus has been silent for ``idle_s``;
     returns the exit status (4 when a fault was latched while the bus was alive)."""
-    sched = realtime_scheduling() if realtime else None
+    sched = realtime_scheduling(PRIORITY["firmware"]) if realtime else None
     clock = MonotonicClock()
     watch = ActivityWatch(bus, clock, start_s, idle_s, firmware.codec)
     driver = WallClockDriver(firmware, watch, clock=clock)
@@ -592,7 +597,7 @@ def serve_host_wall(host: HostNode, bus: BusPort, *, start_s: float, idle_s: flo
     listens for two of its periods first and refuses to start, or stops, when another
     host's commands are on the bus (exit status 5)."""
     if realtime:
-        realtime_scheduling()
+        realtime_scheduling(PRIORITY["host"])
     clock = MonotonicClock()
     watch = ActivityWatch(bus, clock, start_s, idle_s, host.codec)
     _listen(host, watch, clock, 2.0 * host.period_s)
@@ -619,7 +624,7 @@ def run_plant_wall(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None
     stage braked 100 ms after the last one); the first one may take
     ``start_timeout_s`` (nodes started together: the firmware's start-up); ``stop()``
     true ends it ``interrupted``."""
-    sched = realtime_scheduling() if realtime else None
+    sched = realtime_scheduling(PRIORITY["plant"]) if realtime else None
     setup = prepare_run(scenario, codec, log_path)
     watch = FirmwareWatch(setup.codec)
     setup.recorder.sinks.append(watch)
