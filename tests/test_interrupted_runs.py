@@ -215,7 +215,10 @@ def test_firmware_interrupted_while_driving_brakes(multicast, tmp_path):
     """SIGTERM of the firmware once the plant records: its last motor command is BRAKE
     (sent at the signal), then it exits 143 with one line; the plant, without motor
     commands, ends the run as failed."""
-    event = RECORDING + "sleep 1.5; kill -TERM $fw\n"
+    # once the drive has begun (the log past the 3 s calibration hold: about 4000
+    # frames), whatever the machine's load
+    event = RECORDING + ('until [ "$(wc -l < "$out/p.log.partial")" -gt 4000 ]; do '
+                         'sleep 0.05; done; kill -TERM $fw\n')
     run = run_three(tmp_path, SCENARIO,
                     ["-q", "--firmware-timeout", "3", "--host-timeout", "15", "--log",
                      str(tmp_path / "p.log")], event)
