@@ -28,9 +28,10 @@ import pytest
 
 import hil.analysis.recorder
 from dbc import load_codec
-from hil.analysis.logfiles import read_frames
+from hil.analysis.logfiles import FORMATS, GZ_FORMATS, LogWriter, read_frames
 from hil.runners.lockstep import run_lockstep
 from hil.scenario import Scenario
+from tests.fakes import sample_frames
 from tests.helpers import DATA, ROOT, SHORT, cli
 from tests.multicast import run_three
 
@@ -118,6 +119,45 @@ def test_faults_campaign_interrupted_keeps_its_rows(tmp_path, capsys, monkeypatc
     rows = json.loads(report.read_text())
     assert [(r["plan"], r["outcome"]) for r in rows] == [("host-silence", "interrupted")]
     assert "interrupted" in captured.out  # the table of the rows so far
+
+
+@pytest.mark.parametrize("suffix", [s for s in FORMATS if s != ".mf4"] +
+                         [f"{s}.gz" for s in GZ_FORMATS])
+def test_every_format_records_into_a_readable_candump_partial(tmp_path, suffix):
+    """Whatever the target's format, the frames go to ``<target>.partial`` (candump,
+    flushed every FLUSH_INTERVAL_S), readable while recording; stop() leaves the target
+    alone in the folder, discard() leaves nothing."""
+    frames = sample_frames(600)
+    target = tmp_path / f"run{suffix}"
+    writer = LogWriter(target)
+    for msg in frames[:300]:
+        writer.on_message_received(msg)
+    writer.flush()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"run{suffix}.partial"]
+    assert len(list(read_frames(tmp_path / f"run{suffix}.partial"))) == 300
+    for msg in frames[300:]:
+        writer.on_message_received(msg)
+    writer.stop()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"run{suffix}"]
+    assert len(list(read_frames(target))) == len(frames)
+    dropped = LogWriter(tmp_path / f"other{suffix}")
+    dropped.on_message_received(frames[0])
+    dropped.discard()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"run{suffix}"]
+
+
+def test_a_torn_last_line_of_a_partial_is_left_out(tmp_path):
+    """A run killed in the middle of a write leaves half a line: the reader stops at the
+    last whole one."""
+    partial = tmp_path / "k.log.partial"
+    writer = LogWriter(tmp_path / "k.log")
+    for msg in sample_frames(10):
+        writer.on_message_received(msg)
+    writer.flush()
+    whole = partial.read_text()
+    partial.write_text(whole + whole.splitlines()[0][:17])
+    assert len(list(read_frames(partial))) == 10
+    writer.discard()
 
 
 def _start(argv: list[str], cwd: Path) -> subprocess.Popen[str]:

@@ -26,6 +26,7 @@ from hil.buses import open_bus
 from hil.cli.decode import format_decoded
 from hil.cli.options import bitrate
 from hil.outputs import check_writable
+from hil.runners.interrupt import handle_signals
 from inpipe.errors import ConfigError, FrameError
 
 #: Redraws of the table per second.
@@ -181,24 +182,25 @@ def _do_monitor(args: argparse.Namespace) -> int:
             log.discard()
         raise
     seen = -1
-    try:
-        if not listen_only(bus):
-            print(f"inpipe monitor: {args.interface or 'this interface'} has no listen-only "
-                  "mode here; receiving only", file=sys.stderr)
-        if args.lines:
-            seen = monitor(bus, codec, sys.stdout, count=args.count,
-                           duration_s=args.duration, log=log, keep=keep)
-        else:
-            from rich.console import Console
+    with handle_signals(polled=False):  # SIGTERM ends it as Ctrl-C does: log kept
+        try:
+            if not listen_only(bus):
+                print(f"inpipe monitor: {args.interface or 'this interface'} has no listen-only "
+                      "mode here; receiving only", file=sys.stderr)
+            if args.lines:
+                seen = monitor(bus, codec, sys.stdout, count=args.count,
+                               duration_s=args.duration, log=log, keep=keep)
+            else:
+                from rich.console import Console
 
-            seen = monitor_table(bus, codec, Console(), count=args.count,
-                                 duration_s=args.duration, log=log, keep=keep).frames
-    except KeyboardInterrupt:
-        pass
-    finally:
-        bus.shutdown()
-        if log is not None:
-            log.stop()
+                seen = monitor_table(bus, codec, Console(), count=args.count,
+                                     duration_s=args.duration, log=log, keep=keep).frames
+        except KeyboardInterrupt:
+            pass
+        finally:
+            bus.shutdown()
+            if log is not None:
+                log.stop()
     if seen >= 0:
         print(f"inpipe monitor: {seen} frame(s)", file=sys.stderr)
     return 0
