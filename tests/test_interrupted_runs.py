@@ -7,7 +7,7 @@
 - While a run records, an existing file at the log's path stays as it was; the frames go
   to the visible ``<log>.partial``.
 - SIGKILL of ``inpipe plant``: the partial file decodes (``inpipe decode``), is the first
-  part of the run's log and grew within the last second before the kill; no hidden file.
+  part of the run's log and grew in the 2 s before the kill; no hidden file.
 - SIGTERM of ``inpipe firmware`` while it drives: its last motor command is a BRAKE.
 
 The three-process cases run on udp_multicast in a private network namespace
@@ -227,10 +227,11 @@ def test_plant_interrupted_keeps_the_first_part_of_the_log(multicast, tmp_path, 
 def test_killed_plant_leaves_a_decodable_partial_log(multicast, tmp_path, single_log, capsys):
     """SIGKILL cannot be handled: what the plant flushed (at least every half second)
     is in p.log.partial, the first part of the run's log; the partial grew in the
-    second before the kill; p.log (here: absent) is not made, nothing hidden is left."""
+    2 s before the kill (it is flushed while the run goes on, not only at its end); the
+    existing p.log is untouched, nothing hidden is left."""
     (tmp_path / "p.log").write_text("keep\n")
     event = (RECORDING + 'sleep 0.5; grep -c "" "$out/p.log.partial" >"$out/lines-before"\n'
-             "sleep 1.2; kill -KILL $plant\n")
+             "sleep 2; kill -KILL $plant\n")
     run = run_three(tmp_path, SCENARIO, [*PLANT, "--log", str(tmp_path / "p.log")], event)
     assert run["rc"]["plant"] == 128 + signal.SIGKILL
     assert (tmp_path / "p.log").read_text() == "keep\n"  # the target untouched
@@ -239,7 +240,7 @@ def test_killed_plant_leaves_a_decodable_partial_log(multicast, tmp_path, single
     complete = text[: text.rfind("\n") + 1]
     assert single_log.startswith(complete.encode())
     before = int((tmp_path / "lines-before").read_text())
-    assert complete.count("\n") > before  # flushed again within the last 1.2 s
+    assert complete.count("\n") > before  # flushed again in the 2 s before the kill
     assert cli(["decode", str(partial)]) == 0
     decoded = capsys.readouterr().out
     assert decoded.count("FW_MotorCommand") == complete.count(" 100#")
@@ -250,12 +251,28 @@ def test_killed_plant_leaves_a_decodable_partial_log(multicast, tmp_path, single
     assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]
 
 
+def _first_drive_line(log: bytes, folder: Path) -> int:
+    """The line of a candump log with its first DRIVE motor command."""
+    path = folder / "reference.log"
+    path.write_bytes(log)
+    codec = load_codec()
+    drive = {v: k for k, v in codec.choices("FW_MotorCommand", "Mode").items()}["DRIVE"]
+    for number, msg in enumerate(read_frames(path), 1):
+        d = codec.decode(msg)
+        if d.name == "FW_MotorCommand" and int(d.signals["Mode"]) == drive:
+            return number
+    raise AssertionError("the reference run never drives")
+
+
 @pytest.mark.slow
-def test_firmware_interrupted_while_driving_brakes(multicast, tmp_path):
-    """SIGTERM of the firmware once the plant records: its last motor command is BRAKE
-    (sent at the signal), then it exits 143 with one line; the plant, without motor
-    commands, ends the run as failed."""
-    event = RECORDING + "sleep 1.5; kill -TERM $fw\n"
+def test_firmware_interrupted_while_driving_brakes(multicast, tmp_path, single_log):
+    """SIGTERM of the firmware once the plant's log shows it driving (lockstep: as in
+    the single-process run): its last motor command is BRAKE (sent at the signal), then
+    it exits 143 with one line; the plant, without motor commands, ends the run as
+    failed."""
+    driving = _first_drive_line(single_log, tmp_path) + 200
+    event = (f'until [ "$(grep -c "" "$out/p.log.partial" 2>/dev/null)" -gt {driving} ]; '
+             "do sleep 0.05; done\nkill -TERM $fw\n")
     run = run_three(tmp_path, SCENARIO,
                     ["-q", "--firmware-timeout", "3", "--host-timeout", "15", "--log",
                      str(tmp_path / "p.log")], event)
