@@ -351,6 +351,8 @@ class RunReport:
     orientation_deg: float
     differential: str
     seed: int
+    #: completed, safe_stop, timeout, failed, or interrupted (SIGINT/SIGTERM: the report
+    #: of what was recorded, docs/interrupted-runs.md).
     outcome: str
     target_speed_mm_s: float
     traverse_time_s: float
@@ -440,7 +442,7 @@ class CampaignRow:
     #: Frames refused by the firmware and by the plant.
     rejected: int
     corrupted_accepted: int
-    #: completed, safe_stop, or failed (the run broke a rule of its plan).
+    #: completed, safe_stop, failed (the run broke a rule of its plan) or interrupted.
     outcome: str
     time_to_fault_s: float | None
     #: From the plan's fault start to the firmware leaving RUNNING (None when the plan is
