@@ -31,6 +31,7 @@ from hil.cli.options import (
     scenario_from_args,
     write_json_atomic,
 )
+from hil.runners.interrupt import handle_signals
 from hil.runners.processes import PlantTimeouts, run_plant
 from inpipe.errors import ConfigError
 
@@ -90,10 +91,11 @@ def _plant(args: argparse.Namespace, interrupt: Callable[[], bool]) -> int:
     scenario.validate()
     bus = open_node_bus("PLANT", load_codec(), args.interface, args.channel, args.bitrate,
                         **node_bus_kwargs(args))
-    if args.wait_stdin:
-        print("inpipe plant: ready", file=sys.stderr, flush=True)
-        sys.stdin.readline()
     try:
+        if args.wait_stdin:
+            print("inpipe plant: ready", file=sys.stderr, flush=True)
+            with handle_signals(polled=False):  # nothing recorded yet: a signal ends it
+                sys.stdin.readline()
         if scenario.clock == "wall":
             from hil.runners.wallclock import run_plant_wall
 
