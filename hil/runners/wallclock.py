@@ -344,6 +344,14 @@ def _run_threads(threads: list[_Node], done: threading.Event) -> None:
             raise t.error
 
 
+def _stop_nodes(threads: list[_Node], done: threading.Event) -> None:
+    """End the nodes' loops and wait for them (none records while the log is closed)."""
+    done.set()
+    for t in threads:
+        if t.is_alive():
+            t.join(timeout=10.0)
+
+
 def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec | None = None,
              progress: Progress | None = None, realtime: bool = True,
              keep_series: bool = False, stop: Callable[[], bool] | None = None) -> RunResult:
@@ -367,36 +375,39 @@ def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec |
     def plant_stop() -> bool:
         return done.is_set() or (stop is not None and stop())
 
-    with setup.recorder.recording():
-        try:
-            node = make_plant_node(setup, scenario, plant_bus)
-            node.truth_frames = not scenario.robot_frames_only
-            host = HostNode(host_bus, codec, scenario.target)
-            firmware = make_firmware(scenario, setup.params, setup.network, codec, fw_bus)
-            driver = WallClockDriver(firmware, fw_bus, clock=clock)
-            free = FreeRunningPlant(node, clock,
-                                    power_stage_timeout_s=setup.params.power_stage_timeout_s)
-            travel, max_cycles = setup.limits.travel_mm, setup.limits.max_cycles
-            ends = CycleEnd(plant, travel, progress)
+    try:
+        node = make_plant_node(setup, scenario, plant_bus)
+        node.truth_frames = not scenario.robot_frames_only
+        host = HostNode(host_bus, codec, scenario.target)
+        firmware = make_firmware(scenario, setup.params, setup.network, codec, fw_bus)
+        driver = WallClockDriver(firmware, fw_bus, clock=clock)
+        free = FreeRunningPlant(node, clock,
+                                power_stage_timeout_s=setup.params.power_stage_timeout_s)
+        travel, max_cycles = setup.limits.travel_mm, setup.limits.max_cycles
+        ends = CycleEnd(plant, travel, progress)
 
-            def safe_stopped(now: float) -> bool:
-                return watch.update(firmware, now, host)
+        def safe_stopped(now: float) -> bool:
+            return watch.update(firmware, now, host)
 
-            threads = [
-                _Node("firmware", lambda: driver.run(done.is_set), realtime),
-                _Node("host", lambda: _host_after_plant(host, host_bus, clock, free,
-                                                        done.is_set), realtime),
-                _Node("plant", lambda: free.run(ends, safe_stopped, max_cycles,
-                                                stop=plant_stop), realtime),
-            ]
-            _run_threads(threads, done)
-        finally:
-            done.set()
-            for t in threads:  # no node records while the log is finished or dropped
-                if t.is_alive():
-                    t.join(timeout=10.0)
-            for bus in buses:
-                bus.shutdown()
+        threads = [
+            _Node("firmware", lambda: driver.run(done.is_set), realtime),
+            _Node("host", lambda: _host_after_plant(host, host_bus, clock, free, done.is_set),
+                  realtime),
+            _Node("plant", lambda: free.run(ends, safe_stopped, max_cycles, stop=plant_stop),
+                  realtime),
+        ]
+        _run_threads(threads, done)
+    except KeyboardInterrupt:  # a second signal: the nodes stop, what was recorded stays
+        _stop_nodes(threads, done)
+        setup.recorder.close()
+        raise
+    except BaseException:
+        setup.recorder.abort()
+        raise
+    finally:
+        done.set()
+        for bus in buses:
+            bus.shutdown()
     setup.recorder.close()
     wall = time.perf_counter() - wall0
     outcome = str(threads[2].result)
