@@ -1,7 +1,8 @@
 """A stalled wall-clock plant (SIGSTOP/SIGCONT, a GC pause, a swapped page) catches up
 its physics but does not send the missed cycles' frames in a burst: they are lost, their
 alive counters stepped, so the receivers see a gap of lost frames and the time that
-passed (docs/interrupted-runs.md, "A plant stall"). On a fake clock: no wall time."""
+passed (docs/interrupted-runs.md, "A plant stall"). On a fake clock (no wall time), and
+once as a stopped process on udp_multicast (realtime, loose)."""
 
 from __future__ import annotations
 
@@ -11,10 +12,13 @@ from typing import Any
 import can
 import pytest
 
+from dbc import load_codec
+from hil.analysis.logfiles import read_frames
 from hil.runners.safestop import CycleEnd
 from hil.runners.wallclock import FreeRunningPlant
 from hil.scenario import Scenario, make_plant_node, prepare_run
 from tests.helpers import SHORT
+from tests.multicast import run_three
 
 STALL_AT_S = 1.0
 STALL_S = 0.3
@@ -100,3 +104,21 @@ def test_the_lost_frames_step_the_alive_counter(stalled):
     ahead = (frames[k][1] - frames[k - 1][1]) % 15
     assert ahead == (stalled["free"].lost_cycles + 1) % 15
     assert all((b[1] - a[1]) % 15 == 1 for a, b in itertools.pairwise(frames[:k]))
+
+
+@pytest.mark.realtime
+@pytest.mark.slow
+def test_sigstop_of_the_plant_process_sends_no_burst(multicast, quiet_background, tmp_path):
+    """The plant as a process on udp_multicast, stopped 0.3 s (SIGSTOP/SIGCONT) while it
+    records: its log shows the gap, and never three encoder frames within 10 ms (before,
+    the 15 cycles of the stall went out at once)."""
+    event = ('until [ -s "$out/p.log.partial" ]; do sleep 0.05; done\n'
+             "sleep 2; kill -STOP $plant; sleep 0.3; kill -CONT $plant\n")
+    run_three(tmp_path, ["--network", str(SHORT), "--clock", "wall"],
+              ["-q", "--log", str(tmp_path / "p.log")], event)
+    codec = load_codec()
+    frame_id = codec.info("PLANT_MotorEncoder").frame_id
+    stamps = [m.timestamp for m in read_frames(tmp_path / "p.log")
+              if m.arbitration_id == frame_id]
+    assert max(b - a for a, b in itertools.pairwise(stamps)) > 0.25  # the stall
+    assert all(c - a > 0.01 for a, c in zip(stamps, stamps[2:], strict=False))
