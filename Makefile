@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-fast lint bench clean c-test lock
+.PHONY: run test test-fast lint bench clean c-test c-harness lock
 
 # CI (CI=true, as GitHub Actions and .ci/run set it) installs the exact versions of the
 # lock file; elsewhere pip resolves the ranges of pyproject.toml (docs/dependencies.md).
@@ -47,14 +47,24 @@ C_TEST_CC ?= gcc
 CFLAGS_C_TEST := -std=c99 -Wall -Wextra -Wpedantic -Werror -O2
 C_BUILD ?= build/c
 c-test: $(STAMP)
+	$(MAKE) --no-print-directory -f $(firstword $(MAKEFILE_LIST)) c-harness
+
+## c-harness: c-test's steps on any install: C_VENV (a venv with inpipe installed; default
+## the checkout's), C_DBC (the folder of inpipe.dbc and c/, default dbc), C_NETWORK, C_BUILD
+## (.ci/wheel runs it on the wheel's installed files, from a folder outside the checkout)
+C_VENV ?= $(VENV)
+C_DBC ?= dbc
+C_NETWORK ?= tests/data/short.toml
+c-harness:
 	rm -rf $(C_BUILD)
 	mkdir -p $(C_BUILD)
-	$(PY) -m cantools generate_c_source --database-name inpipe -o $(C_BUILD) dbc/inpipe.dbc
-	$(VENV)/bin/inpipe run -q --network tests/data/short.toml --log $(C_BUILD)/run.log > /dev/null
-	$(PY) -m dbc.c_export $(C_BUILD)/run.log $(C_BUILD)
-	$(C_TEST_CC) $(CFLAGS_C_TEST) -I$(C_BUILD) -Idbc/c -o $(C_BUILD)/codec_test dbc/c/codec_test.c \
-		dbc/c/e2e_p01.c $(C_BUILD)/inpipe.c $(C_BUILD)/codec_table.c
-	$(C_BUILD)/codec_test $(C_BUILD)/run.log $(C_BUILD)/expected.txt dbc/c/e2e_p01_vectors.txt
+	$(C_VENV)/bin/python -m cantools generate_c_source --database-name inpipe -o $(C_BUILD) \
+		$(C_DBC)/inpipe.dbc
+	$(C_VENV)/bin/inpipe run -q --network $(C_NETWORK) --log $(C_BUILD)/run.log > /dev/null
+	$(C_VENV)/bin/python -m dbc.c_export $(C_BUILD)/run.log $(C_BUILD)
+	$(C_TEST_CC) $(CFLAGS_C_TEST) -I$(C_BUILD) -I$(C_DBC)/c -o $(C_BUILD)/codec_test \
+		$(C_DBC)/c/codec_test.c $(C_DBC)/c/e2e_p01.c $(C_BUILD)/inpipe.c $(C_BUILD)/codec_table.c
+	$(C_BUILD)/codec_test $(C_BUILD)/run.log $(C_BUILD)/expected.txt $(C_DBC)/c/e2e_p01_vectors.txt
 
 ## bench: the benchmark suite: one table, benchmarks/results.json (BENCH_ARGS="--quick": one
 ## repeat; "--long": also the 100 m pipeline)

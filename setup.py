@@ -52,12 +52,15 @@ def extensions() -> list[Extension]:
             text += f'\nSOURCE_SHA256 = "{digest.hexdigest()}"\n'
         _write_if_changed(BUILD / name.replace("kernel", "_kernel_c"), text)
     source = BUILD / "_kernel_c.py"
-    return list(cythonize(
-        [Extension("sim_plant._kernel_c", [str(source.relative_to(HERE))], optional=True)],
+    built = cythonize(
+        [Extension("sim_plant._kernel_c", [str(source.relative_to(HERE))])],
         # the package's folder under build/cython on the include path, for Cython to find
         # the module's .pxd by its full name (sim_plant/_kernel_c.pxd)
         include_path=[str(BUILD.parent)],
-        compiler_directives={"language_level": 3, "annotation_typing": False}, quiet=True))
+        compiler_directives={"language_level": 3, "annotation_typing": False}, quiet=True)
+    for ext in built:  # cythonize() makes new Extensions without the template's ``optional``
+        ext.optional = True  # no C compiler: setuptools warns and the wheel has no module
+    return list(built)
 
 
 setup(ext_modules=extensions())

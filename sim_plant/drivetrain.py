@@ -86,6 +86,9 @@ def load_kernel(choice: str | None = None) -> ModuleType:
         if choice == "compiled":
             raise ConfigError(f"INPIPE_KERNEL=compiled: {COMPILED_KERNEL} is not built "
                               "(pip install -e . with a C compiler)") from None
+        logging.getLogger(__name__).warning(
+            "%s is not built (installed without a C compiler or Cython): the plant runs "
+            "the Python kernel (slower: docs/physics-speed.md)", COMPILED_KERNEL)
         return python_kernel
     if getattr(compiled, "SOURCE_SHA256", None) != kernel_sources_sha256():
         why = (f"{COMPILED_KERNEL} was built from other sources than sim_plant/kernel.py "

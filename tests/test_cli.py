@@ -87,3 +87,14 @@ def test_installed_entry_point(tmp_path):
         "PLANT_MotorEncoder", "FW_Heartbeat", "SIM_Sync"]
     assert out.stderr.splitlines() == [f"{log}:4: not a candump line '(time) channel ID#DATA'",
                                        f"inpipe decode: 1 bad frame(s) in {log}"]
+
+
+def test_version_is_the_installed_distributions(capsys):
+    from importlib import metadata
+
+    from hil.cli import main
+
+    with pytest.raises(SystemExit) as stop:
+        main(["--version"])
+    assert stop.value.code == 0
+    assert capsys.readouterr().out == f"inpipe {metadata.version('inpipe')}\n"

@@ -256,7 +256,12 @@ def test_a_stale_or_missing_compiled_kernel_is_not_used(monkeypatch, caplog):
     with pytest.raises(ConfigError, match="rebuild it"):
         drivetrain_module.load_kernel("compiled")
     monkeypatch.setattr(drivetrain_module, "COMPILED_KERNEL", "sim_plant._no_such_kernel")
+    caplog.clear()
     assert drivetrain_module.load_kernel("auto") is python_kernel
+    # installed without a C compiler: one line says the Python kernel runs
+    assert [r.getMessage() for r in caplog.records] == [
+        "sim_plant._no_such_kernel is not built (installed without a C compiler or Cython): "
+        "the plant runs the Python kernel (slower: docs/physics-speed.md)"]
     with pytest.raises(ConfigError, match="not built"):
         drivetrain_module.load_kernel("compiled")
     with pytest.raises(ConfigError, match="choose from auto, python, compiled"):
