@@ -113,6 +113,17 @@ def test_mf4_round_trip_with_the_extra(tmp_path):
     assert_same_frames(list(read_frames(write(tmp_path / "run.mf4", frames))), frames)
 
 
+def test_mf4_header_starts_at_the_log_epoch_in_asammdf(tmp_path):
+    """asammdf shows the run from t = 0 on 2024-01-01 (python-can puts the wall clock in
+    the header: the frames were then years before the start)."""
+    asammdf = pytest.importorskip("asammdf")
+    frames = sample_frames(20)
+    mdf = asammdf.MDF(write(tmp_path / "run.mf4", frames))
+    assert mdf.header.start_time == datetime.fromtimestamp(LOG_EPOCH_S, UTC)
+    times = [t for g in range(len(mdf.groups)) for t in mdf.get_master(g)]
+    assert sorted(times) == pytest.approx([m.timestamp for m in frames], abs=1e-6)
+
+
 def test_mf4_without_the_extra_is_one_line(tmp_path, capsys, monkeypatch):
     import importlib.util
 

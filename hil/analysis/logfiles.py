@@ -25,12 +25,14 @@ import can
 from can.io.asc import ASCWriter
 from can.io.generic import TextIOMessageWriter
 from can.io.logger import MESSAGE_WRITERS
+from can.io.mf4 import MF4Writer
 from can.io.player import MESSAGE_READERS
 from can.io.sqlite import SqliteWriter
 from can.io.trc import TRCWriter
 
 from hil.outputs import AtomicFile
 from inpipe.errors import ConfigError
+from inpipe.extras import install_hint
 
 #: Start of every run's log: 2024-01-01 00:00:00 UTC (simulated time 0 of the run).
 LOG_EPOCH_S = 1_704_067_200
@@ -44,7 +46,7 @@ GZ_FORMATS = tuple(s for s in FORMATS if issubclass(MESSAGE_WRITERS[s], TextIOMe
 #: Longest wait for python-can's SQLite writer thread to take the queued frames [s].
 SQLITE_DRAIN_TIMEOUT_S = 60.0
 #: What the ``mf4`` format needs beyond python-can itself.
-_MF4_HINT = "install the mf4 extra: pip install 'inpipe[mf4]'"
+_MF4_HINT = f"install the mf4 extra: {install_hint('mf4')}"
 
 
 def supported_suffixes() -> str:
@@ -88,6 +90,16 @@ class _DatedASCWriter(ASCWriter):
         return str(super()._format_header_datetime(self._start))
 
 
+class _DatedMF4Writer(MF4Writer):  # type: ignore[misc]
+    """python-can's MF4 writer with the header's start at the log's start (python-can
+    takes the wall clock: asammdf then shows the frames years before or after it)."""
+
+    def __init__(self, file: Any, start_s: float, **kwargs: Any) -> None:
+        super().__init__(file, **kwargs)
+        self._mdf.header.start_time = datetime.fromtimestamp(start_s, UTC)
+        self.last_timestamp = self._start_time = start_s
+
+
 def _writer(fmt: str, target: Path, compressed: bool, start_s: float,
             name: str) -> can.Listener:
     file: Any = str(target)
@@ -97,6 +109,8 @@ def _writer(fmt: str, target: Path, compressed: bool, start_s: float,
                                 encoding="utf-8", newline="")
     if fmt == ".asc":
         return _DatedASCWriter(file, start_s)
+    if fmt == ".mf4":
+        return _DatedMF4Writer(file, start_s)
     writer = MESSAGE_WRITERS[fmt](file)
     if isinstance(writer, TRCWriter):
         writer.filepath = name  # python-can writes the absolute path into the header

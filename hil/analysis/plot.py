@@ -17,6 +17,7 @@ import numpy as np
 
 from hil.analysis.reports import RunReport
 from inpipe.errors import ConfigError
+from inpipe.extras import install_hint
 from sim_plant.params import TRACKS
 
 if TYPE_CHECKING:
@@ -36,7 +37,7 @@ def require_matplotlib() -> None:
     try:
         import matplotlib  # noqa: F401
     except ImportError:
-        raise ConfigError("--plot needs matplotlib: pip install 'inpipe[plot]'") from None
+        raise ConfigError(f"--plot needs matplotlib: {install_hint('plot')}") from None
 
 
 def _style(j: int, n: int) -> dict[str, Any]:

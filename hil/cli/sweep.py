@@ -11,6 +11,7 @@ from typing import Any
 
 from hil.cli.options import int_at_least, output_path
 from inpipe.errors import ConfigError
+from inpipe.extras import install_hint
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -66,8 +67,7 @@ def _do_sweep(args: argparse.Namespace) -> int:
         from hil.sweep.study import load_study, with_cli
         from hil.sweep.summary import write_summary
     except ModuleNotFoundError as err:
-        raise ConfigError(f"inpipe sweep needs {err.name}: pip install 'inpipe[sweep]'") \
-            from None
+        raise ConfigError(f"inpipe sweep needs {err.name}: {install_hint('sweep')}") from None
     if not getattr(args, "verbose", False):  # Dask's own INFO lines (cluster start, close)
         logging.getLogger(distributed.__name__).setLevel(logging.ERROR)
     study = with_cli(load_study(args.study), args.axis, args.set, args.samples)
