@@ -90,7 +90,7 @@ class _DatedASCWriter(ASCWriter):
         return str(super()._format_header_datetime(self._start))
 
 
-class _DatedMF4Writer(MF4Writer):  # type: ignore[misc]
+class _DatedMF4Writer(MF4Writer):
     """python-can's MF4 writer with the header's start at the log's start (python-can
     takes the wall clock: asammdf then shows the frames years before or after it)."""
 
