@@ -52,12 +52,16 @@ def test_signals_fit_and_do_not_overlap(codec: Codec):
 
 
 def test_signals_have_ranges_and_units_or_choices(codec: Codec):
-    unitless = {"CRC", "AliveCounter", "Cycle", "Segment", "SyncCycle", "SlipA", "SlipB",
-                "SlipC", "Clamped", "FaultLatched", "ArmToken"}
+    """Every physical signal has a unit (``cantools plot`` labels its axis with it; a
+    fraction such as a slip is "1"); counts, checksums, flags and tokens have none."""
+    unitless = {"CRC", "AliveCounter", "Cycle", "Segment", "SyncCycle", "Clamped",
+                "FaultLatched", "ArmToken"}
     for message in codec.db.messages:
         for sig in message.signals:
             assert sig.minimum is not None and sig.maximum is not None, sig.name
             assert sig.unit or sig.choices or sig.name in unitless, (message.name, sig.name)
+            if sig.name in unitless:
+                assert sig.scale == 1 and sig.offset == 0 and not sig.unit, sig.name
 
 
 def test_enums_have_value_tables(codec: Codec):

@@ -163,6 +163,24 @@ def test_derived_motion() -> None:
     assert derived_figures(stalled)["derived.motion"] == "stalled"
 
 
+def test_a_largest_value_at_its_signals_dbc_range_is_flagged() -> None:
+    """``max_abs_slip`` of a spinning track tops out at SIM_TruthSlip's range (3.2767):
+    flagged, as is a current at +-30 A; values inside the range are not."""
+    def section(slip: float, current: float) -> dict:
+        return {"kind": "straight", "steady": True, "max_abs_current_a": current,
+                "max_abs_slip": {"A": slip, "B": 0.1, "C": 0.1}}
+
+    base = {"estimation": {}, "outcome": "completed"}
+    at = derived_figures({**base, "sections": [section(0.2, 1.0), section(3.2767, 30.0)]})
+    assert at["derived.max_abs_slip"] == 3.2767
+    assert at["derived.max_abs_slip_at_dbc_limit"] is True
+    assert at["derived.max_abs_current_a_at_dbc_limit"] is True
+    inside = derived_figures({**base, "sections": [section(3.2765, 29.99)]})
+    assert inside["derived.max_abs_slip_at_dbc_limit"] is False
+    assert inside["derived.max_abs_current_a_at_dbc_limit"] is False
+    assert inside["derived.bend_max_abs_slip_at_dbc_limit"] is None  # no bend
+
+
 def test_config_error_type() -> None:
     with pytest.raises(ConfigError):
         load_study("not-a-study")

@@ -43,6 +43,32 @@ def flatten(data: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
+#: The derived figures that are a largest value of one signal, and that signal (message,
+#: signal): the DBC's range bounds what the frames can carry (dbc.codec saturates).
+SIGNAL_OF: dict[str, tuple[str, str]] = {
+    "derived.max_abs_slip": ("SIM_TruthSlip", "SlipA"),
+    "derived.bend_max_abs_slip": ("SIM_TruthSlip", "SlipA"),
+    "derived.max_abs_current_a": ("PLANT_MotorEncoder", "MotorCurrent"),
+}
+#: Suffix of the flag beside each of them: the figure is at its signal's range limit (to
+#: half a step), so the true value may be larger (docs/sweep.md).
+AT_DBC_LIMIT = "_at_dbc_limit"
+
+
+def at_dbc_limit(figures: Mapping[str, Any]) -> dict[str, bool | None]:
+    """``<figure>_at_dbc_limit`` for each figure of :data:`SIGNAL_OF`: True when its
+    magnitude reaches the smaller magnitude of its signal's DBC range (less half a scale
+    step), None when the figure is None."""
+    db = load_codec().db
+    out: dict[str, bool | None] = {}
+    for name, (message, signal) in SIGNAL_OF.items():
+        sig = db.get_message_by_name(message).get_signal_by_name(signal)
+        limit = min(abs(sig.minimum), abs(sig.maximum)) - sig.scale / 2
+        value = figures.get(name)
+        out[name + AT_DBC_LIMIT] = None if value is None else abs(float(value)) >= limit
+    return out
+
+
 def derived_figures(report: Mapping[str, Any]) -> dict[str, Any]:
     """Study figures computed from the report alone (``derived.*``)."""
     sections = report.get("sections", [])
@@ -75,6 +101,7 @@ def derived_figures(report: Mapping[str, Any]) -> dict[str, Any]:
                                                if est.get("distance_error_percent") is not None
                                                else None),
     }
+    out.update(at_dbc_limit(out))
     return out
 
 
