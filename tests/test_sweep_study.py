@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -166,7 +167,7 @@ def test_derived_motion() -> None:
 def test_a_largest_value_at_its_signals_dbc_range_is_flagged() -> None:
     """``max_abs_slip`` of a spinning track tops out at SIM_TruthSlip's range (3.2767):
     flagged, as is a current at +-30 A; values inside the range are not."""
-    def section(slip: float, current: float) -> dict:
+    def section(slip: float, current: float) -> dict[str, Any]:
         return {"kind": "straight", "steady": True, "max_abs_current_a": current,
                 "max_abs_slip": {"A": slip, "B": 0.1, "C": 0.1}}
 
