@@ -63,9 +63,10 @@ def at_dbc_limit(figures: Mapping[str, Any]) -> dict[str, bool | None]:
     out: dict[str, bool | None] = {}
     for name, (message, signal) in SIGNAL_OF.items():
         sig = db.get_message_by_name(message).get_signal_by_name(signal)
-        limit = min(abs(float(sig.minimum)), abs(float(sig.maximum))) - sig.scale / 2
+        bounds = [abs(b) for b in (sig.minimum, sig.maximum) if b is not None]
         value = figures.get(name)
-        out[name + AT_DBC_LIMIT] = None if value is None else abs(float(value)) >= limit
+        out[name + AT_DBC_LIMIT] = None if value is None or not bounds else \
+            abs(float(value)) >= min(bounds) - sig.scale / 2
     return out
 
 
