@@ -109,7 +109,9 @@ class Codec:
             raise ConfigError(f"{path}: no Baudrate attribute (the bus's bit rate)")
         self.bitrate = baud
         self._by_name = {m.name: m for m in self.db.messages}
-        self._by_id = {m.frame_id: m for m in self.db.messages}
+        self._by_id = {m.frame_id: m for m in self.db.messages if not m.is_extended_frame}
+        #: (frame ID, extended) -> message: what a received frame is looked up by
+        self._by_key = {(m.frame_id, bool(m.is_extended_frame)): m for m in self.db.messages}
         self._info = {m.name: self._make_info(m) for m in self.db.messages}
         self._wrap = {
             m.name: {
@@ -178,6 +180,13 @@ class Codec:
     def name_of(self, frame_id: int) -> str | None:
         message = self._by_id.get(frame_id)
         return None if message is None else str(message.name)
+
+    def knows(self, msg: can.Message) -> bool:
+        """Whether the DBC has a message of this frame's ID (and ID type): a data frame
+        that does not decode is then a frame of ours that is not intact; any other is
+        another node's (error frames have no ID: False)."""
+        return not msg.is_error_frame and \
+            (msg.arbitration_id, bool(msg.is_extended_id)) in self._by_key
 
     def wrap_modulus(self, name: str, signal: str) -> int:
         """Modulus of a wrapping counter signal (attribute ``Wrapping``)."""
@@ -277,12 +286,17 @@ class Codec:
     # -- decoding ----------------------------------------------------------------------
     def decode(self, msg: can.Message) -> Decoded:
         """Decode a received frame; raises :class:`FrameError` for anything not ours or
-        not intact (unknown/extended ID, remote, error or CAN FD frame, wrong length,
-        bad CRC)."""
-        _check_classic_data_frame(msg)
-        message = None if msg.is_extended_id else self._by_id.get(msg.arbitration_id)
+        not intact (an ID, or ID type, the DBC does not have; a remote or error frame; a
+        CAN FD frame of a message the DBC defines as classic; wrong length, bad CRC)."""
+        _check_data_frame(msg)
+        message = self._by_key.get((msg.arbitration_id, bool(msg.is_extended_id)))
         if message is None:
-            raise FrameError(f"unknown frame ID 0x{msg.arbitration_id:X}")
+            kind = "extended " if msg.is_extended_id else ""
+            raise FrameError(f"unknown {kind}frame ID 0x{msg.arbitration_id:X}")
+        fd = msg.is_fd or msg.bitrate_switch or msg.error_state_indicator
+        if fd and not message.is_fd:
+            raise FrameError(f"CAN FD frame 0x{msg.arbitration_id:X} of {message.name}, a "
+                             "classic CAN message")
         info = self._info[message.name]
         data = bytes(msg.data)
         if len(data) != info.length:
@@ -314,14 +328,12 @@ class Codec:
         return bytes(data)
 
 
-def _check_classic_data_frame(msg: can.Message) -> None:
-    """Refuse what is not a classic CAN data frame (error, remote and CAN FD frames)."""
+def _check_data_frame(msg: can.Message) -> None:
+    """Refuse what is not a data frame (error and remote frames)."""
     if msg.is_error_frame:
         raise FrameError("error frame")
     if msg.is_remote_frame:
         raise FrameError(f"remote frame 0x{msg.arbitration_id:X}")
-    if msg.is_fd or msg.bitrate_switch or msg.error_state_indicator:
-        raise FrameError(f"CAN FD frame 0x{msg.arbitration_id:X} on a classic CAN bus")
 
 
 @cache

@@ -67,13 +67,78 @@ def test_decode_reports_bad_lines_and_goes_on(codec, tmp_path, capsys):
     log.write_text("\n".join(lines) + "\n")
     assert main(["decode", str(log)]) == 1
     out = capsys.readouterr()
-    assert len(out.out.splitlines()) == 5
+    decoded = out.out.splitlines()
+    assert len(decoded) == 6 and decoded[-1].endswith(" 7FF [1] 00")  # another node's
     err = out.err.splitlines()
     assert any(f"{log}:2:" in e for e in err)
     assert any(f"{log}:4:" in e for e in err)
     assert any(f"{log}:5:" in e and "E2E CRC mismatch" in e for e in err)
-    assert any(f"{log}:9:" in e and "unknown frame ID" in e for e in err)
-    assert err[-1].endswith(f"4 bad frame(s) in {log}")
+    assert not any(f"{log}:9:" in e for e in err)
+    assert "not ours: 1 other nodes' frame(s) (IDs 7FF x1)" in err[-2]
+    assert err[-1].endswith(f"3 bad frame(s) in {log}")
+
+
+def prototype_bus_log(codec, path):
+    """Our frames and what a prototype's bus also carries: another ECU's 11- and 29-bit
+    frames, a remote frame, an error frame and a CAN FD frame in candump's ``##``
+    syntax."""
+    write_log(path, frames(codec, 2))
+    ours = path.read_text().splitlines()
+    foreign = ["(1704067200.003000) can0 1A3#0102030405060708",
+               "(1704067200.004000) can0 18FF1234#AABBCC",
+               "(1704067200.005000) can0 321#R2",
+               "(1704067200.006000) can0 20000080#0000000000000000",
+               "(1704067200.007000) can0 123##1" + "11" * 12]
+    path.write_text("\n".join(ours[:2] + foreign + ours[2:]) + "\n")
+
+
+def test_decode_a_prototypes_bus_shows_and_counts_what_is_not_ours(codec, tmp_path, capsys):
+    log = tmp_path / "bus.log"
+    prototype_bus_log(codec, log)
+    assert main(["decode", str(log)]) == 0
+    out = capsys.readouterr()
+    lines = [line.split(" ", 1)[1] for line in out.out.splitlines()]
+    assert [line.split()[0] for line in lines] == [
+        "PLANT_MotorEncoder", "FW_Heartbeat", "1A3", "18FF1234", "REMOTE", "ERROR_FRAME",
+        "123", "PLANT_MotorEncoder", "FW_Heartbeat"]
+    assert lines[2] == "1A3 [8] 01 02 03 04 05 06 07 08"
+    assert lines[3] == "18FF1234 [3] AA BB CC"
+    assert lines[4] == "REMOTE 321 [2]"
+    assert lines[6] == "123 FD BRS [12] " + " ".join(["11"] * 12)
+    assert out.err.splitlines() == [
+        "inpipe decode: 4 frame(s) of inpipe.dbc decoded; not ours: 3 other nodes' frame(s) "
+        "(IDs 123 x1, 18FF1234 x1, 1A3 x1); 1 remote frame(s); 1 error frame(s)"]
+
+
+def test_decode_strict_makes_anything_not_ours_an_error(codec, tmp_path, capsys):
+    log = tmp_path / "bus.log"
+    prototype_bus_log(codec, log)
+    assert main(["decode", "--strict", str(log)]) == 1
+    out = capsys.readouterr()
+    assert len(out.out.splitlines()) == 4
+    err = out.err.splitlines()
+    assert f"{log}:6: error frame (--strict):" in err[3]
+    assert err[-1] == f"inpipe decode: 5 bad frame(s) in {log}"
+
+
+def test_an_fd_frame_decodes_where_the_dbc_defines_an_fd_message(tmp_path, capsys):
+    """A DBC of an FD bus (another project's): its FD message decodes, 64 bytes."""
+    dbc = tmp_path / "fd.dbc"
+    dbc.write_text('VERSION ""\n\nBS_:\n\nBU_: ECU\n\n'
+                   'BO_ 1280 Wide: 64 ECU\n SG_ First : 0|8@1+ (1,0) [0|255] "" ECU\n'
+                   ' SG_ Last : 504|8@1+ (0.5,0) [0|127.5] "V" ECU\n\n'
+                   'BA_DEF_ "Baudrate" INT 0 1000000;\nBA_DEF_ "BusType" STRING ;\n'
+                   'BA_DEF_ BO_ "VFrameFormat" ENUM "StandardCAN","ExtendedCAN",'
+                   '"reserved","J1939PG","reserved","reserved","reserved","reserved",'
+                   '"reserved","reserved","reserved","reserved","reserved","reserved",'
+                   '"StandardCAN_FD","ExtendedCAN_FD";\n'
+                   'BA_DEF_DEF_ "Baudrate" 500000;\nBA_DEF_DEF_ "BusType" "CAN FD";\n'
+                   'BA_DEF_DEF_ "VFrameFormat" "StandardCAN";\n'
+                   'BA_ "Baudrate" 500000;\nBA_ "VFrameFormat" BO_ 1280 14;\n')
+    log = tmp_path / "fd.log"
+    log.write_text("(1.0) can0 500##1" + "07" + "00" * 62 + "14\n")
+    assert main(["decode", "--dbc", str(dbc), str(log)]) == 0
+    assert capsys.readouterr().out == "0.000000 Wide First=7, Last=10 V\n"
 
 
 def test_decode_reports_bad_frames_of_binary_formats_by_number(codec, tmp_path, capsys):

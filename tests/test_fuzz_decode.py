@@ -56,12 +56,12 @@ def test_log_line_parser_returns_or_raises_value_error(text):
         msg = parse_line(text)
     except ValueError:
         return
-    assert len(msg.data) <= 8
-    ident = f"{msg.arbitration_id:08X}" if msg.is_extended_id else f"{msg.arbitration_id:03X}"
-    written = text.upper()
-    assert f"{ident}#" in written  # the frame is the one the line says
-    if not msg.is_remote_frame:
-        assert f"#{bytes(msg.data).hex().upper()}" in written
+    if msg.is_error_frame:
+        return
+    assert len(msg.data) <= (64 if msg.is_fd else 8)
+    assert msg.is_extended_id or msg.arbitration_id <= 0x7FF
+    if not msg.is_remote_frame:  # the data are the line's
+        assert bytes(msg.data).hex().upper() in text.upper()
 
 
 _values = st.recursive(
