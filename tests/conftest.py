@@ -28,6 +28,10 @@ from hil.scenario import RunResult, Scenario
 from tests import background
 from tests.helpers import DATA, ROOT, SHORT, cli
 
+# Every JSON the suite's commands write (in this process and in the ones it starts) is
+# checked against its schema before it is written (hil.analysis.schema.check).
+os.environ["INPIPE_CHECK_SCHEMAS"] = "1"
+
 # tests/test_estimator*.py and tests/test_map_match.py still import these from here.
 __all__ = ["DATA", "ROOT"]
 

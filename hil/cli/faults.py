@@ -68,5 +68,5 @@ def _do_faults(args: argparse.Namespace) -> int:
                              progress=None if args.quiet else progress)
     print(format_campaign(rows))
     if args.json is not None:
-        write_json_atomic(args.json, as_json(rows))
+        write_json_atomic(args.json, as_json(rows), "faults")
     return 0 if all(r.outcome != "failed" for r in rows) else 3

@@ -184,8 +184,13 @@ def apply_safety_options(scenario: Scenario, args: argparse.Namespace) -> Scenar
     return dataclasses.replace(scenario, faults=load_plan(args.faults, load_codec()))
 
 
-def write_json_atomic(path: Path, data: Any) -> None:
-    """The JSON file, whole or not at all, mode 0666 less the umask (as the logs)."""
+def write_json_atomic(path: Path, data: Any, schema: str) -> None:
+    """The JSON file, whole or not at all, mode 0666 less the umask (as the logs);
+    ``schema`` names its JSON Schema (hil/schemas/SCHEMA.schema.json), against which it
+    is checked first under ``INPIPE_CHECK_SCHEMAS=1`` (hil.analysis.schema)."""
+    from hil.analysis.schema import check
+
+    check(schema, data)
     write_text_atomic(path, json.dumps(data, indent=2) + "\n", "JSON report")
 
 

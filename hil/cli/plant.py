@@ -107,7 +107,7 @@ def _do_plant(args: argparse.Namespace) -> int:
     if isinstance(report.realtime, WallClockFigures):
         print(format_realtime(report.realtime))
     if args.json is not None:
-        write_json_atomic(args.json, report.to_json())
+        write_json_atomic(args.json, report.to_json(), "run-report")
     if report.error is not None:
         print(f"inpipe plant: error: {report.error}", file=sys.stderr)
         return 1

@@ -20,7 +20,7 @@ from dbc import load_codec
 from hil.analysis.estimation import estimation_metrics, format_estimation
 from hil.analysis.logfiles import log_format, read_frames
 from hil.analysis.replay import replay_frames
-from hil.analysis.reports import as_json
+from hil.analysis.reports import ReplayReport, as_json
 from hil.analysis.series import SeriesSetup
 from hil.cli.options import add_map_option, add_scenario_options, output_path, write_json_atomic
 from hil.outputs import check_writable
@@ -74,7 +74,8 @@ def _do_replay(args: argparse.Namespace) -> int:
           f"{len(result.live)} in the log: "
           f"{'identical' if same else f'{result.mismatches()} differ'}")
     if args.json is not None:
-        write_json_atomic(args.json, {"identical": same, "estimation": as_json(metrics)})
+        write_json_atomic(args.json, as_json(ReplayReport(identical=same, estimation=metrics)),
+                          "replay")
     if not same:
         print("replay: the estimates differ from the log (wrong --network, --differential, "
               "--param or --no-map?)", file=sys.stderr)

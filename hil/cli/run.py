@@ -79,7 +79,7 @@ def _do_run(args: argparse.Namespace) -> int:
     if isinstance(result.report.realtime, WallClockFigures):
         print(format_realtime(result.report.realtime))
     if args.json is not None:
-        write_json_atomic(args.json, result.report.to_json())
+        write_json_atomic(args.json, result.report.to_json(), "run-report")
     if args.plot is not None:
         from hil.analysis.plot import plot_run
 

@@ -15,6 +15,7 @@ from typing import Any
 
 from dbc import load_codec
 from hil.analysis.provenance import file_sha256, tool_version
+from hil.analysis.reports import SCHEMA_VERSION
 from hil.sweep.study import PARAM_PREFIX, RUN_DEFAULTS, Value
 
 #: Report entries that are not figures of the run: the wall clock.
@@ -53,6 +54,48 @@ SIGNAL_OF: dict[str, tuple[str, str]] = {
 #: Suffix of the flag beside each of them: the figure is at its signal's range limit (to
 #: half a step), so the true value may be larger (docs/sweep.md).
 AT_DBC_LIMIT = "_at_dbc_limit"
+
+
+#: The ``derived.*`` figures: JSON type and meaning (hil/schemas/sweep-row.schema.json).
+DERIVED_TYPES: dict[str, tuple[str | list[str], str]] = {
+    "derived.motion": ("string", "completed; slid_back: ended below its start; stalled: "
+                                 "neither arrived nor went below its start in time"),
+    "derived.max_abs_slip": (["number", "null"], "largest true |slip| over the sections"),
+    "derived.max_abs_current_a": (["number", "null"], "largest |motor current| over the "
+                                                      "sections [A]"),
+    "derived.bend_ape_percent": (["number", "null"], "mean APE of the steady bends [%]"),
+    "derived.bend_ape_max_percent": (["number", "null"], "largest APE of a steady bend [%]"),
+    "derived.bend_max_abs_slip": (["number", "null"], "largest true |slip| in a steady bend"),
+    "derived.slip_rmse_max": (["number", "null"], "the worst track's slip RMSE"),
+    "derived.abs_distance_error_percent": (["number", "null"], "|estimator distance error| "
+                                                               "[%]"),
+    **{name + AT_DBC_LIMIT: (["boolean", "null"], f"{name} is at its signal's DBC range: "
+                                                  "the true value may be larger")
+       for name in SIGNAL_OF},
+    "derived.fault_outcome": ("string", "a faulted case: the campaign's outcome"),
+}
+
+
+def derived_figure_types() -> dict[str, tuple[str | list[str], str]]:
+    return dict(DERIVED_TYPES)
+
+
+def row_head_types() -> dict[str, tuple[str | list[str], str]]:
+    """The JSON types and meanings of the columns every row has (:func:`case_row_head`,
+    and the study's name and the status the runner adds)."""
+    kinds = {bool: "boolean", int: "integer", float: "number", str: "string"}
+    inputs: dict[str, tuple[str | list[str], str]] = {
+        name: (["string", "null"] if default is None else kinds[type(default)],
+               f"input of the case (inpipe run's default: {default!r})")
+        for name, default in RUN_DEFAULTS.items()}
+    inputs["orientation"] = ("number", inputs["orientation"][1])
+    return {"case_key": ("string", "hash of the case's inputs (hil.sweep.sampling)"),
+            "study": ("string", "the study's name"),
+            "status": ("string", "ok, or failed (error says why)"),
+            "error": (["string", "null"], "why the case failed"), **inputs,
+            "tool_version": ("string", "the inpipe version"),
+            "dbc_sha256": ("string", "SHA-256 of the DBC"),
+            "schema_version": ("integer", "version of the row's layout")}
 
 
 def at_dbc_limit(figures: Mapping[str, Any]) -> dict[str, bool | None]:
@@ -116,6 +159,7 @@ def case_row_head(key: str, inputs: Mapping[str, Value]) -> dict[str, Any]:
     head.update({k: v for k, v in inputs.items() if k.startswith(PARAM_PREFIX)})
     head["tool_version"] = tool_version()
     head["dbc_sha256"] = file_sha256(DBC_PATH)
+    head["schema_version"] = SCHEMA_VERSION
     return head
 
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hil.analysis.schema import check
 from hil.sweep.case import case_row_head, run_case
 from hil.sweep.sampling import Case, study_cases
 from hil.sweep.store import ResultStore
@@ -142,6 +143,7 @@ def _compute(client: Any, study: Study, pending: Sequence[Case], store: ResultSt
                 row = future.result()
             row["study"] = study.name
             failed += row["status"] == "failed"
+            check("sweep-row", row)
             store.add(row)
             future.release()
             if progress is not None:
