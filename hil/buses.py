@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import itertools
 import queue
 import time
@@ -98,6 +99,20 @@ def describe_bus(bus: can.BusABC, interface: str | None, channel: str | None) ->
     name = interface or type(bus).__name__
     where = channel if channel is not None else getattr(bus, "channel", None)
     return f"{name} channel {where}" if where not in (None, "") else f"{name} (default channel)"
+
+def channel_name(bus: can.BusABC, channel: str | None) -> str:
+    """The channel a bus is on, as one word for a log's channel column: the one asked
+    for, else the bus's own ``channel`` or ``channel_id`` (socketcan's can0, virtual),
+    else its interface's default channel (python-can's udp_multicast: its IPv6 group),
+    else the interface's class."""
+    for name in (channel, getattr(bus, "channel", None), getattr(bus, "channel_id", None)):
+        if isinstance(name, str | int) and not isinstance(name, bool) and str(name).strip():
+            return str(name).strip()
+    param = inspect.signature(type(bus).__init__).parameters.get("channel")
+    if param is not None and isinstance(param.default, str | int) and str(param.default):
+        return str(param.default)
+    return type(bus).__name__
+
 
 class OwnFrameFilter(can.BusABC):
     """A ``can.BusABC`` around a node's bus that drops received frames with an ID the

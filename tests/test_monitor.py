@@ -140,3 +140,42 @@ def test_live_table_on_a_virtual_bus(codec):
     assert table.frames == 4  # SIM_Sync (PLANT's) filtered out
     text = screen.getvalue()
     assert "FW_Heartbeat" in text and "State=RUNNING" in text and "SIM_Sync" not in text
+
+
+def test_a_frame_after_a_pause_is_not_an_e2e_error(codec):
+    """The firmware's final BRAKE command comes after SIM_Sync stopped (a pause longer
+    than the counter's range): not an error; a replayed older frame is."""
+    from hil.analysis.monitor import MonitorTable
+
+    table = MonitorTable(codec)
+    e2e = E2EState()
+    beats = heartbeats(codec, 20, e2e)
+    for k, msg in enumerate(beats[:10]):  # FW_Heartbeat every 0.1 s
+        table.update(msg, now_s=0.1 * k)
+    table.update(beats[10], now_s=0.9 + 5.0)  # after 5 s of silence
+    table.update(beats[11], now_s=6.0)
+    assert table.rows[beats[0].arbitration_id].e2e_errors == 0
+    table.update(beats[3], now_s=6.1)  # an old frame again
+    row = table.rows[beats[0].arbitration_id]
+    assert row.e2e_errors == 1 and "stale" in row.last_error
+
+
+def test_the_monitors_log_names_the_bus_channel(codec, tmp_path):
+    """Frames without a channel of their own (udp_multicast, virtual) are logged with the
+    bus's channel, not python-can's candump default vcan0."""
+    from hil.analysis.logfiles import LogWriter
+    from hil.buses import channel_name
+
+    channel = fresh_virtual_channel()
+    bus = open_bus("virtual", channel)
+    try:
+        assert channel_name(bus, None) == channel
+        assert channel_name(bus, "239.74.163.2") == "239.74.163.2"
+    finally:
+        bus.shutdown()
+    log = LogWriter(tmp_path / "mon.log", epoch_s=0.0, channel=channel)
+    msg = heartbeats(codec, 1)[0]
+    msg.channel = None
+    log.on_message_received(msg)
+    log.stop()
+    assert (tmp_path / "mon.log").read_text().split()[1] == channel

@@ -211,3 +211,37 @@ def test_wall_clock_on_udp_multicast_completes_and_reports_the_timing(
     # the firmware's own account at its end: its loop, jitter and scheduling
     assert "SCHED_FIFO" in run["stderr"]["fw"]
     assert "sensor frames silent" in run["stderr"]["host"]
+
+
+def test_a_run_watched_from_another_process(multicast, tmp_path):
+    """docs/watching.md: ``inpipe run --interface udp_multicast`` and, in another process
+    in the same namespace, ``inpipe monitor`` on the same channel: the monitor sees every
+    frame of the run, and its log names the channel."""
+    network = ROOT / "tests" / "data" / "short.toml"
+    expected = run_lockstep(Scenario(network=network, seed=1)).report.bus.frames
+    inpipe = shlex.join([sys.executable, "-m", "hil.cli"])
+    bus = shlex.join(["--interface", "udp_multicast", "--channel", GROUP])
+    out = shlex.quote(str(tmp_path))
+    script = tmp_path / "watch.sh"
+    script.write_text(f"""\
+{inpipe} monitor {bus} --lines --count {expected} --duration 300 --log {out}/mon.log \
+    >{out}/mon.out 2>{out}/mon.err & mon=$!
+n=0
+until grep -qs "listening on" {out}/mon.err; do
+    n=$((n + 1)); [ $n -gt 1200 ] && {{ kill $mon; exit 90; }}; sleep 0.1
+done
+{inpipe} run -q {bus} --allow-transmit --network {shlex.quote(str(network))} \
+    --log {out}/run.log >{out}/run.out 2>{out}/run.err || exit 91
+wait $mon || exit 92
+""")
+    done = _in_namespace(["sh", str(script)], cwd=ROOT, timeout=RUN_TIMEOUT_S,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == 0, (done.returncode, *(
+        (tmp_path / f).read_text() for f in ("mon.err", "run.err") if (tmp_path / f).exists()))
+    lines = (tmp_path / "mon.out").read_text().splitlines()
+    assert len(lines) == expected
+    assert not [line for line in lines if "(" in line]  # every frame decoded, E2E intact
+    logged = (tmp_path / "mon.log").read_text().splitlines()
+    assert len(logged) == expected and {line.split()[1] for line in logged} == {GROUP}
+    ran = (tmp_path / "run.log").read_text().splitlines()
+    assert [line.split()[2] for line in logged] == [line.split()[2] for line in ran]

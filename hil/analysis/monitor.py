@@ -4,8 +4,10 @@
 and keeps one row per message of the DBC (and per unknown frame ID): the latest decoded
 values with their choice names and units, how many frames came, the rate over the last
 :data:`RATE_WINDOW_S`, the time since the last one, and the end-to-end errors (bad CRC,
-bad length, alive counter that repeats or jumps). A :class:`MessageFilter` keeps only
-the messages asked for by name or by sending node.
+bad length, an alive counter that repeats with other data or jumps further than the time
+since the last frame explains: dbc.counter's STALE; a frame after a pause, such as the
+firmware's final BRAKE command when the lockstep SIM_Sync stops, is not an error). A
+:class:`MessageFilter` keeps only the messages asked for by name or by sending node.
 """
 
 from __future__ import annotations
@@ -134,9 +136,9 @@ class MonitorTable:
             cycle = self.codec.info(decoded.name).cycle_time_s or 0.02
             verdict = self.freshness.check(decoded.name, decoded.counter, bytes(msg.data),
                                            now_s, cycle)
-            if verdict is Verdict.FRESH:
+            if verdict in (Verdict.FRESH, Verdict.RESYNC):  # RESYNC: after a long gap
                 self.freshness.commit(decoded.name, decoded.counter, bytes(msg.data), now_s)
-            else:
+            if verdict.evidence:  # not loss, delay, reordering or a sender's pause
                 row.e2e_errors += 1
                 row.last_error = f"alive counter {decoded.counter} ({verdict.value})"
         row.values = ", ".join(self.codec.signal_text(decoded.name, sig, value)

@@ -22,7 +22,7 @@ import can
 from dbc import Codec, load_codec
 from hil.analysis.logfiles import LogWriter, supported_suffixes
 from hil.analysis.monitor import EVERYTHING, MessageFilter, MonitorTable
-from hil.buses import open_bus
+from hil.buses import channel_name, describe_bus, open_bus
 from hil.cli.decode import format_decoded
 from hil.cli.options import bitrate
 from hil.outputs import check_writable
@@ -180,8 +180,12 @@ def _do_monitor(args: argparse.Namespace) -> int:
         if log is not None:
             log.discard()
         raise
+    if log is not None:  # frames without a channel (udp_multicast, virtual): the bus's
+        log.channel = channel_name(bus, args.channel)
     seen = -1
     try:
+        print(f"inpipe monitor: listening on {describe_bus(bus, args.interface, args.channel)}",
+              file=sys.stderr, flush=True)
         if not listen_only(bus):
             print(f"inpipe monitor: {args.interface or 'this interface'} has no listen-only "
                   "mode here; receiving only", file=sys.stderr)
