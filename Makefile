@@ -13,11 +13,15 @@ PIP_LOCK := $(if $(filter true,$(CI)),-c $(LOCK),)
 
 # setup.py compiles sim_plant/kernel.py (Cython): editing the kernel re-installs, so that
 # the compiled module is never older than its source (a stale one is not used anyway).
+# pip's own lines (Collecting ..., Installing ...) are the progress of the first install
+# (a few minutes: the 80 packages of the lock file, and the plant's kernel compiled)
 $(STAMP): pyproject.toml $(LOCK) setup.py sim_plant/kernel.py sim_plant/kernel.pxd
+	@echo "inpipe: installing into $(VENV) (the first time takes a few minutes)"
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]' $(PIP_LOCK)
+	$(PY) -m pip install --progress-bar off -e '.[dev]' $(PIP_LOCK)
 	touch $(STAMP)
+	@echo "inpipe: installed; the command is $(VENV)/bin/inpipe"
 
 ## run: install, then the paper's scenario end to end (inpipe run)
 run: $(STAMP)

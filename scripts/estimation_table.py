@@ -1,4 +1,4 @@
-"""Print the README's estimation tables (markdown) from fresh lockstep runs.
+"""Print the estimation tables of docs/estimation.md (markdown) from fresh lockstep runs.
 
     python scripts/estimation_table.py [--seeds 1 2 3] > /tmp/estimation.md
     python scripts/estimation_table.py --table faults --seeds 1 2 3 4 5 6 7 8 9 10

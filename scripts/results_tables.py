@@ -1,4 +1,4 @@
-"""Print the README's results tables (markdown) from fresh lockstep runs.
+"""Print the results tables of docs/results.md (markdown) from fresh lockstep runs.
 
     python scripts/results_tables.py > /tmp/results.md
 
@@ -49,7 +49,8 @@ def summary_row(label: str, report: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     argparse.ArgumentParser(
-        description="Print the README's results tables (markdown) from fresh lockstep runs "
+        description="Print the results tables of docs/results.md (markdown) from fresh "
+                    "lockstep runs "
                     "of the paper's scenario: three_output at mu = 0, 30, 60, cascade and "
                     "locked at mu = 0, seed 1, virtual bus (five traverses, about a minute "
                     "or more).").parse_args(argv)

@@ -1,4 +1,4 @@
-"""The README's safety tables: every built-in fault plan over seeds, the fault-free runs
+"""The safety tables of docs/safety.md: every built-in fault plan over seeds, the fault-free runs
 that must latch nothing, and the sliding / slick-climb scenarios.
 
     .venv/bin/python scripts/safety_table.py [--seeds 1-10] [--workers 2] [--json F]

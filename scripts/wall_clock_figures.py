@@ -1,4 +1,4 @@
-"""Wall-clock figures for the README: single process and three processes on udp_multicast.
+"""Wall-clock figures for docs/real-time.md: single process and three processes on udp_multicast.
 
     python scripts/wall_clock_figures.py [--networks tests/data/short.toml paper]
 
