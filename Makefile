@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-fast lint bench clean c-test c-harness lock
+.PHONY: run test test-fast lint bench clean c-test c-harness lock results
 
 # CI (CI=true, as GitHub Actions and .ci/run set it) installs the exact versions of the
 # lock file; elsewhere pip resolves the ranges of pyproject.toml (docs/dependencies.md).
@@ -69,6 +69,11 @@ c-harness:
 	$(C_TEST_CC) $(CFLAGS_C_TEST) -I$(C_BUILD) -I$(C_DBC)/c -o $(C_BUILD)/codec_test \
 		$(C_DBC)/c/codec_test.c $(C_DBC)/c/e2e_p01.c $(C_BUILD)/inpipe.c $(C_BUILD)/codec_table.c
 	$(C_BUILD)/codec_test $(C_BUILD)/run.log $(C_BUILD)/expected.txt $(C_DBC)/c/e2e_p01_vectors.txt
+
+## results: docs/results.md's tables from five fresh traverses of the paper's scenario,
+## with the machine and its load (scripts/results_tables.py)
+results: $(STAMP)
+	$(PY) scripts/results_tables.py --write docs/results.md
 
 ## bench: the benchmark suite: one table, benchmarks/results.json (BENCH_ARGS="--quick": one
 ## repeat; "--long": also the 100 m pipeline)
