@@ -29,6 +29,10 @@ from tests import background
 from tests.helpers import DATA, ROOT, SHORT, cli
 from tests.multicast import multicast_unavailable
 
+# Every JSON the suite's commands write (in this process and in the ones it starts) is
+# checked against its schema before it is written (hil.analysis.schema.check).
+os.environ["INPIPE_CHECK_SCHEMAS"] = "1"
+
 # tests/test_estimator*.py and tests/test_map_match.py still import these from here.
 __all__ = ["DATA", "ROOT"]
 

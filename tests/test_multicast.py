@@ -20,6 +20,9 @@ CAP_SYS_ADMIN), and the wall-clock test where SCHED_FIFO is not permitted.
 from __future__ import annotations
 
 import json
+import os
+import shlex
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +31,7 @@ import pytest
 from hil.runners.drivers import realtime_allowed
 from hil.runners.lockstep import run_lockstep
 from hil.scenario import Scenario
-from tests.multicast import run_three
+from tests.multicast import GROUP, RUN_TIMEOUT_S, in_namespace, run_three
 
 pytestmark = pytest.mark.slow
 
@@ -109,3 +112,39 @@ def test_wall_clock_on_udp_multicast_completes_and_reports_the_timing(
     assert "the plant ended the run (completed" in run["stderr"]["host"].lower()
     assert "the plant ended the run (completed" in run["stderr"]["fw"].lower()
     assert run["rc"]["fw"] == 0  # no fault: the run's end is announced, not a silence
+
+
+@pytest.mark.realtime  # the monitor must keep up with a lockstep run going flat out
+def test_a_run_watched_from_another_process(multicast, quiet_background, tmp_path):
+    """docs/watching.md: ``inpipe run --interface udp_multicast`` and, in another process
+    in the same namespace, ``inpipe monitor`` on the same channel: the monitor sees the
+    run's frames in order (all of them unless it fell behind: UDP drops what a late
+    reader's socket cannot hold), each decoded, and its log names the channel."""
+    network = ROOT / "tests" / "data" / "short.toml"
+    expected = run_lockstep(Scenario(network=network, seed=1)).report.bus.frames
+    inpipe = shlex.join([sys.executable, "-m", "hil.cli"])
+    bus = shlex.join(["--interface", "udp_multicast", "--channel", GROUP])
+    out = shlex.quote(str(tmp_path))
+    script = tmp_path / "watch.sh"
+    script.write_text(f"""\
+{inpipe} monitor {bus} --lines --count {expected} --duration 120 --log {out}/mon.log \
+    >{out}/mon.out 2>{out}/mon.err & mon=$!
+n=0
+until grep -qs "listening on" {out}/mon.err; do
+    n=$((n + 1)); [ $n -gt 1200 ] && {{ kill $mon; exit 90; }}; sleep 0.1
+done
+{inpipe} run -q {bus} --allow-transmit --network {shlex.quote(str(network))} \
+    --log {out}/run.log >{out}/run.out 2>{out}/run.err || exit 91
+wait $mon || exit 92
+""")
+    done = in_namespace(["sh", str(script)], cwd=ROOT, timeout=RUN_TIMEOUT_S,
+                         env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == 0, (done.returncode, *(
+        (tmp_path / f).read_text() for f in ("mon.err", "run.err") if (tmp_path / f).exists()))
+    lines = (tmp_path / "mon.out").read_text().splitlines()
+    assert not [line for line in lines if "(" in line]  # every frame decoded, E2E intact
+    logged = (tmp_path / "mon.log").read_text().splitlines()
+    assert len(logged) == len(lines) >= 0.9 * expected
+    assert {line.split()[1] for line in logged} == {GROUP}
+    ran = iter(line.split()[2] for line in (tmp_path / "run.log").read_text().splitlines())
+    assert all(frame in ran for frame in (line.split()[2] for line in logged))  # in order

@@ -75,5 +75,5 @@ def _faults(args: argparse.Namespace, interrupt: Callable[[], bool]) -> int:
                              progress=None if args.quiet else progress, stop=interrupt)
     print(format_campaign(rows))
     if args.json is not None:
-        write_json_atomic(args.json, as_json(rows))
+        write_json_atomic(args.json, as_json(rows), "faults")
     return 0 if all(r.outcome != "failed" for r in rows) else 3
