@@ -273,15 +273,15 @@ class HostNode:
     def handle(self, msg: can.Message) -> None:
         if msg.arbitration_id not in self._wanted:
             return  # the acceptance filter: only what the operator's station reads
-        if msg.arbitration_id == self._command_id and not msg.is_extended_id:
+        try:
+            d = self.codec.decode(msg)
+        except FrameError:
+            return
+        if d.name == "HOST_Command":  # intact (E2E): another host's, never an echo
             if self.conflict is None:
                 self.conflict = (f"another host is sending HOST_Command (0x"
                                  f"{self._command_id:03X}) on this bus: two operators "
                                  f"would drive one robot; stop the other host first")
-            return
-        try:
-            d = self.codec.decode(msg)
-        except FrameError:
             return
         if d.name == "PLANT_MotorEncoder":
             self.robot_seen = True

@@ -23,6 +23,9 @@ def test_kcd_keeps_cycle_times_and_baudrate_not_the_e2e_ids(tmp_path):
     assert (tmp_path / "inpipe.kcd").read_text().count('baudrate="500000"') == 1
     for frame in original.frames:
         back = kcd.frame_by_name(frame.name)
+        if frame.attributes.get("GenMsgSendType") == "Event":  # SIM_RunEnd: no cycle
+            assert back.cycle_time == frame.cycle_time == 0, frame.name
+            continue
         assert back.cycle_time == frame.cycle_time > 0, frame.name
         assert "E2E_DataID" not in back.attributes and "SimOnly" not in back.attributes
     assert any("E2E_DataID" in f.attributes for f in original.frames)

@@ -111,9 +111,15 @@ def test_host_node_receive_never_raises(codec, junk):
     host = HostNode(bus, codec, 50.0)  # type: ignore[arg-type]
     for msg in junk:
         host.handle(msg)
+    disarm = {v: k for k, v in codec.choices("HOST_Command", "Request").items()}["DISARM"]
     for msg in bus.sent:
         d = codec.decode(msg)
-        assert d.name == "HOST_Command" and d.signals["TargetSpeed"] == pytest.approx(50.0)
+        assert d.name == "HOST_Command"
+        if host.conflict is None:  # its target; after another host's command: DISARM
+            assert d.signals["TargetSpeed"] == pytest.approx(50.0)
+    if host.conflict is not None and bus.sent:
+        last = codec.decode(bus.sent[-1])
+        assert last.signals["TargetSpeed"] == 0.0 and last.signals["Request"] == disarm
 
 
 @given(frame_lists)

@@ -7,7 +7,7 @@
 - While a run records, an existing file at the log's path stays as it was; the frames go
   to the visible ``<log>.partial``.
 - SIGKILL of ``inpipe plant``: the partial file decodes (``inpipe decode``), is the first
-  part of the run's log and grew in the 2 s before the kill; no hidden file.
+  part of the run's log and grew while the run went on; no hidden file.
 - SIGTERM of ``inpipe firmware`` while it drives: its last motor command is a BRAKE.
 
 The three-process cases run on udp_multicast in a private network namespace
@@ -226,12 +226,16 @@ def test_plant_interrupted_keeps_the_first_part_of_the_log(multicast, tmp_path, 
 @pytest.mark.slow
 def test_killed_plant_leaves_a_decodable_partial_log(multicast, tmp_path, single_log, capsys):
     """SIGKILL cannot be handled: what the plant flushed (at least every half second)
-    is in p.log.partial, the first part of the run's log; the partial grew in the
-    2 s before the kill (it is flushed while the run goes on, not only at its end); the
-    existing p.log is untouched, nothing hidden is left."""
+    is in p.log.partial, the first part of the run's log; the partial grew between a
+    first count and the kill (it is flushed while the run goes on, not only at its end);
+    the existing p.log is untouched, nothing hidden is left."""
     (tmp_path / "p.log").write_text("keep\n")
-    event = (RECORDING + 'sleep 0.5; grep -c "" "$out/p.log.partial" >"$out/lines-before"\n'
-             "sleep 2; kill -KILL $plant\n")
+    # kill once the partial has grown after a first count (a flush while the run goes
+    # on), whatever the machine's speed: a fixed sleep let a fast run finish first
+    event = (RECORDING + 'grep -c "" "$out/p.log.partial" >"$out/lines-before"\n'
+             'until [ "$(grep -c "" "$out/p.log.partial")" -gt '
+             '"$(cat "$out/lines-before")" ]; do sleep 0.02; done\n'
+             "kill -KILL $plant\n")
     run = run_three(tmp_path, SCENARIO, [*PLANT, "--log", str(tmp_path / "p.log")], event)
     assert run["rc"]["plant"] == 128 + signal.SIGKILL
     assert (tmp_path / "p.log").read_text() == "keep\n"  # the target untouched
