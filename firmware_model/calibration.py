@@ -47,9 +47,35 @@ class DriveCalibration:
 
 
 @dataclass(frozen=True)
+class SpringCalibration:
+    """The three wall-contact modules' springs (120 degrees apart), as the value checks
+    of their compression sensors need them (docs/value-plausibility.md)."""
+
+    #: Compression of every module in straight pipe of the pipe the robot is set up for
+    #: (its free radius less the pipe's inner radius) [mm].
+    preload_mm: float
+    #: Travel of the linkage: beyond it a module sits on its end stop [mm].
+    max_mm: float
+    #: Length of a module's wall contact: in a bend of curvature K the outer ends of a
+    #: straight module are pushed in by the sagitta L_c^2 K / 8 [mm].
+    contact_length_mm: float
+    #: The robot's weight over one module's stiffness, m g / k [mm]: the three spring
+    #: forces balance the weight's component across the pipe, so the compressions'
+    #: vector sum ``sum c_i u_i`` is the body's specific force across the pipe times m / k.
+    weight_compression_mm: float
+
+    @property
+    def min_bend_radius_mm(self) -> float:
+        """The tightest bend a module's travel allows: its sagitta L_c^2 / (8 R) at most
+        the travel left above the preload [mm]."""
+        travel = self.max_mm - self.preload_mm
+        return math.inf if travel <= 0.0 else self.contact_length_mm ** 2 / (8.0 * travel)
+
+
+@dataclass(frozen=True)
 class RobotCalibration:
     """What the firmware is told about the robot: its drive train, motor and supply,
-    gravity, and the odometer wheel if one is fitted."""
+    gravity, the odometer wheel if one is fitted, and the modules' springs."""
 
     drive: DriveCalibration
     #: Input-shaft speed per volt at no load (1 / (worm ratio * back-EMF constant)),
@@ -61,3 +87,5 @@ class RobotCalibration:
     gravity_m_s2: float
     #: Body travel per odometer-wheel count [mm] (None: no wheel fitted).
     odometer_mm_per_count: float | None = None
+    #: The modules' springs (None: not known, the spring checks are off).
+    springs: SpringCalibration | None = None

@@ -83,9 +83,12 @@ class Request(enum.Enum):
 
 _ACTIVE = (State.ARMED, State.RUNNING, State.STOPPING)
 #: Faults that brake at once instead of ramping down under speed control: the speed
-#: measurement is wrong, the motor is overloaded, or the robot is losing its grip.
+#: measurement is wrong, the motor is overloaded, or the robot is losing its grip
+#: (a module's contact not as the pipe gives it, the body outrunning its tracks:
+#: docs/value-plausibility.md).
 BRAKE_AT_ONCE = frozenset({Fault.SENSOR_MISMATCH, Fault.STUCK_SENSOR, Fault.OVERSPEED,
-                           Fault.REVERSE_MOTION, Fault.SLIDING, Fault.OVERCURRENT})
+                           Fault.REVERSE_MOTION, Fault.SLIDING, Fault.OVERCURRENT,
+                           Fault.SPRING_IMPLAUSIBLE, Fault.ODOMETER_MISMATCH})
 #: Float slack of the timeout comparisons: a gap of exactly the timeout is not beyond it.
 _TIME_EPS_S = 1e-9
 #: Longest gap between two encoder samples the PI integrates over (lost frames).
@@ -153,7 +156,7 @@ class Firmware:
         self._cycle_s = {m.name: m.cycle_time_s or period for m in self.codec.messages}
         self._init_arming()
         self.plausibility = Plausibility(config.calibration, config.plausibility,
-                                         config.max_speed_mm_s, period)
+                                         config.max_speed_mm_s, period, config.estimator)
         self._driving = False  # the motor command last sent was DRIVE
         self._init_from_dbc(period)
         self._init_handlers()
@@ -190,6 +193,8 @@ class Firmware:
             "PLANT_TrackEncoders": self._on_track_encoders,
             "PLANT_Odometer": self._on_odometer,
             "PLANT_ImuAccel": self._on_accel,
+            "PLANT_ImuGyro": self._on_gyro,
+            "PLANT_Springs": self._on_springs,
         }
         self._last_sprocket_totals: tuple[int, int, int] | None = None
         self.measured_speed_mm_s = 0.0
@@ -377,6 +382,8 @@ class Firmware:
         self._in.motor_current_a = float(d.signals["MotorCurrent"])
         self.plausibility.on_shaft(self._in.shaft_total, self._in.span_s,
                                    self._in.motor_current_a, self.now)
+        self._latch_implausible(self.plausibility.on_supply(
+            float(d.signals["SupplyVoltage"]), self._in.span_s))
 
     def _on_track_encoders(self, d: Decoded) -> None:
         self._in.sprocket_totals = (
@@ -389,11 +396,28 @@ class Firmware:
     def _on_odometer(self, d: Decoded) -> None:
         self.plausibility.on_odometer(self._odometer.update(int(d.signals["OdometerCount"])),
                                       self._in.span_s)
+        self._latch_implausible(self.plausibility.odometer_mismatch(self.now, self.estimate))
 
     def _on_accel(self, d: Decoded) -> None:
-        if self.plausibility.on_accel(float(d.signals["AccelX"]), float(d.signals["AccelY"]),
-                                      float(d.signals["AccelZ"])):
-            self.latch_fault(Fault.SLIDING)
+        sig = d.signals
+        self._latch_implausible(self.plausibility.on_accel(
+            float(sig["AccelX"]), float(sig["AccelY"]), float(sig["AccelZ"])))
+
+    def _on_gyro(self, d: Decoded) -> None:
+        sig = d.signals
+        self._latch_implausible(self.plausibility.on_gyro(
+            float(sig["GyroX"]), float(sig["GyroY"]), float(sig["GyroZ"]), self.estimate))
+
+    def _on_springs(self, d: Decoded) -> None:
+        sig = d.signals
+        self._latch_implausible(self.plausibility.on_springs(
+            (float(sig["CompressionA"]), float(sig["CompressionB"]),
+             float(sig["CompressionC"])), self.estimate))
+
+    def _latch_implausible(self, fault: str | None) -> None:
+        """Latch the fault a value check named (None: the value is plausible)."""
+        if fault is not None:
+            self.latch_fault(Fault[fault])
 
     # -- control step ------------------------------------------------------------------
     def latch_fault(self, fault: Fault) -> None:

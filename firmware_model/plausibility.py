@@ -21,12 +21,33 @@ check names the fault it latches (the DBC's ``FwFault`` choices):
   from the last one than the robot can accelerate: an old frame replayed with a counter
   that happens to look fresh.
 
+The value checks (docs/value-plausibility.md) judge each accepted sample of the other
+sensors on arrival (:meth:`Plausibility.on_supply`, :meth:`~Plausibility.on_accel`,
+:meth:`~Plausibility.on_gyro`, :meth:`~Plausibility.on_springs`,
+:meth:`~Plausibility.odometer_mismatch`), against the robot's calibration and, where the
+firmware holds the pipe map, the curvature at the estimated position:
+
+- ``SUPPLY_VOLTAGE``: the supply outside its band around the nominal, or stepping
+  faster than a battery can;
+- ``IMU_IMPLAUSIBLE``: a specific force far above g, or a turn rate above the speed
+  times the greatest curvature the robot can be in (the map's around the estimated
+  position; without it, the tightest bend the pipe and the modules allow);
+- ``SPRING_IMPLAUSIBLE``: a compression outside the linkage's travel, a mean
+  compression the pipe (its radius in the preload, the map's bends in the sagitta) does
+  not give, or compressions whose forces do not balance the weight across the pipe;
+- ``ODOMETER_MISMATCH``: the odometer wheel running ahead of the tracks over a window
+  by more than the bends' kinematics allow.
+
+Each check keeps the worst it came to its bound (:attr:`Plausibility.margins`), for the
+margin table of ``scripts/value_margins.py``.
+
 Nothing here sends a frame or reads a clock. Distances are mm along the pipe (track
 surface), speeds mm/s; tuning history is in docs/safety-checks.md.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -34,11 +55,13 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from firmware_model.calibration import RobotCalibration
+    from firmware_model.estimator import Estimate, EstimatorConfig
 
 #: How a sample problem that means a stuck sensor (not stale data) ends.
 STUCK = "stuck sensor"
 #: Samples further apart than this are not judged for a jump (after a long gap).
 MAX_JUDGED_SPAN_S = 0.2
+_SQRT3_2 = math.sqrt(3.0) / 2.0
 
 
 @dataclass(frozen=True)
@@ -85,18 +108,77 @@ class PlausibilityConfig:
     #: Motor current limit, A, for ``overcurrent_samples`` consecutive samples.
     overcurrent_a: float = 6.0
     overcurrent_samples: int = 2
+    # -- value checks (docs/value-plausibility.md) ---------------------------------------
+    #: Supply voltage band, fractions of the nominal, for ``supply_samples`` samples ...
+    supply_low_fraction: float = 0.75
+    supply_high_fraction: float = 1.25
+    supply_samples: int = 3
+    #: ... and its largest change from one sample to the next, V per sample interval.
+    supply_step_v: float = 2.0
+    #: |specific force| above this multiple of g for ``accel_samples`` samples.
+    accel_high_fraction: float = 1.5
+    accel_samples: int = 3
+    #: |turn rate| at most (speed (1 + margin) + floor) x curvature + ``gyro_floor_rad_s``
+    #: (bias and noise), for ``gyro_samples`` samples. The speed is the fastest of the
+    #: shaft, sprockets and odometer wheel.
+    gyro_floor_rad_s: float = 0.05
+    gyro_speed_margin: float = 0.2
+    gyro_speed_floor_mm_s: float = 5.0
+    gyro_samples: int = 3
+    #: The map's curvature is taken over the robot's contact around the estimated
+    #: position, widened by this many of its one-sigmas and this margin.
+    map_position_sigmas: float = 3.0
+    map_position_margin_mm: float = 50.0
+    #: Springs: the mean compression within this of the band the pipe gives, the forces'
+    #: balance across the pipe within this, for ``spring_samples`` samples.
+    spring_mean_tolerance_mm: float = 0.2
+    spring_balance_tolerance_mm: float = 0.15
+    spring_samples: int = 2
+    #: Odometer wheel ahead of the tracks (mean of the three) over ``odometer_window_s``
+    #: while driving, beyond ``odometer_fraction`` of their travel (+ the bends'
+    #: kinematics) + ``odometer_tolerance_mm``, when they ran at least
+    #: ``odometer_min_mm``, for ``odometer_samples`` samples.
+    odometer_window_s: float = 1.0
+    odometer_min_mm: float = 5.0
+    odometer_fraction: float = 0.02
+    odometer_tolerance_mm: float = 1.0
+    odometer_samples: int = 5
 
     def __post_init__(self) -> None:
         for name in ("identity_periods", "stuck_samples", "overspeed_periods",
-                     "free_fall_samples", "overcurrent_samples"):
+                     "free_fall_samples", "overcurrent_samples", "supply_samples",
+                     "accel_samples", "gyro_samples", "spring_samples", "odometer_samples"):
             if getattr(self, name) < 1:
                 raise ValueError(f"plausibility {name}: must be >= 1")
         for name in ("jump_limit_mm_s", "odometer_jump_limit_mm_s", "stuck_motion_mm",
                      "stuck_drive_s", "reverse_limit_mm", "braked_motion_mm",
-                     "headway_window_s", "overcurrent_a"):
+                     "headway_window_s", "overcurrent_a", "supply_low_fraction",
+                     "supply_high_fraction", "supply_step_v", "accel_high_fraction",
+                     "gyro_floor_rad_s", "spring_mean_tolerance_mm",
+                     "spring_balance_tolerance_mm", "odometer_window_s",
+                     "odometer_tolerance_mm"):
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0.0:
                 raise ValueError(f"plausibility {name}: must be positive, got {value}")
+        for name in ("gyro_speed_margin", "gyro_speed_floor_mm_s", "map_position_sigmas",
+                     "map_position_margin_mm", "odometer_min_mm", "odometer_fraction"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value < 0.0:
+                raise ValueError(f"plausibility {name}: must be >= 0, got {value}")
+        if not self.supply_low_fraction < 1.0 < self.supply_high_fraction:
+            raise ValueError("plausibility supply band: need supply_low_fraction < 1 < "
+                             "supply_high_fraction")
+
+
+@dataclass(frozen=True)
+class Margin:
+    """The closest a value check came to firing: ``value`` against ``bound`` (same
+    units), ``ratio`` value / bound for an upper bound, bound / value for a lower one (1
+    or more: beyond it)."""
+
+    ratio: float
+    value: float
+    bound: float
 
 
 @dataclass
@@ -161,10 +243,13 @@ class _Sensor:
 
 
 class Plausibility:
-    """State of the physics checks; the returned strings are ``FwFault`` names."""
+    """State of the physics checks; the returned strings are ``FwFault`` names.
+    ``estimator``: the estimator's configuration, for the pipe's radius and map (None:
+    the value checks use the robot's calibration alone)."""
 
     def __init__(self, calibration: RobotCalibration, config: PlausibilityConfig,
-                 max_speed_mm_s: float, period_s: float) -> None:
+                 max_speed_mm_s: float, period_s: float,
+                 estimator: EstimatorConfig | None = None) -> None:
         cal = calibration
         self.config = config
         self.max_speed_mm_s = max_speed_mm_s
@@ -189,6 +274,29 @@ class Plausibility:
         self._braked_ref: dict[str, float] | None = None
         self._peak: dict[str, float] = {}
         self._headway: deque[tuple[float, float, float]] = deque()
+        self._init_value_checks(calibration, estimator)
+
+    def _init_value_checks(self, cal: RobotCalibration,
+                           estimator: EstimatorConfig | None) -> None:
+        """What the value checks know (the nominal supply, the springs, the pipe and its
+        map) and their state."""
+        self.supply_nominal_v = cal.supply_voltage_v
+        self.springs = cal.springs
+        self.pipe_map = None if estimator is None else estimator.pipe_map
+        self._map_starts = [] if self.pipe_map is None else \
+            [seg.start_mm for seg in self.pipe_map.segments]
+        self.pipe_radius_mm = None if estimator is None else estimator.pipe_inner_radius_mm
+        #: The tightest bend the robot can be in, where the map cannot say (mm; the pipe
+        #: and the modules' travel each set one; None: neither is known).
+        radii = [r for r in (self.pipe_radius_mm, None if self.springs is None
+                             else self.springs.min_bend_radius_mm) if r is not None]
+        self.min_bend_radius_mm = max(radii) if radii else None
+        #: Per rule, the closest it came to firing (see :class:`Margin`).
+        self.margins: dict[str, Margin] = {}
+        self._supply_last: float | None = None
+        self._counts = {"supply": 0, "accel": 0, "gyro": 0, "springs": 0, "odometer": 0}
+        self._accel_yz: tuple[float, float] | None = None
+        self._odo_window: deque[tuple[float, float, float]] = deque()
 
     # -- samples -----------------------------------------------------------------------
     def _jump_problem(self, what: str, sensors: tuple[_Sensor, ...], counts: tuple[int, ...],
@@ -235,12 +343,178 @@ class Plausibility:
         if self.odometer is not None:
             self.odometer.take(total * self.odometer.mm_per_count, span_s)
 
-    def on_accel(self, ax: float, ay: float, az: float) -> bool:
-        """An accelerometer sample; True when it shows free fall for long enough."""
-        low = math.sqrt(ax * ax + ay * ay + az * az) < \
-            self.config.free_fall_fraction * self.gravity_m_s2
+    def on_accel(self, ax: float, ay: float, az: float) -> str | None:
+        """An accelerometer sample: SLIDING when it shows free fall for long enough,
+        IMU_IMPLAUSIBLE when its magnitude is far above g for long enough."""
+        cfg, g = self.config, self.gravity_m_s2
+        magnitude = math.sqrt(ax * ax + ay * ay + az * az)
+        low = magnitude < cfg.free_fall_fraction * g
         self._free_fall = self._free_fall + 1 if low else 0
-        return self._free_fall >= self.config.free_fall_samples
+        self._accel_yz = (ay, az)
+        if self._free_fall >= cfg.free_fall_samples:
+            return "SLIDING"
+        high = self._judge("accel", "accel_high", magnitude, cfg.accel_high_fraction * g)
+        return "IMU_IMPLAUSIBLE" if high >= cfg.accel_samples else None
+
+    # -- value checks --------------------------------------------------------------------
+    def _margin(self, rule: str, value: float, bound: float, upper: bool = True) -> bool:
+        """Record how close ``value`` came to ``bound``; True when it is beyond."""
+        if upper:
+            ratio = value / bound if bound > 0.0 else (math.inf if value > 0.0 else 0.0)
+        else:
+            ratio = bound / value if value > 0.0 else (math.inf if bound >= 0.0 else 0.0)
+        worst = self.margins.get(rule)
+        if worst is None or ratio > worst.ratio or (ratio == worst.ratio and (
+                value > worst.value if upper else value < worst.value)):
+            self.margins[rule] = Margin(ratio, value, bound)
+        return ratio > 1.0
+
+    def _judge(self, check: str, rule: str, value: float, bound: float,
+               upper: bool = True) -> int:
+        """One sample of a check with one rule: the run of samples beyond the bound."""
+        return self._count(check, self._margin(rule, value, bound, upper))
+
+    def _count(self, check: str, beyond: bool) -> int:
+        self._counts[check] = self._counts[check] + 1 if beyond else 0
+        return self._counts[check]
+
+    def on_supply(self, volts: float, span_s: float) -> str | None:
+        """A supply-voltage sample (``span_s``: the time since the last one, from the
+        alive counter): outside the band for ``supply_samples`` samples, or one step
+        beyond ``supply_step_v`` per sample interval, is SUPPLY_VOLTAGE."""
+        cfg, nominal = self.config, self.supply_nominal_v
+        low = self._margin("supply_low", volts, cfg.supply_low_fraction * nominal,
+                           upper=False)
+        high = self._margin("supply_high", volts, cfg.supply_high_fraction * nominal)
+        last, self._supply_last = self._supply_last, volts
+        step = False
+        if last is not None:
+            intervals = max(1, round(span_s / self.period_s))
+            step = self._margin("supply_step", abs(volts - last),
+                                cfg.supply_step_v * intervals)
+        band = self._count("supply", low or high)
+        return "SUPPLY_VOLTAGE" if step or band >= cfg.supply_samples else None
+
+    def _body_speed_bound(self) -> float:
+        """The fastest any distance sensor shows, with the gyro check's margins (mm/s)."""
+        cfg = self.config
+        fastest = max(abs(s.speed_mm_s) for s in (self.shaft, *self.tracks, *self._odometer()))
+        return fastest * (1.0 + cfg.gyro_speed_margin) + cfg.gyro_speed_floor_mm_s
+
+    def curvature_range(self, estimate: Estimate | None,
+                        behind_mm: float = 0.0) -> tuple[float, float] | None:
+        """The least and greatest curvature (1/mm) of the pipe under the robot's contact
+        around its estimated position (and ``behind_mm`` further back): the map's
+        segments within the contact length plus the position's uncertainty. Where the
+        map cannot say (none held, no estimate yet, geometry that does not match it, or
+        beyond its ends): 0 and the tightest bend the robot can be in (None: not
+        known)."""
+        fallback = None if self.min_bend_radius_mm is None else \
+            (0.0, 1.0 / self.min_bend_radius_mm)
+        pipe_map = self.pipe_map
+        pos = None if estimate is None else estimate.map
+        if pipe_map is None or pos is None or pos.mismatch:
+            return fallback
+        cfg = self.config
+        reach = pipe_map.contact_length_mm / 2.0 + cfg.map_position_margin_mm + \
+            cfg.map_position_sigmas * pos.network_distance_std_mm
+        lo = pos.network_distance_mm - reach - behind_mm
+        hi = pos.network_distance_mm + reach
+        segments = pipe_map.segments
+        first = max(0, bisect.bisect_right(self._map_starts, lo) - 1)
+        covered = [seg for seg in segments[first:bisect.bisect_left(self._map_starts, hi)]
+                   if seg.end_mm > lo]
+        if not covered or lo < segments[0].start_mm or hi > segments[-1].end_mm:
+            return fallback
+        greatest = max(seg.curvature_per_mm for seg in covered)
+        return (covered[0].curvature_per_mm if len(covered) == 1 else 0.0), greatest
+
+    def on_gyro(self, gx: float, gy: float, gz: float,
+                estimate: Estimate | None) -> str | None:
+        """A gyro sample: its turn rate beyond the fastest speed times the greatest
+        curvature the robot can be in (+ the floor) for ``gyro_samples`` samples is
+        IMU_IMPLAUSIBLE."""
+        cfg = self.config
+        curvature = self.curvature_range(estimate)
+        if curvature is None:
+            return None
+        rate = math.sqrt(gx * gx + gy * gy + gz * gz)
+        bound = self._body_speed_bound() * curvature[1] + cfg.gyro_floor_rad_s
+        run = self._judge("gyro", "gyro_rate", rate, bound)
+        return "IMU_IMPLAUSIBLE" if run >= cfg.gyro_samples else None
+
+    def on_springs(self, compression_mm: tuple[float, float, float],
+                   estimate: Estimate | None) -> str | None:
+        """A spring-compression sample (modules A, B, C, 120 degrees apart):
+        SPRING_IMPLAUSIBLE after ``spring_samples`` samples of any of
+
+        - a compression outside the linkage's travel (0, max];
+        - a mean compression outside the band the pipe gives: the preload (this pipe's
+          radius) plus the mean sagitta of the map's curvature here, L_c^2 K / 24 times
+          sqrt(3)/2..1 (the modules' roll), within ``spring_mean_tolerance_mm``;
+        - forces that do not balance the weight: ``sum c_i u_i`` (the body's offset)
+          must be ``-(m / k)`` times the accelerometer's specific force across the pipe
+          (without an accelerometer sample: at most m g / k), within
+          ``spring_balance_tolerance_mm``.
+        """
+        springs, cfg = self.springs, self.config
+        if springs is None:
+            return None
+        c_a, c_b, c_c = compression_mm
+        out = self._margin("spring_high", max(compression_mm), springs.max_mm)
+        out = self._margin("spring_low", min(compression_mm), 0.0, upper=False) or out
+        mean = (c_a + c_b + c_c) / 3.0
+        curvature = self.curvature_range(estimate)
+        least, greatest = (0.0, math.inf) if curvature is None else curvature
+        sag = springs.contact_length_mm ** 2 / 24.0
+        # how far outside the band (negative: inside)
+        outside = max(mean - (springs.preload_mm + sag * greatest),
+                      springs.preload_mm + sag * _SQRT3_2 * least - mean)
+        out = self._margin("spring_mean", outside, cfg.spring_mean_tolerance_mm) or out
+        # sum c_i u_i in the body frame (y towards A, z 90 degrees on towards B)
+        sum_y, sum_z = c_a - (c_b + c_c) / 2.0, _SQRT3_2 * (c_b - c_c)
+        weight = springs.weight_compression_mm
+        if self._accel_yz is None:
+            unbalanced = max(math.hypot(sum_y, sum_z) - weight, 0.0)
+        else:
+            per_m_s2 = weight / self.gravity_m_s2
+            unbalanced = math.hypot(sum_y + per_m_s2 * self._accel_yz[0],
+                                    sum_z + per_m_s2 * self._accel_yz[1])
+        out = self._margin("spring_balance", unbalanced,
+                           cfg.spring_balance_tolerance_mm) or out
+        return "SPRING_IMPLAUSIBLE" if self._count("springs", out) >= cfg.spring_samples \
+            else None
+
+    def odometer_mismatch(self, now: float, estimate: Estimate | None) -> str | None:
+        """After an odometer sample, while driving: the wheel ahead of the tracks (the
+        mean of the three, whose bend kinematics cancel) over ``odometer_window_s`` by
+        more than ``odometer_fraction`` of their travel, plus the pipe radius times the
+        greatest curvature on the way (the wheel's wall runs up to 1 + r K times the
+        centre's), plus ``odometer_tolerance_mm``, for ``odometer_samples`` samples, is
+        ODOMETER_MISMATCH. (The wheel behind the tracks is slip, or lost traction:
+        SLIDING.)"""
+        cfg, window = self.config, self._odo_window
+        odo = None if self.odometer is None else self.odometer.total_mm
+        totals = [t.total_mm for t in self.tracks]
+        if self.braking or odo is None or any(t is None for t in totals):
+            window.clear()
+            self._counts["odometer"] = 0
+            return None
+        tracks = sum(t or 0.0 for t in totals) / 3.0
+        window.append((now, tracks, odo))
+        while len(window) > 1 and now - window[1][0] >= cfg.odometer_window_s - 1e-9:
+            window.popleft()
+        t0, tracks0, odo0 = window[0]
+        run = tracks - tracks0
+        if now - t0 < cfg.odometer_window_s - 1e-9 or abs(run) < cfg.odometer_min_mm:
+            return None
+        curvature = self.curvature_range(estimate, abs(run))
+        bends = 1.0 if curvature is None or self.pipe_radius_mm is None else \
+            min(1.0, self.pipe_radius_mm * curvature[1])
+        ahead = (odo - odo0 - run) * math.copysign(1.0, run)
+        bound = (cfg.odometer_fraction + bends) * abs(run) + cfg.odometer_tolerance_mm
+        run_of = self._judge("odometer", "odometer_ahead", ahead, bound)
+        return "ODOMETER_MISMATCH" if run_of >= cfg.odometer_samples else None
 
     # -- the control step --------------------------------------------------------------
     def step(self, now: float, driving: bool, direction: float, duty: float) -> str | None:

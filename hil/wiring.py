@@ -10,6 +10,7 @@ from typing import Any
 
 from dbc import Codec
 from firmware_model import DriveCalibration, FirmwareConfig, RobotCalibration
+from firmware_model.calibration import SpringCalibration
 from firmware_model.estimator import EstimatorConfig
 from firmware_model.map_match import MapSegment, PipeMap
 from inpipe.errors import ConfigError
@@ -39,6 +40,11 @@ def calibration_from(params: RobotParams, differential: str = "three_output",
         supply_voltage_v=params.supply_voltage_v,
         gravity_m_s2=GRAVITY_M_S2,
         odometer_mm_per_count=params.odometer_mm_per_count if odometer else None,
+        springs=SpringCalibration(
+            preload_mm=params.spring_preload_mm, max_mm=params.spring_max_mm,
+            contact_length_mm=params.contact_length_mm,
+            weight_compression_mm=params.mass_kg * GRAVITY_M_S2
+            / params.module_stiffness_n_per_mm),
     )
 
 
