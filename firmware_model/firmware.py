@@ -406,7 +406,8 @@ class Firmware:
     def _on_gyro(self, d: Decoded) -> None:
         sig = d.signals
         self._latch_implausible(self.plausibility.on_gyro(
-            float(sig["GyroX"]), float(sig["GyroY"]), float(sig["GyroZ"]), self.estimate))
+            float(sig["GyroX"]), float(sig["GyroY"]), float(sig["GyroZ"]), self.estimate,
+            self.now))
 
     def _on_springs(self, d: Decoded) -> None:
         sig = d.signals

@@ -134,8 +134,8 @@ class PlausibilityConfig:
     spring_mean_tolerance_mm: float = 0.2
     spring_balance_tolerance_mm: float = 0.15
     spring_samples: int = 2
-    #: Odometer wheel ahead of the tracks (mean of the three) over ``odometer_window_s``
-    #: while driving, beyond ``odometer_fraction`` of their travel (+ the bends'
+    #: Odometer wheel ahead of the tracks (mean of the three) over the last
+    #: ``odometer_window_s`` while driving, beyond ``odometer_fraction`` of their travel (+ the bends'
     #: kinematics) + ``odometer_tolerance_mm``, when they ran at least
     #: ``odometer_min_mm``, for ``odometer_samples`` samples.
     odometer_window_s: float = 1.0
@@ -143,6 +143,9 @@ class PlausibilityConfig:
     odometer_fraction: float = 0.02
     odometer_tolerance_mm: float = 1.0
     odometer_samples: int = 5
+    #: Off the map the bends' allowance is r x (the window's largest turn rate + this)
+    #: over the tracks' speed: the gyro's bias and noise.
+    odometer_rate_floor_rad_s: float = 0.01
 
     def __post_init__(self) -> None:
         for name in ("identity_periods", "stuck_samples", "overspeed_periods",
@@ -156,7 +159,7 @@ class PlausibilityConfig:
                      "supply_high_fraction", "supply_step_v", "accel_high_fraction",
                      "gyro_floor_rad_s", "spring_mean_tolerance_mm",
                      "spring_balance_tolerance_mm", "odometer_window_s",
-                     "odometer_tolerance_mm"):
+                     "odometer_tolerance_mm", "odometer_rate_floor_rad_s"):
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0.0:
                 raise ValueError(f"plausibility {name}: must be positive, got {value}")
@@ -297,6 +300,8 @@ class Plausibility:
         self._counts = {"supply": 0, "accel": 0, "gyro": 0, "springs": 0, "odometer": 0}
         self._accel_yz: tuple[float, float] | None = None
         self._odo_window: deque[tuple[float, float, float]] = deque()
+        #: Recent turn rates (time, rad/s), for the odometer's bend allowance off the map.
+        self._rates: deque[tuple[float, float]] = deque()
 
     # -- samples -----------------------------------------------------------------------
     def _jump_problem(self, what: str, sensors: tuple[_Sensor, ...], counts: tuple[int, ...],
@@ -407,7 +412,7 @@ class Plausibility:
         around its estimated position (and ``behind_mm`` further back): the map's
         segments within the contact length plus the position's uncertainty. Where the
         map cannot say (none held, no estimate yet, geometry that does not match it, or
-        beyond its ends): 0 and the tightest bend the robot can be in (None: not
+        wholly beyond its ends): 0 and the tightest bend the robot can be in (None: not
         known)."""
         fallback = None if self.min_bend_radius_mm is None else \
             (0.0, 1.0 / self.min_bend_radius_mm)
@@ -418,19 +423,20 @@ class Plausibility:
         cfg = self.config
         reach = pipe_map.contact_length_mm / 2.0 + cfg.map_position_margin_mm + \
             cfg.map_position_sigmas * pos.network_distance_std_mm
-        lo = pos.network_distance_mm - reach - behind_mm
-        hi = pos.network_distance_mm + reach
         segments = pipe_map.segments
+        # no pipe before the map's start or after its end: the window ends there
+        lo = max(pos.network_distance_mm - reach - behind_mm, segments[0].start_mm)
+        hi = min(pos.network_distance_mm + reach, segments[-1].end_mm)
         first = max(0, bisect.bisect_right(self._map_starts, lo) - 1)
         covered = [seg for seg in segments[first:bisect.bisect_left(self._map_starts, hi)]
                    if seg.end_mm > lo]
-        if not covered or lo < segments[0].start_mm or hi > segments[-1].end_mm:
+        if not covered:
             return fallback
         greatest = max(seg.curvature_per_mm for seg in covered)
         return (covered[0].curvature_per_mm if len(covered) == 1 else 0.0), greatest
 
-    def on_gyro(self, gx: float, gy: float, gz: float,
-                estimate: Estimate | None) -> str | None:
+    def on_gyro(self, gx: float, gy: float, gz: float, estimate: Estimate | None,
+                now: float = 0.0) -> str | None:
         """A gyro sample: its turn rate beyond the fastest speed times the greatest
         curvature the robot can be in (+ the floor) for ``gyro_samples`` samples is
         IMU_IMPLAUSIBLE."""
@@ -439,6 +445,9 @@ class Plausibility:
         if curvature is None:
             return None
         rate = math.sqrt(gx * gx + gy * gy + gz * gz)
+        self._rates.append((now, rate))
+        while self._rates and now - self._rates[0][0] > cfg.odometer_window_s + 1e-9:
+            self._rates.popleft()
         bound = self._body_speed_bound() * curvature[1] + cfg.gyro_floor_rad_s
         run = self._judge("gyro", "gyro_rate", rate, bound)
         return "IMU_IMPLAUSIBLE" if run >= cfg.gyro_samples else None
@@ -485,6 +494,24 @@ class Plausibility:
         return "SPRING_IMPLAUSIBLE" if self._count("springs", out) >= cfg.spring_samples \
             else None
 
+    def _odometer_bend_allowance(self, estimate: Estimate | None, run_mm: float,
+                                 span_s: float) -> float:
+        """How much faster than the centre the wheel's wall can run over a window (r K):
+        the map's greatest curvature over the window's travel; off the map the turn rate
+        the gyro showed over it (its largest plus ``odometer_rate_floor_rad_s``) over the
+        tracks' speed; 1 without the pipe's radius."""
+        radius = self.pipe_radius_mm
+        if radius is None:
+            return 1.0
+        curvature = self.curvature_range(estimate, abs(run_mm))
+        if curvature is not None and self.pipe_map is not None and estimate is not None \
+                and estimate.map is not None and not estimate.map.mismatch:
+            return min(1.0, radius * curvature[1])
+        if not self._rates:
+            return 1.0
+        rate = max(r for _, r in self._rates) + self.config.odometer_rate_floor_rad_s
+        return min(1.0, radius * rate * span_s / abs(run_mm))
+
     def odometer_mismatch(self, now: float, estimate: Estimate | None) -> str | None:
         """After an odometer sample, while driving: the wheel ahead of the tracks (the
         mean of the three, whose bend kinematics cancel) over ``odometer_window_s`` by
@@ -506,11 +533,9 @@ class Plausibility:
             window.popleft()
         t0, tracks0, odo0 = window[0]
         run = tracks - tracks0
-        if now - t0 < cfg.odometer_window_s - 1e-9 or abs(run) < cfg.odometer_min_mm:
+        if abs(run) < cfg.odometer_min_mm:
             return None
-        curvature = self.curvature_range(estimate, abs(run))
-        bends = 1.0 if curvature is None or self.pipe_radius_mm is None else \
-            min(1.0, self.pipe_radius_mm * curvature[1])
+        bends = self._odometer_bend_allowance(estimate, run, now - t0)
         ahead = (odo - odo0 - run) * math.copysign(1.0, run)
         bound = (cfg.odometer_fraction + bends) * abs(run) + cfg.odometer_tolerance_mm
         run_of = self._judge("odometer", "odometer_ahead", ahead, bound)

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import can
 
 from dbc import Codec, E2EState
-from firmware_model import Firmware
+from firmware_model import Fault, Firmware, State
 from hil.runners.drivers import LockstepDriver
 from hil.wiring import firmware_config_from
 from sim_plant import PAPER_ROBOT
@@ -60,6 +60,11 @@ class Driver:
         self.frozen_a: int | None = None  # sprocket A count reported instead (frozen)
         self.odometer_offset_mm = 0.0  # body travel beyond the tracks' (slip, sliding)
         self.accel = (9.81, 0.0, 0.0)  # specific force, m/s^2 (climbing: g forward)
+        self.supply_v = 24.0  # supply voltage reported, V
+        #: With ``tracks``: the turn rate (rad/s) and the modules' compressions (mm,
+        #: every fifth cycle, the frame's 100 ms) to send too (None: not sent).
+        self.gyro: tuple[float, float, float] | None = None
+        self.springs: tuple[float, float, float] | None = None
 
     def host(self, request: str = "NONE", target: float = 50.0) -> can.Message:
         codes = {v: k for k, v in self.codec.choices("HOST_Command", "Request").items()}
@@ -85,7 +90,7 @@ class Driver:
             self.bus.inbox.append(self.codec.message(
                 "PLANT_MotorEncoder", {"ShaftCount": self.shaft if self.frozen_shaft is None
                                        else self.frozen_shaft, "MotorCurrent": self.current,
-                                       "SupplyVoltage": 24.0}, self.plant_e2e))
+                                       "SupplyVoltage": self.supply_v}, self.plant_e2e))
             if self.tracks:
                 self.bus.inbox.extend(self.track_frames())
         self.history.extend(m for m in self.bus.inbox if m.arbitration_id != 0x50)
@@ -111,7 +116,15 @@ class Driver:
         mm = self.shaft * math.pi * cal.drive.sprocket_diameter_mm / (
             cal.drive.differential_ratio * cal.drive.shaft_encoder_cpr)
         odo = round((mm + self.odometer_offset_mm) / (cal.odometer_mm_per_count or 1.0))
-        return [
+        more = []
+        if self.gyro is not None:
+            more.append(self.codec.message("PLANT_ImuGyro", dict(zip(
+                ("GyroX", "GyroY", "GyroZ"), self.gyro, strict=True)), self.plant_e2e))
+        if self.springs is not None and self.cycle % 5 == 0:
+            more.append(self.codec.message("PLANT_Springs", dict(zip(
+                ("CompressionA", "CompressionB", "CompressionC"), self.springs, strict=True)),
+                self.plant_e2e))
+        return [*more,
             self.codec.message("PLANT_TrackEncoders", {"CountA": a, "CountB": b, "CountC": c},
                                self.plant_e2e),
             self.codec.message("PLANT_Odometer", {"OdometerCount": odo}, self.plant_e2e),
@@ -127,6 +140,39 @@ class Driver:
             if d.name == name:
                 out.append(dict(d.signals))
         return out
+
+
+#: Shaft counts per cycle of :func:`running`: about 49 mm/s.
+STEP = 160
+
+
+def running(codec: Codec, **config: Any) -> Driver:
+    """A driver whose firmware runs at about 49 mm/s with every sensor frame, no fault."""
+    d = Driver(codec, **config)
+    d.tracks = True
+    d.host("ARM", 50.0)
+    for k in range(40):
+        if k % 2 == 0:
+            d.host("NONE", 50.0)
+        d.cycle_frames(STEP)
+    if d.fw.state is not State.RUNNING or d.fw.fault is not Fault.NONE:
+        raise AssertionError(f"not running: {d.fw.state}, {d.fw.fault}")
+    return d
+
+
+def until_fault(drv: Driver, cycles: int = 20, each: Callable[[int], None] | None = None,
+                step: int = STEP) -> float | None:
+    """Cycles until a fault latches; the firmware time it took (None: never)."""
+    t0 = drv.fw.now
+    for k in range(cycles):
+        if each is not None:
+            each(k)
+        if k % 2 == 0:
+            drv.host("NONE", 50.0)
+        drv.cycle_frames(step)
+        if drv.fw.fault is not Fault.NONE:
+            return drv.fw.now - t0
+    return None
 
 
 def sample_frames(n: int, codec: Codec | None = None) -> list[can.Message]:

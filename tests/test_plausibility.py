@@ -8,40 +8,12 @@ import pytest
 
 from firmware_model import Fault, State
 from firmware_model.plausibility import PlausibilityConfig
-from tests.fakes import Driver
-
-STEP = 160  # shaft counts per cycle: about 49 mm/s
-
-
-def running(codec, **config):
-    d = Driver(codec, **config)
-    d.tracks = True
-    d.host("ARM", 50.0)
-    for k in range(40):
-        if k % 2 == 0:
-            d.host("NONE", 50.0)
-        d.cycle_frames(STEP)
-    assert d.fw.state is State.RUNNING and d.fw.fault is Fault.NONE
-    return d
+from tests.fakes import STEP, Driver, running, until_fault
 
 
 @pytest.fixture
 def drv(codec):
     return running(codec)
-
-
-def until_fault(drv, cycles=20, each=None, step=STEP):
-    """Cycles until a fault latches; the firmware time it took (None: never)."""
-    t0 = drv.fw.now
-    for k in range(cycles):
-        if each is not None:
-            each(k)
-        if k % 2 == 0:
-            drv.host("NONE", 50.0)
-        drv.cycle_frames(step)
-        if drv.fw.fault is not Fault.NONE:
-            return drv.fw.now - t0
-    return None
 
 
 def test_consistent_sensors_latch_nothing(drv):

@@ -158,19 +158,27 @@ class FaultInjector:
                 if bus is not sender:
                     bus.pending.append(injected)
 
-    def _freeze_value(self, k: int, f: FaultSpec, msg: can.Message) -> can.Message | None:
-        """``msg`` with the signals of ``f`` frozen at their first value (live counter,
-        CRC recomputed); None when the frame is not a protected frame of ours."""
+    def _rewrite(self, k: int, f: FaultSpec, msg: can.Message) -> can.Message | None:
+        """``msg`` with signals of ``f`` changed (live counter, CRC recomputed): frozen at
+        their first value (freeze_value), set to ``f.values`` (set_value) or shifted by
+        them (offset_value; a wrapping counter wraps); None when the frame is not a
+        protected frame of ours."""
         try:
             d = self.codec.decode(msg)
         except FrameError:
             return None
         if d.counter is None:
             return None
-        frozen = self._frozen_values.setdefault(
-            (k, msg.arbitration_id), {n: d.signals[n] for n in f.signals if n in d.signals})
         values = {n: v for n, v in d.signals.items() if n not in ("CRC", "AliveCounter")}
-        values.update(frozen)
+        if f.kind == "freeze_value":
+            values.update(self._frozen_values.setdefault(
+                (k, msg.arbitration_id),
+                {n: d.signals[n] for n in f.signals if n in d.signals}))
+        else:
+            for name, amount in f.values:
+                if name in values:
+                    values[name] = amount if f.kind == "set_value" else values[name] + (
+                        round(amount) if isinstance(values[name], int) else amount)
         return _copy(msg, self.codec.encode(d.name, values, d.counter))
 
     def _matches_store(self, f: FaultSpec, msg: can.Message) -> bool:
@@ -244,11 +252,11 @@ class FaultInjector:
             pass
         return False
 
-    def _freeze_value_kind(self, k: int, f: FaultSpec, step: _Step) -> bool:
-        frozen = self._freeze_value(k, f, step.frames[0]) if step.frames else None
-        if frozen is not None and frozen.data != step.frames[0].data:
-            step.frames = [self._made_frame(frozen)]
-            self.stats.count("freeze_value")
+    def _rewrite_kind(self, k: int, f: FaultSpec, step: _Step) -> bool:
+        changed = self._rewrite(k, f, step.frames[0]) if step.frames else None
+        if changed is not None and changed.data != step.frames[0].data:
+            step.frames = [self._made_frame(changed)]
+            self.stats.count(f.kind)
         return False
 
     def _fd(self, k: int, f: FaultSpec, step: _Step) -> bool:
@@ -321,7 +329,8 @@ _Kind = Callable[[FaultInjector, int, FaultSpec, _Step], bool]
 #: Kinds that act whenever they are active on the frame.
 _ALWAYS: dict[str, _Kind] = {
     "silence": FaultInjector._silence, "freeze_counter": FaultInjector._freeze_counter,
-    "freeze_value": FaultInjector._freeze_value_kind, "fd": FaultInjector._fd}
+    "freeze_value": FaultInjector._rewrite_kind, "set_value": FaultInjector._rewrite_kind,
+    "offset_value": FaultInjector._rewrite_kind, "fd": FaultInjector._fd}
 #: Kinds that act with their probability.
 _RANDOM: dict[str, _Kind] = {
     "drop": FaultInjector._drop, "bitflip": FaultInjector._bitflip,

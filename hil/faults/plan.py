@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -18,7 +18,7 @@ from firmware_model.config import FirmwareConfig
 from inpipe.errors import ConfigError
 
 KINDS = ("drop", "delay", "duplicate", "reorder", "bitflip", "freeze_counter",
-         "freeze_value", "replay", "silence", "babble", "fd")
+         "freeze_value", "set_value", "offset_value", "replay", "silence", "babble", "fd")
 #: Kinds after which the firmware is expected to stop (the campaign's "stop due").
 STOPPING_KINDS = ("silence", "babble")
 
@@ -47,6 +47,9 @@ class FaultSpec:
     off_s: float = 0.0
     #: freeze_value: the signals whose value freezes (counter and CRC stay live)
     signals: tuple[str, ...] = ()
+    #: set_value: the signals and the physical values they are given; offset_value: the
+    #: amounts added to them (counter and CRC stay live: a sensor reporting wrong values)
+    values: tuple[tuple[str, float], ...] = ()
     #: replay: instead of the frame ``replay_age`` back, the last frame whose signal has
     #: this choice or value ("Request=ARM"): a stored frame, replayed after each match
     store_match: str = ""
@@ -80,6 +83,10 @@ class FaultSpec:
             raise ValueError(f"{self.kind}: IDs must be 11-bit (0..0x7FF)")
         if self.kind == "freeze_value" and not self.signals:
             raise ValueError("freeze_value: name the signals to freeze")
+        if self.kind in ("set_value", "offset_value") and not self.values:
+            raise ValueError(f"{self.kind}: give the signals' values (values = {{NAME = X}})")
+        if any(not math.isfinite(v) for _, v in self.values):
+            raise ValueError(f"{self.kind}: values must be finite numbers")
         if self.store_match and self.store_match.count("=") != 1:
             raise ValueError(f"{self.kind}: store_match must read SIGNAL=VALUE")
 
@@ -170,6 +177,12 @@ def _spec_from_table(raw: Mapping[str, Any], codec: Codec, where: str) -> FaultS
             if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
                 raise ConfigError(f"{where}: 'signals' must be a list of signal names")
             kwargs["signals"] = tuple(value)
+        elif key == "values":
+            if not isinstance(value, dict) or not all(
+                    isinstance(v, int | float) and not isinstance(v, bool)
+                    for v in value.values()):
+                raise ConfigError(f"{where}: 'values' must be a table of signal = number")
+            kwargs["values"] = tuple((str(n), float(v)) for n, v in value.items())
         else:
             kwargs[key] = _field_value(key, value, where)
     if "kind" not in kwargs:
@@ -270,6 +283,7 @@ def builtin_plan(name: str, codec: Codec, start_s: float = FAULT_START_S) -> Fau
             expect_stop=True),
         "can-fd": FaultPlan("can-fd", (
             FaultSpec("fd", start_s=t, ids=ids("HOST_Command")),), expect_stop=True),
+        **_value_plans(t, ids),
     }
     try:
         return plans[name]
@@ -278,11 +292,32 @@ def builtin_plan(name: str, codec: Codec, start_s: float = FAULT_START_S) -> Fau
                           f"(built-in: {', '.join(BUILTIN_PLANS)})") from None
 
 
+#: Valid frames with values no true sensor gives (docs/value-plausibility.md): message,
+#: fault kind and the signals' values (set_value) or offsets (offset_value).
+VALUE_PLANS: dict[str, tuple[str, str, tuple[tuple[str, float], ...]]] = {
+    "supply-0v": ("PLANT_MotorEncoder", "set_value", (("SupplyVoltage", 0.0),)),
+    "supply-51v": ("PLANT_MotorEncoder", "set_value", (("SupplyVoltage", 51.0),)),
+    "accel-32": ("PLANT_ImuAccel", "set_value", (("AccelX", 32.0),)),
+    "gyro-3.2": ("PLANT_ImuGyro", "set_value", (("GyroZ", 3.2),)),
+    "spring-20mm": ("PLANT_Springs", "set_value", (("CompressionA", 20.0),)),
+    "spring-0mm": ("PLANT_Springs", "set_value", (("CompressionA", 0.0),)),
+    #: 300 counts = 4.6 mm: a jump of 230 mm/s in one sample, inside the odometer's jump
+    #: limit (300 mm/s), so only the comparison with the tracks sees it
+    "odometer-offset": ("PLANT_Odometer", "offset_value", (("OdometerCount", 300.0),)),
+}
+
+
+def _value_plans(t: float, ids: Callable[..., tuple[int, ...]]) -> dict[str, FaultPlan]:
+    return {name: FaultPlan(name, (FaultSpec(kind, start_s=t, ids=ids(message),
+                                             values=values),), expect_stop=True)
+            for name, (message, kind, values) in VALUE_PLANS.items()}
+
+
 #: Every built-in plan, in the order the campaign (``inpipe faults``) runs them.
 BUILTIN_PLANS = ("none", "drop5-flip1", "host-silence", "sensor-silence", "babbling",
                  "jitter", "replay-host", "frozen-encoder", "frozen-shaft-value",
                  "frozen-track-value", "replay-encoder-old", "replay-host-arm", "lost-disarm",
-                 "babbling-intermittent", "babbling-40", "can-fd")
+                 "babbling-intermittent", "babbling-40", "can-fd", *VALUE_PLANS)
 
 
 def with_start(plan: FaultPlan, start_s: float) -> FaultPlan:
