@@ -128,16 +128,16 @@ class PlausibilityConfig:
     #: The map's curvature is taken over the robot's contact around the estimated
     #: position, widened by this many of its one-sigmas and this margin.
     map_position_sigmas: float = 3.0
-    map_position_margin_mm: float = 50.0
+    map_position_margin_mm: float = 20.0
     #: Springs: the mean compression within this of the band the pipe gives, the forces'
     #: balance across the pipe within this, for ``spring_samples`` samples.
     spring_mean_tolerance_mm: float = 0.2
     spring_balance_tolerance_mm: float = 0.15
     spring_samples: int = 2
     #: Odometer wheel ahead of the tracks (mean of the three) over the last
-    #: ``odometer_window_s`` while driving, beyond ``odometer_fraction`` of their travel (+ the bends'
-    #: kinematics) + ``odometer_tolerance_mm``, when they ran at least
-    #: ``odometer_min_mm``, for ``odometer_samples`` samples.
+    #: ``odometer_window_s`` while driving, beyond ``odometer_fraction`` of their
+    #: travel (+ the bends' kinematics) + ``odometer_tolerance_mm``, when they ran at
+    #: least ``odometer_min_mm``, for ``odometer_samples`` samples.
     odometer_window_s: float = 1.0
     odometer_min_mm: float = 5.0
     odometer_fraction: float = 0.02
@@ -401,10 +401,14 @@ class Plausibility:
         return "SUPPLY_VOLTAGE" if step or band >= cfg.supply_samples else None
 
     def _body_speed_bound(self) -> float:
-        """The fastest any distance sensor shows, with the gyro check's margins (mm/s)."""
+        """The fastest any distance sensor shows, with the gyro check's margins (mm/s);
+        braked, at least the clamp: a braked body can rock on its springs and tracks
+        faster than the 20 ms counts show (the simulated locked drive braked in a bend
+        swings at up to 43 mm/s while its counts move 8 mm/s)."""
         cfg = self.config
         fastest = max(abs(s.speed_mm_s) for s in (self.shaft, *self.tracks, *self._odometer()))
-        return fastest * (1.0 + cfg.gyro_speed_margin) + cfg.gyro_speed_floor_mm_s
+        bound = fastest * (1.0 + cfg.gyro_speed_margin) + cfg.gyro_speed_floor_mm_s
+        return max(bound, self.max_speed_mm_s) if self.braking else bound
 
     def curvature_range(self, estimate: Estimate | None,
                         behind_mm: float = 0.0) -> tuple[float, float] | None:
@@ -496,8 +500,8 @@ class Plausibility:
 
     def _odometer_bend_allowance(self, estimate: Estimate | None, run_mm: float,
                                  span_s: float) -> float:
-        """How much faster than the centre the wheel's wall can run over a window (r K):
-        the map's greatest curvature over the window's travel; off the map the turn rate
+        """How much faster than the tracks' mean the wheel's wall can run over a window,
+        ``(1 + r K)^2 - 1``, with the map's greatest curvature over the window's travel; off the map the turn rate
         the gyro showed over it (its largest plus ``odometer_rate_floor_rad_s``) over the
         tracks' speed; 1 without the pipe's radius."""
         radius = self.pipe_radius_mm
@@ -506,11 +510,15 @@ class Plausibility:
         curvature = self.curvature_range(estimate, abs(run_mm))
         if curvature is not None and self.pipe_map is not None and estimate is not None \
                 and estimate.map is not None and not estimate.map.mismatch:
-            return min(1.0, radius * curvature[1])
-        if not self._rates:
+            spread = radius * curvature[1]
+        elif self._rates:
+            rate = max(r for _, r in self._rates) + self.config.odometer_rate_floor_rad_s
+            spread = radius * rate * span_s / abs(run_mm)
+        else:
             return 1.0
-        rate = max(r for _, r in self._rates) + self.config.odometer_rate_floor_rad_s
-        return min(1.0, radius * rate * span_s / abs(run_mm))
+        # the wheel's wall up to 1 + r K times the centre, and the tracks' mean down to
+        # 1 / (1 + r K) of it where the drive holds the tracks together (locked)
+        return min(1.0, (1.0 + spread) ** 2 - 1.0)
 
     def odometer_mismatch(self, now: float, estimate: Estimate | None) -> str | None:
         """After an odometer sample, while driving: the wheel ahead of the tracks (the

@@ -22,7 +22,7 @@ from firmware_model.config import FirmwareConfig
 from hil.analysis.reports import CampaignRow
 from hil.buses import fresh_virtual_channel
 from hil.faults.injector import FaultInjector, FaultyBus
-from hil.faults.plan import FaultPlan
+from hil.faults.plan import VALUE_PLANS, FaultPlan
 from hil.runners.lockstep import run_lockstep
 from hil.scenario import RunResult, Scenario
 from tests import background
@@ -168,6 +168,8 @@ BACKGROUND_JOBS: dict[str, list[tuple[str, Callable[..., Any], tuple[Any, ...]]]
          str(CAMPAIGN_START_S), "--seed", "1", "-q"],))],
     "stale_campaign_rows": [("stale-campaign", background.campaign_rows, (
         STALE_PLANS, {"network": SHORT, "seed": 2}, CAMPAIGN_START_S))],
+    "value_campaign_rows": [("value-campaign", background.campaign_rows, (
+        list(VALUE_PLANS), {"network": SHORT, "seed": 1}, CAMPAIGN_START_S))],
     "locked_short_report": [("locked-short", background.traverse_report,
                              ({"network": SHORT, "differential": "locked"},))],
     "cascade_climb_report": [("cascade-climb", background.traverse_report,
@@ -315,3 +317,10 @@ def faults_campaign() -> tuple[int, str, str, Any]:
 def stale_campaign_rows() -> dict[str, CampaignRow]:
     """``run_campaign`` of the stale-data plans on the short network, seed 2, by plan."""
     return {r.plan: r for r in _background("stale_campaign_rows")[0]}
+
+
+@pytest.fixture(scope="session")
+def value_campaign_rows() -> dict[str, CampaignRow]:
+    """``run_campaign`` of the value plans (wrong values in valid frames) on the short
+    network, seed 1, by plan."""
+    return {r.plan: r for r in _background("value_campaign_rows")[0]}

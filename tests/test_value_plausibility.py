@@ -133,16 +133,18 @@ def test_odometer_jumping_ahead_of_the_tracks_latches(mapped):
     stopped_by(mapped, Fault.ODOMETER_MISMATCH, 0.12)
 
 
-@pytest.mark.parametrize("map_matching", [True, False])
-def test_odometer_scale_error_latches(codec, map_matching):
-    """The wheel reads 10 % long from now on; without the map the gyro's turn rate says
-    there is no bend."""
+@pytest.mark.parametrize(("map_matching", "error"), [(True, 0.1), (False, 0.15)])
+def test_odometer_scale_error_latches(codec, map_matching, error):
+    """The wheel reads 10 % long from now on in mapped straight pipe; without the map
+    15 %: there the gyro's turn rate says how little bend there is (its noise floor
+    allows the wheel 7 % at 49 mm/s)."""
     estimator = estimator_config_for(PAPER_ROBOT, load_network("paper"), "three_output",
                                      map_matching)
     drv = with_imu_and_springs(running(codec, estimator=estimator, calibration_hold_s=0.0))
 
     def scale(k):
-        drv.odometer_offset_mm += 0.1 * drv.shaft_step * drv.fw.plausibility.shaft.mm_per_count
+        drv.odometer_offset_mm += error * drv.shaft_step * \
+            drv.fw.plausibility.shaft.mm_per_count
     took = until_fault(drv, 150, each=scale)
     assert drv.fw.fault is Fault.ODOMETER_MISMATCH
     assert took is not None and took <= 1.2
