@@ -501,9 +501,10 @@ class Plausibility:
     def _odometer_bend_allowance(self, estimate: Estimate | None, run_mm: float,
                                  span_s: float) -> float:
         """How much faster than the tracks' mean the wheel's wall can run over a window,
-        ``(1 + r K)^2 - 1``, with the map's greatest curvature over the window's travel; off the map the turn rate
-        the gyro showed over it (its largest plus ``odometer_rate_floor_rad_s``) over the
-        tracks' speed; 1 without the pipe's radius."""
+        ``(1 + r K)^2 - 1``, with K the map's greatest curvature over the window's
+        travel; off the map the turn rate the gyro showed over it (its largest plus
+        ``odometer_rate_floor_rad_s``) over the tracks' speed; 1 without the pipe's
+        radius."""
         radius = self.pipe_radius_mm
         if radius is None:
             return 1.0
