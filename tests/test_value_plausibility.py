@@ -177,3 +177,13 @@ def test_tightest_bend_from_the_modules_travel():
 def test_bad_thresholds_are_refused(field, value):
     with pytest.raises(ValueError, match=field.split("_fraction")[0]):
         PlausibilityConfig(**{field: value})
+
+
+def test_fault_free_run_latches_nothing(short_run):
+    """The short network in lockstep (the golden log's run): every rule judged, none
+    reached its bound."""
+    fw = short_run.result.firmware
+    assert short_run.result.report.outcome == "completed" and fw.fault is Fault.NONE
+    margins = fw.plausibility.margins
+    assert len(margins) == 10
+    assert all(m.ratio < 1.0 for m in margins.values()), margins
