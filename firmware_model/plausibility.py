@@ -302,6 +302,7 @@ class Plausibility:
         self._odo_window: deque[tuple[float, float, float]] = deque()
         #: Recent turn rates (time, rad/s), for the odometer's bend allowance off the map.
         self._rates: deque[tuple[float, float]] = deque()
+        self._tracks_s = 0.0  # when the last sprocket sample arrived
 
     # -- samples -----------------------------------------------------------------------
     def _jump_problem(self, what: str, sensors: tuple[_Sensor, ...], counts: tuple[int, ...],
@@ -343,6 +344,7 @@ class Plausibility:
     def on_tracks(self, totals: tuple[int, int, int], span_s: float, now: float = 0.0) -> None:
         for sensor, count in zip(self.tracks, totals, strict=True):
             sensor.take(count * sensor.mm_per_count, span_s, *self._cycles(span_s, now))
+        self._tracks_s = now
 
     def on_odometer(self, total: int, span_s: float) -> None:
         if self.odometer is not None:
@@ -536,7 +538,9 @@ class Plausibility:
             window.clear()
             self._counts["odometer"] = 0
             return None
-        tracks = sum(t or 0.0 for t in totals) / 3.0
+        # the tracks where they are now (their frame may have been lost this cycle)
+        tracks = sum(t or 0.0 for t in totals) / 3.0 + (now - self._tracks_s) * sum(
+            t.speed_mm_s for t in self.tracks) / 3.0
         window.append((now, tracks, odo))
         while len(window) > 1 and now - window[1][0] >= cfg.odometer_window_s - 1e-9:
             window.popleft()
