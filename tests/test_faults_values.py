@@ -9,7 +9,6 @@ from __future__ import annotations
 import pytest
 
 from dbc import E2EState
-from firmware_model.firmware import BRAKE_AT_ONCE, Fault
 from hil.faults.plan import BUILTIN_PLANS, VALUE_PLANS, FaultPlan, FaultSpec, load_plan
 from inpipe.errors import ConfigError
 from tests.helpers import drain
@@ -88,10 +87,12 @@ def test_value_plan_latches_its_fault(value_campaign_rows, plan):
     row = value_campaign_rows[plan]
     assert row.outcome == "safe_stop", row
     assert row.fault == EXPECTED[plan]
-    bound = 0.25 if "spring" in plan else 0.12  # springs: two 100 ms samples
+    cycle = 0.1 if "spring" in plan else 0.02  # the message's cycle (PLANT_Springs 100 ms)
+    bound = 0.25 if "spring" in plan else 0.12  # springs: two samples
     assert row.time_to_fault_s is not None and row.time_to_fault_s <= bound, row
+    # from the plan's start (its first frame comes up to a cycle later), leaving
+    # RUNNING (braked at once, or STOPPING under speed control) in the period it latches
     assert row.time_to_safe_state_s is not None
-    if Fault[row.fault] in BRAKE_AT_ONCE:
-        assert row.time_to_safe_state_s <= row.time_to_fault_s + 0.02 + 1e-9, row
+    assert row.time_to_safe_state_s <= row.time_to_fault_s + cycle + 0.02 + 1e-9, row
     assert row.max_true_speed_mm_s <= 100.0 * 1.05
     assert row.drove_without_arm is False
