@@ -18,14 +18,8 @@ from hil.nodes import PlantNode
 from hil.runners.lockstep import run_lockstep
 from hil.scenario import Scenario
 from sim_plant import PAPER_ROBOT, Plant, load_network
-from tests.fakes import Driver, ListBus, running_driver
+from tests.fakes import STEP, Driver, ListBus, running
 from tests.helpers import SHORT, NullSink
-
-STEP = 160  # shaft counts per cycle: about 49 mm/s
-
-
-def running(codec) -> Driver:
-    return running_driver(codec)
 
 
 def last_command(d: Driver) -> dict[str, float]:
