@@ -692,6 +692,12 @@ class Plausibility:
             return None
         positions = self._positions()
         if self._braked_ref is None:
+            # the reference from samples taken after the brake: after a gap (the
+            # firmware's or the sensors' stall) the last ones are from before it, and the
+            # motion they have not shown yet is no sliding
+            if not all(t.fresh for t in self.tracks) or \
+                    (self.odometer is not None and not self.odometer.fresh):
+                return None
             self._braked_ref = positions
             return None
         for name, pos in positions.items():
