@@ -6,13 +6,17 @@ reaches the power stage after its watchdog braked (without a fresh ARM), the tru
 stays under the clamp, the fault named is the true cause and no node that latched a
 fault exits 0.
 
-The cases run two at a time (each in its own namespace); skipped where udp_multicast
-in a namespace or SCHED_FIFO is not available.
+The cases run one after another (each in its own namespace); skipped where
+udp_multicast in a namespace or SCHED_FIFO is not available. A loaded machine can stop
+all three nodes at once for a few hundred milliseconds (seen in CI: host and plant
+silent together for 0.26 s): the firmware then names the node it missed (HOST_TIMEOUT),
+rightly. A case whose first fault is not its own is therefore run once more, and the
+second run must show it; the safety rules (no drive out of a brake, the clamp, no exit
+0 after a fault) hold in every run.
 """
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -53,9 +57,38 @@ def events(tmp_path_factory: pytest.TempPathFactory) -> dict[str, EventResult]:
     if not realtime_allowed():
         pytest.skip("SCHED_FIFO not permitted here")
     root = tmp_path_factory.mktemp("bus-events")
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        futures = {c.name: pool.submit(run_case, c, root / c.name) for c in CASES}
-        return {name: f.result() for name, f in futures.items()}
+    results = {}
+    for case in CASES:
+        first = run_case(case, root / case.name)
+        _safe(first)
+        if not _true_cause(first):
+            again = run_case(case, root / f"{case.name}-again")
+            _safe(again)
+            first = again
+        results[case.name] = first
+    return results
+
+
+def _first_fault(r: EventResult) -> str | None:
+    return r.faults[0] if r.faults else None
+
+
+def _true_cause(r: EventResult) -> bool:
+    expected = FIRST_FAULT[r.case]
+    first = _first_fault(r)
+    return first in expected if isinstance(expected, tuple) else first == expected
+
+
+def _safe(r: EventResult) -> None:
+    """The rules every run keeps, whatever the machine did."""
+    assert r.reached_running, r
+    assert r.drive_after_brake == 0, r
+    assert r.drive_refused_by_plant in (0, None), r
+    assert r.max_true_speed_mm_s is not None and r.max_true_speed_mm_s <= CLAMP_MM_S, r
+    first = _first_fault(r)
+    if first is not None and r.case != "kill-firmware":
+        assert r.exit_status["firmware"] == 4, r  # a fault latched: never exit 0
+        assert "exit 4: fault " + first in r.last_lines["firmware"], r
 
 
 def _stderr(folder: Path) -> str:
@@ -67,20 +100,8 @@ def test_no_drive_out_of_a_brake_and_the_true_cause(events: dict[str, EventResul
                                                     tmp_path_factory: pytest.TempPathFactory,
                                                     name: str) -> None:
     r = events[name]
-    assert r.reached_running, r
-    assert r.drive_after_brake == 0, r
-    assert r.drive_refused_by_plant in (0, None), r
-    assert r.max_true_speed_mm_s is not None and r.max_true_speed_mm_s <= CLAMP_MM_S, r
-    expected = FIRST_FAULT[name]
-    first = r.faults[0] if r.faults else None
-    if isinstance(expected, tuple):
-        assert first in expected, r
-    else:
-        assert first == expected, r
-    fw = r.exit_status["firmware"]
-    if first is not None and name != "kill-firmware":
-        assert fw == 4, r  # a fault latched: never exit 0
-        assert "exit 4: fault " + first in r.last_lines["firmware"], r
+    _safe(r)
+    assert _true_cause(r), r
 
 
 def test_the_cases_end_as_each_node_should(events: dict[str, EventResult]) -> None:
