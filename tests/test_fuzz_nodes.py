@@ -107,19 +107,23 @@ def test_plant_node_receive_never_raises(codec, junk):
 
 @given(frame_lists)
 def test_host_node_receive_never_raises(codec, junk):
+    """The host commands its target; once it has seen another host's intact command,
+    only DISARM with target 0."""
     bus = ListBus()
     host = HostNode(bus, codec, 50.0)  # type: ignore[arg-type]
+    before_conflict = None
     for msg in junk:
         host.handle(msg)
+        if host.conflict is not None and before_conflict is None:
+            before_conflict = len(bus.sent)
     disarm = {v: k for k, v in codec.choices("HOST_Command", "Request").items()}["DISARM"]
-    for msg in bus.sent:
+    for k, msg in enumerate(bus.sent):
         d = codec.decode(msg)
         assert d.name == "HOST_Command"
-        if host.conflict is None:  # its target; after another host's command: DISARM
+        if before_conflict is None or k < before_conflict:
             assert d.signals["TargetSpeed"] == pytest.approx(50.0)
-    if host.conflict is not None and bus.sent:
-        last = codec.decode(bus.sent[-1])
-        assert last.signals["TargetSpeed"] == 0.0 and last.signals["Request"] == disarm
+        else:
+            assert d.signals["TargetSpeed"] == 0.0 and d.signals["Request"] == disarm
 
 
 @given(frame_lists)
