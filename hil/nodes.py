@@ -13,7 +13,7 @@ from collections.abc import Callable
 
 import can
 
-from dbc import Codec, E2EState, frame_bits_worst_case
+from dbc import Codec, Decoded, E2EState, frame_bits_worst_case
 from dbc.counter import FreshnessCheck, Verdict
 from hil.analysis.recorder import Recorder
 from inpipe.errors import FrameError, WaitTimeoutError
@@ -239,6 +239,7 @@ class HostNode:
         self.disarm_at_s = disarm_at_s
         self.e2e = E2EState()
         self.fw_state: str | None = None
+        self.fw_fault: str | None = None
         self.fw_ack: str | None = None
         self.arm_token: int | None = None
         #: The robot's sensor frames have been seen: only then is there a robot to arm.
@@ -251,12 +252,13 @@ class HostNode:
         self.period_s = self._period
         self._next_s = 0.0
         self._states = codec.choices("FW_Heartbeat", "State")
+        self._faults = codec.choices("FW_Heartbeat", "Fault")
         self._acks = codec.choices("FW_Heartbeat", "AckRequest")
         self._requests = {v: k for k, v in codec.choices("HOST_Command", "Request").items()}
         self._command_id = codec.info("HOST_Command").frame_id
         self._wanted = frozenset(codec.info(name).frame_id for name in
                                  ("PLANT_MotorEncoder", "FW_Heartbeat", "SIM_Sync",
-                                  "HOST_Command"))
+                                  "HOST_Command", *self.EXTRA_FRAMES))
         #: Another host's command frame seen on the bus (its bus never hands this node
         #: its own frames: :class:`hil.buses.OwnFrameFilter`): the host stops sending
         #: and says why. None: no other host seen.
@@ -287,10 +289,27 @@ class HostNode:
             self.robot_seen = True
         elif d.name == "FW_Heartbeat":
             self.fw_state = self._states.get(int(d.signals["State"]))
+            self.fw_fault = self._faults.get(int(d.signals["Fault"]))
             self.fw_ack = self._acks.get(int(d.signals["AckRequest"]))
             self.arm_token = int(d.signals["ArmToken"])
         elif d.name == "SIM_Sync":
             self.on_time(float(d.signals["SimTime"]))
+        else:
+            self.on_frame(d)
+
+    #: Frames a subclass reads besides the base's (handed to :meth:`on_frame`).
+    EXTRA_FRAMES: tuple[str, ...] = ()
+
+    def on_frame(self, d: Decoded) -> None:
+        """One of :attr:`EXTRA_FRAMES`, decoded (the base reads none)."""
+
+    def decide(self, now_s: float) -> tuple[str, float]:
+        """This period's request wish and target speed: "ARM" (sent only while the
+        firmware is IDLE with a token on offer and the robot seen), "DISARM" or "NONE".
+        The base: armed at the scenario's target until ``disarm_at_s``."""
+        if self.disarm_at_s is not None and now_s + 1e-9 >= self.disarm_at_s:
+            return "DISARM", 0.0
+        return "ARM", self.target_mm_s
 
     #: After another host is seen: DISARM for this long, then silence (:attr:`done`).
     CONFLICT_DISARM_S = 1.0
@@ -307,14 +326,10 @@ class HostNode:
             if now_s - self._conflict_s >= self.CONFLICT_DISARM_S:
                 self.done = True
                 return
-        disarmed = self.conflict is not None or (
-            self.disarm_at_s is not None and now_s + 1e-9 >= self.disarm_at_s)
-        target = 0.0 if disarmed else self.target_mm_s
-        if disarmed:
-            request = "DISARM"
-        elif self.fw_state == "IDLE" and self.arm_token is not None and self.robot_seen:
-            request = "ARM"
-        else:
+        request, target = ("DISARM", 0.0) if self.conflict is not None else \
+            self.decide(now_s)
+        if request == "ARM" and not (self.fw_state == "IDLE" and self.arm_token is not None
+                                     and self.robot_seen):
             request = "NONE"
         if request != "NONE" and (not self.actions or self.actions[-1][1] != request):
             self.actions.append((now_s, request))

@@ -21,7 +21,8 @@ from hil.analysis.recorder import Recorder, open_log
 from hil.analysis.reports import RunReport
 from hil.analysis.series import ReportCollector, SeriesSetup
 from hil.faults.plan import FaultPlan
-from hil.nodes import PlantNode
+from hil.mission import Mission, MissionConfig, MissionController, MissionHost
+from hil.nodes import HostNode, PlantNode
 from hil.overrides import apply_network_overrides
 from hil.wiring import control_period_s, estimator_config_for, firmware_config_from
 from inpipe.errors import ConfigError
@@ -55,6 +56,9 @@ class Scenario:
     robot_frames_only: bool = False
     #: Give the firmware the pipe map for map-matched localisation (``--no-map``: False).
     map_matching: bool = True
+    #: The operator's mission (``--mission``, hil.mission); None: arm and drive at the
+    #: target to the network's end.
+    mission: Mission | None = None
 
     def validate(self) -> None:
         if self.clock not in CLOCKS:
@@ -154,6 +158,23 @@ def make_plant_node(setup: RunSetup, scenario: Scenario, plant_bus: can.BusABC) 
     return plant_node
 
 
+def make_host(setup: RunSetup, scenario: Scenario, host_bus: can.BusABC,
+              disarm_at_s: float | None = None) -> HostNode:
+    """The run's host: the scenario's mission when it has one (from the robot's entry
+    position, at the scenario's target speed), else arm and drive at the target."""
+    if scenario.mission is None:
+        return HostNode(host_bus, setup.codec, scenario.target, disarm_at_s)
+    return mission_host(scenario.mission, setup.codec, host_bus, setup.plant.start_mm,
+                        scenario.target)
+
+
+def mission_host(mission: Mission, codec: Codec, bus: can.BusABC, entry_mm: float,
+                 cruise_mm_s: float) -> MissionHost:
+    """A host that drives ``mission`` from ``entry_mm`` at ``cruise_mm_s``."""
+    return MissionHost(bus, codec, MissionController(
+        mission, MissionConfig(entry_mm=entry_mm, cruise_mm_s=cruise_mm_s)))
+
+
 def make_firmware(scenario: Scenario, params: RobotParams, network: Network, codec: Codec,
                   fw_bus: BusPort) -> Firmware:
     """The firmware as a run configures it (calibration and estimator from the plant's
@@ -162,6 +183,11 @@ def make_firmware(scenario: Scenario, params: RobotParams, network: Network, cod
                                      scenario.map_matching)
     return Firmware(fw_bus, firmware_config_from(
         params, codec, scenario.differential, scenario.odometer, estimator=estimator), codec)
+
+
+#: Time a mission step may take besides its travel or wait, for the run's cycle limit:
+#: an ARM's standstill calibration hold (3 s), the ramps and the settling.
+MISSION_STEP_OVERHEAD_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -177,7 +203,12 @@ def run_limits(scenario: Scenario, plant: Plant, period: float) -> RunLimits:
     """Travel, theoretical traverse time and the cycle limit of a run."""
     travel = plant.end_mm - plant.start_mm
     theory_time = travel / scenario.target
-    max_cycles = int(scenario.time_limit_factor * theory_time / period) + 100
+    budget = theory_time
+    if scenario.mission is not None:
+        scenario.mission.check_range(plant.start_mm, plant.end_mm)
+        budget = scenario.mission.budget_s(plant.start_mm, scenario.target,
+                                           MISSION_STEP_OVERHEAD_S)
+    max_cycles = int(scenario.time_limit_factor * budget / period) + 100
     return RunLimits(travel, theory_time, max_cycles)
 
 

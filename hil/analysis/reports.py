@@ -353,6 +353,39 @@ RealtimeSection = WallClockFigures | PacedLockstepFigures
 
 
 @dataclass(frozen=True)
+class StepOutcome:
+    """One mission step's outcome (hil.mission). ``status``: "reached" (a move, settled),
+    "done" (a wait or a speed), "aborted" (a fault, named in ``fault``, or "DISARM"),
+    "skipped" (after an abort) or "not_run" (the run ended first). Positions are the
+    robot centre's along the network in mm: ``position_mm`` the firmware's estimate the
+    host drove on, ``true_position_mm`` the simulator's truth (None on a robot); times
+    in seconds of the host's clock."""
+
+    step: int
+    action: str
+    value: float
+    status: str
+    goal_mm: float | None
+    started_s: float | None
+    ended_s: float | None
+    position_mm: float | None
+    true_position_mm: float | None
+    fault: str
+
+
+@dataclass(frozen=True)
+class MissionReport:
+    """The ``mission`` section: the mission file and every step's outcome."""
+
+    file: str
+    outcome: str
+    aborted_by: str | None
+    started_s: float | None
+    ended_s: float | None
+    steps: tuple[StepOutcome, ...]
+
+
+@dataclass(frozen=True)
 class RunReport:
     """The report of one run. ``wall_time_s`` and ``real_time_factor`` (and
     ``realtime``) are its only wall-clock entries."""
@@ -384,6 +417,8 @@ class RunReport:
     #: Why a run ended early (a multi-process plant whose firmware went silent).
     error: str | None = field(default=None, metadata=OMITTED)
     realtime: RealtimeSection | None = field(default=None, metadata=OMITTED)
+    #: The mission's steps (``--mission``); omitted without a mission.
+    mission: MissionReport | None = field(default=None, metadata=OMITTED)
 
     def to_json(self) -> dict[str, Any]:
         """The JSON report: every section, in field order, flat ones inlined, absent

@@ -16,6 +16,7 @@ from dbc import load_codec
 from hil.analysis.logfiles import log_format
 from hil.buses import DEFAULT_INTERFACE
 from hil.faults.plan import BUILTIN_PLANS, load_plan
+from hil.mission import load_mission
 from hil.outputs import check_writable, write_text_atomic
 from hil.scenario import CLOCKS, Scenario
 from inpipe.errors import ConfigError
@@ -92,6 +93,14 @@ def node_bus_kwargs(args: argparse.Namespace) -> dict[str, bool]:
     if getattr(args, "clock", "sim") == "wall" and args.interface == "virtual":
         kwargs["preserve_timestamps"] = False
     return kwargs
+
+
+def add_mission_option(parser: argparse.ArgumentParser) -> None:
+    """``--mission FILE`` of the commands that run a host (run, host)."""
+    parser.add_argument("--mission", metavar="FILE", default=None,
+                        help="drive the steps of a mission TOML file ([[step]] tables with "
+                             "goto = MM, wait_s = S, speed = MM_S or back_out = true; "
+                             "docs/operator.md) instead of one traverse")
 
 
 def add_odometer_option(parser: argparse.ArgumentParser) -> None:
@@ -198,7 +207,9 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
                     odometer=not getattr(args, "no_odometer", False),
                     clock=getattr(args, "clock", "sim"),
                     robot_frames_only=getattr(args, "robot_frames_only", False),
-                    map_matching=not getattr(args, "no_map", False))
+                    map_matching=not getattr(args, "no_map", False),
+                    mission=None if getattr(args, "mission", None) is None else
+                    load_mission(args.mission))
 
 
 def check_outputs(args: argparse.Namespace) -> None:

@@ -15,6 +15,7 @@ from hil.cli.options import (
     add_bus_options,
     add_clock_option,
     add_map_option,
+    add_mission_option,
     add_odometer_option,
     add_safety_options,
     add_scenario_options,
@@ -39,6 +40,7 @@ def add_subparser(subparsers: Any) -> None:
     add_odometer_option(parser)
     add_clock_option(parser)
     add_map_option(parser)
+    add_mission_option(parser)
     parser.add_argument("--log", type=output_path, metavar="FILE",
                         help="bus log; the suffix picks the format: "
                         f"{supported_suffixes()}")

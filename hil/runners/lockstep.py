@@ -23,6 +23,7 @@ from hil.analysis.report import build_report
 from hil.buses import DEFAULT_INTERFACE, fresh_virtual_channel, open_node_bus
 from hil.faults.injector import FaultInjector, FaultyBus
 from hil.faults.plan import FaultPlan
+from hil.mission import mission_of, mission_report
 from hil.nodes import HostNode, PlantNode
 from hil.runners.drivers import LockstepDriver
 from hil.runners.safestop import CycleEnd, FaultWatch, safety_figures
@@ -32,6 +33,7 @@ from hil.scenario import (
     RunSetup,
     Scenario,
     make_firmware,
+    make_host,
     make_plant_node,
     prepare_run,
 )
@@ -92,8 +94,8 @@ def _open_nodes(scenario: Scenario, setup: RunSetup, interface: str, channel: st
     try:
         plant_bus, host_bus, fw_bus = buses
         plant_node = make_plant_node(setup, scenario, plant_bus)
-        host = HostNode(host_bus, codec, scenario.target,
-                        None if scenario.faults is None else scenario.faults.disarm_at_s)
+        host = make_host(setup, scenario, host_bus,
+                         None if scenario.faults is None else scenario.faults.disarm_at_s)
         firmware = make_firmware(scenario, setup.params, setup.network, codec, fw_bus)
         if isinstance(fw_bus, FaultyBus) and isinstance(plant_bus, FaultyBus):
             firmware.on_accept, firmware.on_reject = fw_bus.accepted, fw_bus.rejected
@@ -144,7 +146,8 @@ def _run_lockstep(scenario: Scenario, setup: RunSetup, interface: str, channel: 
     nodes = _open_nodes(scenario, setup, interface, channel, bitrate)
     #: The safe-stop rule and the truth-side safety figures, in every run.
     watch = FaultWatch(scenario.faults or FaultPlan("none"))
-    ends = CycleEnd(setup.plant, setup.limits.travel_mm, progress)
+    ends = CycleEnd(setup.plant, setup.limits.travel_mm, progress,
+                    mission=mission_of(nodes.host))
     wall0 = time.perf_counter()
     try:
         outcome = _cycles(nodes, setup, ends, watch,
@@ -158,5 +161,6 @@ def _run_lockstep(scenario: Scenario, setup: RunSetup, interface: str, channel: 
     faults = None if nodes.injector is None else \
         watch.summary(nodes.injector, firmware, nodes.plant, ends)
     report = build_report(scenario, setup, outcome, nodes.host.first_command_s, firmware, wall,
-                          safety=safety_figures(ends), faults=faults)
+                          safety=safety_figures(ends), faults=faults,
+                          mission=mission_report(nodes.host))
     return RunResult(report, setup.collector, setup.network, firmware, setup.estimation)

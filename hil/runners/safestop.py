@@ -16,6 +16,7 @@ from hil.analysis.recorder import DecodingListener
 from hil.analysis.reports import FaultFigures, SafetyFigures
 from hil.faults.injector import FaultInjector
 from hil.faults.plan import FaultPlan
+from hil.mission import MissionController
 from hil.nodes import HostNode, PlantNode
 from hil.scenario import Progress
 from sim_plant import Plant
@@ -54,6 +55,9 @@ class CycleEnd:
     max_speed_mm_s: float = 0.0
     max_reverse_mm: float = 0.0
     _peak_mm: float | None = None
+    #: A mission run ends when the mission has (not at the network's end): completed
+    #: when every step was, a safe stop when it was aborted.
+    mission: MissionController | None = None
 
     def close(self, node: PlantNode, safe_stopped: Callable[[float], bool]) -> str | None:
         """Integrate the cycle; the run's outcome if it ends here, else ``None``."""
@@ -69,7 +73,10 @@ class CycleEnd:
         if self._peak_mm is not None or driven:
             self._peak_mm = max(self._peak_mm or position, position)
             self.max_reverse_mm = max(self.max_reverse_mm, self._peak_mm - position)
-        if plant.finished:
+        if self.mission is not None:
+            if self.mission.finished:
+                return "completed" if self.mission.aborted is None else "safe_stop"
+        elif plant.finished:
             return "completed"
         if safe_stopped(plant.time_s):
             return "safe_stop"
