@@ -78,7 +78,7 @@ class Mission:
             if step.action == "goto" and not low_mm - 1e-9 <= step.value <= high_mm + 1e-9:
                 raise ConfigError(f"{self.source}: step {i}: goto {step.value:g} mm is off "
                                   f"the network (the robot's centre goes from "
-                                  f"{low_mm:g} to {high_mm:g} mm)")
+                                  f"{low_mm:.2f} to {high_mm:.2f} mm)")
 
     def budget_s(self, entry_mm: float, cruise_mm_s: float, overhead_s: float) -> float:
         """A generous duration of the mission: every move at the slowest cruise it may
@@ -447,3 +447,23 @@ def mission_report(host: HostNode) -> MissionReport | None:
     """The report's mission section of a run's host (None: no mission)."""
     controller = mission_of(host)
     return None if controller is None else controller.report()
+
+
+def format_mission(report: MissionReport) -> str:
+    """The mission's steps as a table (``inpipe run/host --mission``)."""
+    lines = [f"mission {report.file}: {report.outcome}"
+             + (f" ({report.aborted_by})" if report.aborted_by else ""),
+             f"{'step':>4}  {'action':<9} {'value':>9}  {'status':<8} {'goal mm':>9} "
+             f"{'est. mm':>9} {'true mm':>9} {'error mm':>8} {'end s':>8}  fault"]
+
+    def num(value: float | None, digits: int = 2) -> str:
+        return "-" if value is None else f"{value:.{digits}f}"
+
+    for s in report.steps:
+        error = None if s.goal_mm is None or s.true_position_mm is None else \
+            s.true_position_mm - s.goal_mm
+        lines.append(f"{s.step:>4}  {s.action:<9} {s.value:>9g}  {s.status:<8} "
+                     f"{num(s.goal_mm):>9} {num(s.position_mm):>9} "
+                     f"{num(s.true_position_mm):>9} {num(error):>8} "
+                     f"{num(s.ended_s, 2):>8}  {s.fault}")
+    return "\n".join(lines)

@@ -175,6 +175,18 @@ def mission_host(mission: Mission, codec: Codec, bus: can.BusABC, entry_mm: floa
         mission, MissionConfig(entry_mm=entry_mm, cruise_mm_s=cruise_mm_s)))
 
 
+def standalone_mission_host(scenario: Scenario, mission: Mission, codec: Codec,
+                            bus: can.BusABC) -> MissionHost:
+    """The mission host of a host process (``inpipe host --mission``), without a plant:
+    the entry and the network's end from the scenario's network and robot length (the
+    plant's own rule), the mission checked against them."""
+    network = load_network(scenario.network)
+    params = apply_network_overrides(scenario.params, network)
+    half = params.robot_length_mm / 2.0
+    mission.check_range(half, network.length_mm - half)
+    return mission_host(mission, codec, bus, half, scenario.target)
+
+
 def make_firmware(scenario: Scenario, params: RobotParams, network: Network, codec: Codec,
                   fw_bus: BusPort) -> Firmware:
     """The firmware as a run configures it (calibration and estimator from the plant's

@@ -9,19 +9,27 @@ import sys
 from typing import Any
 
 from dbc import load_codec
+from hil.analysis.reports import as_json
 from hil.buses import describe_bus, open_node_bus
 from hil.cli.options import (
     add_clock_option,
+    add_mission_option,
     add_node_bus_options,
     add_scenario_options,
     add_serve_options,
     check_transmit,
     node_bus_kwargs,
+    output_path,
     say_stderr,
     scenario_from_args,
+    write_json_atomic,
 )
+from hil.mission import format_mission, mission_report
 from hil.nodes import HostNode
+from hil.outputs import check_writable
 from hil.runners.processes import ServeTimeouts, serve_host
+from hil.scenario import standalone_mission_host
+from inpipe.errors import ConfigError
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -34,6 +42,9 @@ def add_subparser(subparsers: Any) -> None:
     add_node_bus_options(parser)
     add_serve_options(parser)
     add_clock_option(parser)
+    add_mission_option(parser)
+    parser.add_argument("--json", type=output_path, metavar="FILE",
+                        help="JSON report of the mission's steps (with --mission)")
     parser.set_defaults(func=_do_host)
 
 
@@ -41,19 +52,37 @@ def _do_host(args: argparse.Namespace) -> int:
     check_transmit(args.interface, args.allow_transmit)
     scenario = scenario_from_args(args)
     scenario.validate()
+    if args.json is not None:
+        if scenario.mission is None:
+            raise ConfigError("--json writes the mission's report: give --mission FILE")
+        check_writable(args.json, "JSON report")
     codec = load_codec()
     bus = open_node_bus("HOST", codec, args.interface, args.channel, args.bitrate,
                         **node_bus_kwargs(args))
     try:
-        host = HostNode(bus, codec, scenario.target)
+        host = HostNode(bus, codec, scenario.target) if scenario.mission is None else \
+            standalone_mission_host(scenario, scenario.mission, codec, bus)
         print(f"inpipe host: listening on "
               f"{describe_bus(bus, args.interface, args.channel)}", file=sys.stderr, flush=True)
         if scenario.clock == "wall":
             from hil.runners.wallclock import serve_host_wall
 
-            return serve_host_wall(host, bus, start_s=args.start_timeout,
-                                   idle_s=args.idle_timeout, say=say_stderr("inpipe host"))
-        return serve_host(host, bus, timeouts=ServeTimeouts(args.start_timeout,
-                                                            args.idle_timeout))
+            status = serve_host_wall(host, bus, start_s=args.start_timeout,
+                                     idle_s=args.idle_timeout, say=say_stderr("inpipe host"))
+        else:
+            status = serve_host(host, bus, timeouts=ServeTimeouts(args.start_timeout,
+                                                                  args.idle_timeout))
+        return _finish(status, host, args)
     finally:
         bus.shutdown()
+
+
+def _finish(status: int, host: HostNode, args: argparse.Namespace) -> int:
+    """The mission's table and JSON report; exit 3 when the mission did not complete."""
+    report = mission_report(host)
+    if report is None:
+        return status
+    print(format_mission(report))
+    if args.json is not None:
+        write_json_atomic(args.json, as_json(report))
+    return status if status != 0 or report.outcome == "completed" else 3

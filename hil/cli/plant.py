@@ -17,6 +17,7 @@ from hil.analysis.reports import WallClockFigures
 from hil.buses import open_node_bus
 from hil.cli.options import (
     add_clock_option,
+    add_mission_option,
     add_node_bus_options,
     add_odometer_option,
     add_scenario_options,
@@ -61,6 +62,7 @@ def add_subparser(subparsers: Any) -> None:
                         help="pace the cycles on the wall clock (one control period each) "
                              "and report the period jitter and deadline misses")
     add_clock_option(parser)
+    add_mission_option(parser)
     parser.add_argument("--robot-frames-only", action="store_true",
                         help="send only what the robot sends: no SIM_* frame (no SYNC, no "
                              "truth); needs --clock wall")

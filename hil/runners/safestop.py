@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import can
 
@@ -16,7 +17,6 @@ from hil.analysis.recorder import DecodingListener
 from hil.analysis.reports import FaultFigures, SafetyFigures
 from hil.faults.injector import FaultInjector
 from hil.faults.plan import FaultPlan
-from hil.mission import MissionController
 from hil.nodes import HostNode, PlantNode
 from hil.scenario import Progress
 from sim_plant import Plant
@@ -40,6 +40,17 @@ class SafeStopRule:
         return False
 
 
+class MissionEnd(Protocol):
+    """A mission run's end (hil.mission.MissionController in the host's process,
+    :class:`FirmwareWatch` in a plant's own): over, and aborted why (None: completed)."""
+
+    @property
+    def finished(self) -> bool: ...
+
+    @property
+    def aborted(self) -> str | None: ...
+
+
 @dataclass
 class CycleEnd:
     """The end of every lockstep cycle, for the single-process and the plant-process
@@ -57,7 +68,7 @@ class CycleEnd:
     _peak_mm: float | None = None
     #: A mission run ends when the mission has (not at the network's end): completed
     #: when every step was, a safe stop when it was aborted.
-    mission: MissionController | None = None
+    mission: MissionEnd | None = None
 
     def close(self, node: PlantNode, safe_stopped: Callable[[float], bool]) -> str | None:
         """Integrate the cycle; the run's outcome if it ends here, else ``None``."""
@@ -188,12 +199,20 @@ class FirmwareWatch(DecodingListener):
     rule: SafeStopRule = field(default_factory=lambda: SafeStopRule())
     cycle_time_s: float = 0.0
     _ids: dict[int, str] = field(default_factory=dict)
+    #: A mission's plant (``inpipe plant --mission``): the run ends (``finished``) once
+    #: the host's DISARM has stood with the firmware IDLE for the rule's settle time,
+    #: not at the network's end; a FAULT ends it as a safe stop.
+    host_disarming: bool = False
+    finished: bool = False
+    aborted: str | None = None
+    end_rule: SafeStopRule = field(default_factory=lambda: SafeStopRule())
 
     def __post_init__(self) -> None:
         self._ids = {self.codec.info(n).frame_id: n
                      for n in ("FW_Heartbeat", "FW_Status", "HOST_Command")}
         self._states = self.codec.choices("FW_Heartbeat", "State")
         self._faults = self.codec.choices("FW_Heartbeat", "Fault")
+        self._requests = self.codec.choices("HOST_Command", "Request")
 
     def on_frame(self, msg: can.Message, d: Decoded | None) -> None:
         if d is None or msg.arbitration_id not in self._ids:
@@ -203,8 +222,13 @@ class FirmwareWatch(DecodingListener):
             self.fault = Fault(self._faults.get(int(d.signals["Fault"]), "NONE"))
         elif d.name == "FW_Status":
             self.counters = Counters(rejected_decode=int(d.signals["RejectedFrames"]))
-        elif self.first_command_s is None and float(d.signals["TargetSpeed"]) != 0.0:
-            self.first_command_s = self.cycle_time_s
+        else:
+            self.host_disarming = self._requests.get(int(d.signals["Request"])) == "DISARM"
+            if self.first_command_s is None and float(d.signals["TargetSpeed"]) != 0.0:
+                self.first_command_s = self.cycle_time_s
 
     def safe_stopped(self, now_s: float) -> bool:
+        idle = self.state is State.IDLE
+        if self.end_rule.update(now_s, self.state, self.host_disarming) and idle:
+            self.finished = True
         return self.rule.update(now_s, self.state, disarmed=False)

@@ -43,6 +43,7 @@ from hil.analysis.reports import (
 )
 from hil.buses import fresh_virtual_channel, open_node_bus, own_ids
 from hil.faults.plan import FaultPlan
+from hil.mission import mission_of, mission_report
 from hil.nodes import HostNode, PlantNode
 from hil.runners.drivers import (
     Deadlines,
@@ -61,6 +62,7 @@ from hil.scenario import (
     RunResult,
     Scenario,
     make_firmware,
+    make_host,
     make_plant_node,
     prepare_run,
 )
@@ -384,13 +386,13 @@ def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec |
     try:
         node = make_plant_node(setup, scenario, plant_bus)
         node.truth_frames = not scenario.robot_frames_only
-        host = HostNode(host_bus, codec, scenario.target)
+        host = make_host(setup, scenario, host_bus)
         firmware = make_firmware(scenario, setup.params, setup.network, codec, fw_bus)
         driver = WallClockDriver(firmware, fw_bus, clock=clock)
         free = FreeRunningPlant(node, clock,
                                 power_stage_timeout_s=setup.params.power_stage_timeout_s)
         travel, max_cycles = setup.limits.travel_mm, setup.limits.max_cycles
-        ends = CycleEnd(plant, travel, progress)
+        ends = CycleEnd(plant, travel, progress, mission=mission_of(host))
 
         def safe_stopped(now: float) -> bool:
             return watch.update(firmware, now, host)
@@ -420,7 +422,8 @@ def run_wall(scenario: Scenario, *, log_path: Path | None = None, codec: Codec |
                              host_loop=host_stats.summary()
                              if isinstance(host_stats, PeriodStats) else None)
     report = build_report(scenario, setup, outcome, host.first_command_s, firmware, wall,
-                          safety=safety_figures(ends), realtime=timing)
+                          safety=safety_figures(ends), realtime=timing,
+                          mission=mission_report(host))
     return RunResult(report, setup.collector, setup.network, firmware)
 
 
@@ -580,7 +583,9 @@ def run_plant_wall(scenario: Scenario, bus: can.BusABC, *, log_path: Path | None
         node.truth_frames = not scenario.robot_frames_only
         free = FreeRunningPlant(node, MonotonicClock(),
                                 power_stage_timeout_s=setup.params.power_stage_timeout_s)
-        outcome = free.run(CycleEnd(plant, travel, progress), watch.safe_stopped, max_cycles,
+        ends = CycleEnd(plant, travel, progress,
+                        mission=None if scenario.mission is None else watch)
+        outcome = free.run(ends, watch.safe_stopped, max_cycles,
                            silence_s=firmware_timeout_s, first_command_s=start_timeout_s)
         if not scenario.robot_frames_only:
             free.announce_end(outcome)
