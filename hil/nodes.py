@@ -263,6 +263,8 @@ class HostNode:
         #: its own frames: :class:`hil.buses.OwnFrameFilter`): the host stops sending
         #: and says why. None: no other host seen.
         self.conflict: str | None = None
+        #: Frames the host reads that failed to decode (CRC, length: E2E errors).
+        self.bad_frames = 0
         #: When this host began its DISARMs after the conflict, and whether they are
         #: over (the host has stopped: it sends nothing more).
         self._conflict_s: float | None = None
@@ -284,6 +286,7 @@ class HostNode:
         try:
             d = self.codec.decode(msg)
         except FrameError:
+            self.bad_frames += 1
             return
         if d.name == "PLANT_MotorEncoder":
             self.robot_seen = True
@@ -294,14 +297,14 @@ class HostNode:
             self.arm_token = int(d.signals["ArmToken"])
         elif d.name == "SIM_Sync":
             self.on_time(float(d.signals["SimTime"]))
-        else:
-            self.on_frame(d)
+        self.on_frame(d)
 
     #: Frames a subclass reads besides the base's (handed to :meth:`on_frame`).
     EXTRA_FRAMES: tuple[str, ...] = ()
 
     def on_frame(self, d: Decoded) -> None:
-        """One of :attr:`EXTRA_FRAMES`, decoded (the base reads none)."""
+        """Every frame the host reads (the base's and :attr:`EXTRA_FRAMES`), decoded,
+        after the base has used it."""
 
     def decide(self, now_s: float) -> tuple[str, float]:
         """This period's request wish and target speed: "ARM" (sent only while the
