@@ -238,12 +238,12 @@ class MissionController:
     finished: bool = False
     started_s: float | None = None
     ended_s: float | None = None
-    _cruise: float = 0.0
-    #: The direction the firmware has been driven in since it was armed (0: none yet),
-    #: and a reversal waiting for the firmware to stop: its plausibility checks judge
-    #: motion against the direction of the run since the ARM, so the host reverses
+    #: The direction the firmware has been driven in since it was armed (0: none yet;
+    #: a console that drove by hand before hands its own): its plausibility checks
+    #: judge motion against the run's direction since the ARM, so the host reverses
     #: through a DISARM, IDLE (braked) and a new ARM.
-    _direction: float = 0.0
+    direction: float = 0.0
+    _cruise: float = 0.0
     _rearm: bool = False
     _move: _Move | None = None
     _last_view: RobotView | None = None
@@ -289,12 +289,12 @@ class MissionController:
             return MissionCommand("DISARM", 0.0)
         if view.state == "IDLE":
             self._rearm = False
-            self._direction = 0.0
+            self.direction = 0.0
         if self._rearm:  # a reversal: end this run first (braked in IDLE), then re-arm
             return MissionCommand("DISARM", 0.0)
         armed = view.state in ("ARMED", "RUNNING")
         if armed and target != 0.0:
-            self._direction = math.copysign(1.0, target)
+            self.direction = math.copysign(1.0, target)
         return MissionCommand("NONE" if armed else "ARM", target if armed else 0.0)
 
     # -- the steps ---------------------------------------------------------------------
@@ -333,7 +333,7 @@ class MissionController:
             if abs(left) <= cfg.stop_window_mm:
                 move.stopping = True
             move.direction = 1.0 if left >= 0.0 else -1.0
-            if not move.stopping and self._direction not in (0.0, move.direction):
+            if not move.stopping and self.direction not in (0.0, move.direction):
                 self._rearm = True
         if self._rearm:
             return 0.0
@@ -397,7 +397,8 @@ class MissionHost(HostNode):
     each period's request and target speed; the levels-not-edges protocol, the ARM
     token and the second-host check are the base's."""
 
-    EXTRA_FRAMES = ("FW_MapEstimate", "FW_OdometryEstimate", "SIM_TruthBody")
+    EXTRA_FRAMES: tuple[str, ...] = ("FW_MapEstimate", "FW_OdometryEstimate",
+                                     "SIM_TruthBody")
 
     def __init__(self, bus: can.BusABC, codec: Codec, controller: MissionController) -> None:
         super().__init__(bus, codec, controller.config.cruise_mm_s)

@@ -180,11 +180,17 @@ def standalone_mission_host(scenario: Scenario, mission: Mission, codec: Codec,
     """The mission host of a host process (``inpipe host --mission``), without a plant:
     the entry and the network's end from the scenario's network and robot length (the
     plant's own rule), the mission checked against them."""
+    network, entry = network_and_entry(scenario)
+    mission.check_range(entry, network.length_mm - entry)
+    return mission_host(mission, codec, bus, entry, scenario.target)
+
+
+def network_and_entry(scenario: Scenario) -> tuple[Network, float]:
+    """The scenario's network and where the robot's centre is at its entry (half the
+    robot's length: the plant's start), for a host without a plant."""
     network = load_network(scenario.network)
     params = apply_network_overrides(scenario.params, network)
-    half = params.robot_length_mm / 2.0
-    mission.check_range(half, network.length_mm - half)
-    return mission_host(mission, codec, bus, half, scenario.target)
+    return network, params.robot_length_mm / 2.0
 
 
 def make_firmware(scenario: Scenario, params: RobotParams, network: Network, codec: Codec,

@@ -13,8 +13,8 @@ from typing import NoReturn
 from inpipe.errors import InpipeError
 
 #: Command modules under hil.cli, in the order ``inpipe --help`` lists them.
-COMMANDS = ("run", "plant", "firmware", "host", "vm", "replay", "decode", "monitor", "faults",
-            "sweep")
+COMMANDS = ("run", "plant", "firmware", "host", "operate", "vm", "replay", "decode", "monitor",
+            "faults", "sweep")
 
 
 class OneLineParser(argparse.ArgumentParser):
