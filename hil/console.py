@@ -8,18 +8,24 @@ snapshots, so drawing the screen never delays a command.
 
 from __future__ import annotations
 
+import gc
 import time
 from dataclasses import replace
 from typing import ClassVar
 
 from textual.app import App, ComposeResult
 from textual.binding import Binding, BindingType
+from textual.css.query import NoMatches
+from textual.timer import Timer
 from textual.widgets import Footer, Header, Input, Log, Static
 
 from hil.operate import ConsoleParts, FrameRates, HostLoop, status_text
+from hil.runners.drivers import realtime_scheduling
 
 #: The live view's refresh period (s): 10 Hz.
 REFRESH_S = 0.1
+#: SCHED_FIFO priority of the screen's thread, under the nodes' (10) where granted.
+UI_PRIORITY = 5
 
 
 class OperatorConsole(App[int]):
@@ -47,14 +53,19 @@ class OperatorConsole(App[int]):
         Binding("q", "quit_console", "quit"),
     ]
 
-    def __init__(self, parts: ConsoleParts) -> None:
+    def __init__(self, parts: ConsoleParts, realtime: bool = True) -> None:
         super().__init__()
         self.parts = parts
+        #: Give the screen's thread real-time scheduling (a process of its own only).
+        self.realtime = realtime
         self.host = parts.host
         self.loop = HostLoop(parts.host, parts.bus)
         self.rates = FrameRates(parts.host)
         #: Refreshes of the live view so far (the tests count them).
         self.refreshes = 0
+        #: The host (and the simulated robot) have been started.
+        self.started = False
+        self._timer: Timer | None = None
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -65,16 +76,37 @@ class OperatorConsole(App[int]):
         yield Footer()
 
     def on_mount(self) -> None:
+        # the objects of the set-up (DBC, network, widgets) out of the collector's way:
+        # a full collection of them holds the interpreter lock for ~0.1 s, longer than
+        # the firmware may go without a step (OVERRUN) or the host without a command
+        gc.collect()
+        gc.freeze()
+        # the screen's thread shares the interpreter lock with the nodes' real-time
+        # threads: preempted by the machine's other work while it holds the lock, it
+        # would stall them (priority inversion); below them, it is not preempted by
+        # ordinary processes either
+        if self.realtime:
+            realtime_scheduling(priority=UI_PRIORITY)
+        self._timer = self.set_interval(REFRESH_S, self.refresh_view)
+        # the nodes start once the screen is styled and drawn (the first layout holds the
+        # interpreter lock for a fraction of a second)
+        self.call_after_refresh(self._start_nodes)
+
+    def _start_nodes(self) -> None:
         if self.parts.robot is not None:
             self.parts.robot.start()
         self.loop.start()
-        self.set_interval(REFRESH_S, self.refresh_view)
+        self.started = True
 
     def refresh_view(self) -> None:
+        try:
+            status = self.query_one("#status", Static)
+            log = self.query_one("#messages", Log)
+        except NoMatches:  # the screen is going (quit)
+            return
         telemetry = replace(self.host.telemetry(),
                             frame_rates=self.rates.update(time.monotonic()))
-        self.query_one("#status", Static).update(status_text(telemetry, self.parts.network))
-        log = self.query_one("#messages", Log)
+        status.update(status_text(telemetry, self.parts.network))
         while self.host.messages:
             log.write_line(self.host.messages.popleft())
         self.refreshes += 1
@@ -139,6 +171,11 @@ class OperatorConsole(App[int]):
         self.exit(0)
 
     def on_unmount(self) -> None:
+        if self._timer is not None:
+            self._timer.stop()
+        if not self.started:
+            self.parts.bus.shutdown()
+            return
         self.loop.stop()
         if self.parts.robot is not None:
             self.parts.robot.stop()

@@ -176,6 +176,9 @@ class MissionConfig:
     #: A move is over once the estimated speed stayed below this for ``settle_s``.
     settled_mm_s: float = 0.5
     settle_s: float = 0.3
+    #: At the mission's end hold the robot under speed control at 0 (the console's
+    #: go-to: the operator decides when to DISARM) instead of a DISARM.
+    hold_at_end: bool = False
 
     def __post_init__(self) -> None:
         for name in ("cruise_mm_s", "decel_mm_s2", "creep_mm_s", "stop_window_mm",
@@ -279,14 +282,14 @@ class MissionController:
         faulted = view.state == "FAULT" or (view.fault not in (None, "NONE"))
         if faulted and not self.over:
             self.abort(view.fault if view.fault not in (None, "NONE") else "FAULT", now_s)
+        if not self.over:
+            target = self._step(now_s, view)
         if self.over:
-            if not self.finished and view.state in ("IDLE", "FAULT"):
+            hold = self.aborted is None and self.config.hold_at_end
+            if not self.finished and (hold or view.state in ("IDLE", "FAULT")):
                 self.finished = True
                 self.ended_s = now_s
-            return MissionCommand("DISARM", 0.0)
-        target = self._step(now_s, view)
-        if self.over:  # the last step just ended
-            return MissionCommand("DISARM", 0.0)
+            return MissionCommand("NONE", 0.0) if hold else MissionCommand("DISARM", 0.0)
         if view.state == "IDLE":
             self._rearm = False
             self.direction = 0.0

@@ -188,10 +188,11 @@ class OperatorHost(MissionHost):
             self.say(f"fault cleared (state {state}); re-arming")
         if self.goto is not None:
             command = self.goto.command(now_s, self.view())
-            if self.goto.finished:
+            if self.goto.finished:  # reached: hold at speed 0, armed (or aborted)
                 self._say_goto(self.goto)
+                self.want_armed = self.goto.aborted is None
+                self.manual_mm_s, self._driven = 0.0, self.goto.direction
                 self.goto = None
-                self.want_armed = False
             return command.request, command.target_mm_s
         if not self.want_armed:
             return "NONE", 0.0
@@ -211,7 +212,7 @@ class OperatorHost(MissionHost):
         where = "-" if step.position_mm is None else f"{step.position_mm:.1f} mm"
         if step.status == "reached":
             self.say(f"{goto.mission.steps[0].describe()}: reached at {where} (estimate); "
-                     "disarmed")
+                     "holding at speed 0")
         else:
             self.say(f"{goto.mission.steps[0].describe()}: {step.status} ({step.fault}) at "
                      f"{where}")
@@ -531,5 +532,5 @@ def open_console(scenario: Scenario, interface: str | None = None,
     kwargs = {"preserve_timestamps": False} if interface == "virtual" else {}
     bus = open_node_bus("HOST", codec, interface, channel, bitrate,
                         receive_own_messages=False, **kwargs)
-    config = MissionConfig(entry_mm=entry, cruise_mm_s=scenario.target)
+    config = MissionConfig(entry_mm=entry, cruise_mm_s=scenario.target, hold_at_end=True)
     return ConsoleParts(OperatorHost(bus, codec, config, network), bus, network, robot)
