@@ -41,6 +41,7 @@ from dbc import Codec, Decoded, Unwrap
 from hil.analysis.reports import MissionReport, StepOutcome
 from hil.nodes import HostNode
 from inpipe.errors import ConfigError
+from sim_plant.network import Network
 
 #: The step actions, each a key of a ``[[step]]`` table.
 ACTIONS = ("goto", "wait_s", "speed", "back_out")
@@ -392,6 +393,21 @@ class MissionController:
 
 def _rounded(value: float | None, digits: int = 2) -> float | None:
     return None if value is None else round(value, digits)
+
+
+def inspection_mission(network: Network, entry_mm: float, wait_s: float = 5.0) -> Mission:
+    """The issue's inspection on ``network``: the middle of its second bend, ``wait_s``
+    there, the end of the last straight (the furthest the robot's centre goes: the
+    network's length less ``entry_mm``, to 0.01 mm below), back out to the entry."""
+    bends = [seg for seg in network.segments if seg.radius_mm is not None]
+    if len(bends) < 2:
+        raise ConfigError(f"network {network.name}: the inspection needs two bends, "
+                          f"it has {len(bends)}")
+    bend = bends[1]
+    end = math.floor((network.length_mm - entry_mm) * 100.0) / 100.0
+    return Mission((Step("goto", round(bend.s_start_mm + bend.length_mm / 2.0, 2)),
+                    Step("wait_s", wait_s), Step("goto", end), Step("back_out")),
+                   f"inspection of {network.name}")
 
 
 class MissionHost(HostNode):

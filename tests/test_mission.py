@@ -18,6 +18,7 @@ from hil.mission import (
     MissionController,
     RobotView,
     Step,
+    inspection_mission,
     load_mission,
 )
 from hil.runners.lockstep import run_lockstep
@@ -149,14 +150,7 @@ def test_the_operators_disarm_aborts():
 
 # -- whole missions ----------------------------------------------------------------------
 def inspection(network: str) -> Mission:
-    """The issue's mission: the middle of the second bend, 5 s, the end of the last
-    straight (the furthest the robot's centre goes), back out to the entry."""
-    net = load_network(network)
-    bend = [s for s in net.segments if s.radius_mm is not None][1]
-    end = net.length_mm - PAPER_ROBOT.robot_length_mm / 2.0
-    return Mission((Step("goto", round(bend.s_start_mm + bend.length_mm / 2.0, 2)),
-                    Step("wait_s", 5.0), Step("goto", math.floor(end * 100.0) / 100.0),
-                    Step("back_out")), network)
+    return inspection_mission(load_network(network), PAPER_ROBOT.robot_length_mm / 2.0)
 
 
 @pytest.mark.slow
