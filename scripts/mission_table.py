@@ -27,8 +27,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
     print("| network | odometer | outcome | fault | stop errors, true - goal [mm] "
-          "(bend middle, end, entry) | worst [mm] | mission time [s] |")
-    print("|---|---|---|---|---|---|---|")
+          "(bend middle, end, entry) | worst [mm] | estimate - goal [mm] | "
+          "mission time [s] |")
+    print("|---|---|---|---|---|---|---|---|")
     for name in args.networks:
         for odometer in (True, False):
             base = Scenario(network=name, odometer=odometer, seed=args.seed)
@@ -41,9 +42,12 @@ def main() -> None:
             errors = [s.true_position_mm - s.goal_mm for s in mission.steps
                       if s.goal_mm is not None and s.true_position_mm is not None]
             worst = max((abs(e) for e in errors), default=float("nan"))
+            seen = [s.position_mm - s.goal_mm for s in mission.steps
+                    if s.goal_mm is not None and s.position_mm is not None]
             print(f"| {name} | {'yes' if odometer else 'no'} | {mission.outcome} | "
                   f"{report.firmware.fault} | {', '.join(f'{e:+.2f}' for e in errors)} | "
-                  f"{worst:.2f} | {mission.ended_s} |", flush=True)
+                  f"{worst:.2f} | {', '.join(f'{e:+.2f}' for e in seen)} | "
+                  f"{mission.ended_s} |", flush=True)
 
 
 if __name__ == "__main__":

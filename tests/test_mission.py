@@ -173,7 +173,9 @@ def test_inspection_mission_stops_on_the_truth(network, odometer):
         assert step.goal_mm is not None and step.true_position_mm is not None
         assert abs(step.true_position_mm - step.goal_mm) <= limit, step
     # the run ends where the back-out stopped: the plant's own position, not a frame's
-    assert abs(report.final_position_mm - moves[-1].goal_mm) <= limit
+    entry = moves[-1].goal_mm
+    assert entry is not None
+    assert abs(report.final_position_mm - entry) <= limit
     wait = mission.steps[1]
     assert wait.started_s is not None and wait.ended_s is not None
     assert wait.ended_s - wait.started_s == pytest.approx(5.0, abs=0.03)
