@@ -28,7 +28,13 @@ from pathlib import Path
 from typing import Any, Union, get_args, get_origin, get_type_hints
 
 from hil.analysis import reports
-from hil.analysis.reports import SCHEMA_VERSION, CampaignRow, ReplayReport, RunReport
+from hil.analysis.reports import (
+    SCHEMA_VERSION,
+    CampaignRow,
+    HostMissionReport,
+    ReplayReport,
+    RunReport,
+)
 from inpipe.errors import InpipeError
 
 SCHEMAS_DIR = Path(__file__).parents[1] / "schemas"
@@ -184,6 +190,9 @@ def schemas() -> dict[str, dict[str, Any]]:
             "replay", ReplayReport, "inpipe replay --json",
             "A log's estimates recomputed (hil.analysis.reports.ReplayReport)."),
         "sweep-row": _sweep_row_schema(),
+        "host-mission": _report_schema(
+            "host-mission", HostMissionReport, "inpipe host --mission --json",
+            "A mission as the host saw it (hil.analysis.reports.HostMissionReport)."),
     }
 
 

@@ -15,8 +15,8 @@ from hil.runners.interrupt import exit_status, interrupted_line
 from inpipe.errors import InpipeError
 
 #: Command modules under hil.cli, in the order ``inpipe --help`` lists them.
-COMMANDS = ("run", "plant", "firmware", "host", "vm", "replay", "decode", "monitor", "faults",
-            "sweep", "export_fmu")
+COMMANDS = ("run", "plant", "firmware", "host", "operate", "vm", "replay", "decode", "monitor",
+            "faults", "sweep", "export_fmu")
 
 
 class OneLineParser(argparse.ArgumentParser):
