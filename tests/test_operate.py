@@ -115,7 +115,8 @@ async def keys_drive_stop_reverse_and_disarm() -> None:
         assert await until(lambda: robot.firmware.state.value in ("STOPPING", "IDLE"))
         assert await until(said(app, "DISARM acknowledged"))
         assert await until(lambda: "state IDLE" in app.status())
-        assert abs(robot.setup.plant.state.body_speed_m_s) < 1e-3
+        # IDLE once the reference is under 0.5 mm/s: the body is braked a moment later
+        assert await until(lambda: abs(robot.setup.plant.state.body_speed_m_s) < 1e-3)
         assert app.refreshes > 0
         await pilot.press("q")
     assert app.return_code == 0
