@@ -212,8 +212,9 @@ def test_plant_interrupted_keeps_the_first_part_of_the_log(multicast, tmp_path, 
     run = run_three(tmp_path, SCENARIO,
                     [*PLANT, "--log", str(tmp_path / "p.log"), "--json",
                      str(tmp_path / "p.json")],
-                    event=RECORDING + f"sleep 1; kill -{signal.Signals(signum).name[3:]} "
-                                      "$plant")
+                    # early in the run (the first flush seen), not after a fixed 1 s
+                    # that a fast run on an idle machine outlived
+                    event=RECORDING + f"kill -{signal.Signals(signum).name[3:]} $plant")
     assert run["rc"]["plant"] == 128 + signum, run["stderr"]
     _only_line(run["stderr"]["plant"], signum)
     data = (tmp_path / "p.log").read_bytes()
