@@ -198,7 +198,7 @@ class FreeRunningPlant:
             self._early = None
             self._on_frame(msg, arrival)
 
-    def announce_end(self, outcome: str, repeats: int = 3, gap_s: float = 0.01) -> None:
+    def announce_end(self, outcome: str, repeats: int = 5, gap_s: float = 0.02) -> None:
         """SIM_RunEnd with ``outcome``, ``repeats`` times ``gap_s`` apart (a lost frame
         loses nothing), each recorded: the other nodes end at once and know the run
         ended rather than the robot going silent."""

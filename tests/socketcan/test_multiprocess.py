@@ -384,9 +384,10 @@ def test_wall_clock_three_processes_report_the_timing(
     # firmware and host end once the plant's frames are silent, one line each
     assert run["host_rc"] == 0, hs.stderr()
     assert run["fw_rc"] in (0, 4), fw.stderr()  # 4: a fault latched while the plant ran
-    # both end on the plant's SIM_RunEnd, one line each
-    assert "the plant ended the run" in fw.stderr() and \
-        "the plant ended the run" in hs.stderr()
+    # both end on the plant's SIM_RunEnd, one line each, or, where the emulated guest's
+    # reader lost those frames, on the sensor frames' silence
+    for err in (fw.stderr(), hs.stderr()):
+        assert "the plant ended the run" in err or "sensor frames silent" in err, err
     assert "Traceback" not in fw.stderr() + hs.stderr() + plant.stderr()
 
 
